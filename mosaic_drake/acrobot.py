@@ -1,0 +1,145 @@
+"""The paper's acrobot (Table 1, Appendix 1) as Drake's ``AcrobotPlant``.
+
+State x = (θ1, θ2, θ̇1, θ̇2): θ1 [rad] is the first link's angle from hanging straight down, θ2 [rad] the
+second link's angle relative to the first; the torque u [N·m] acts at joint 2 only.
+
+============  =================  ======  ===========================================
+symbol        field              value   meaning
+============  =================  ======  ===========================================
+m1, m2        ``m1``, ``m2``     1 kg    link masses
+l1            ``l1``             1 m     length of link 1 (l2 = 1 m does not enter)
+r1, r2        ``lc1``, ``lc2``   0.5 m   joint-to-centre-of-mass distances
+I1, I2        ``Ic1``, ``Ic2``   1 kg·m² moments of inertia about each centre of mass
+b1, b2        ``b1``, ``b2``     0       joint damping [N·m·s/rad] (the paper has none)
+g             ``gravity``        9.81    gravitational acceleration [m/s²]
+============  =================  ======  ===========================================
+
+Drake keeps these numbers in the plant's *context*, not in the plant, so every context that holds an
+acrobot needs :func:`set_acrobot_parameters` (the experiments do this for you).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.examples import AcrobotPlant
+from pydrake.symbolic import Evaluate, Jacobian, Variable, cos
+from pydrake.systems.framework import Context, DiagramBuilder
+
+from .errors import check_positive
+
+#: The acrobot's angle components of x = (θ1, θ2, θ̇1, θ̇2), wrapped to (-π, π] in every difference.
+ACROBOT_ANGLE_INDICES = (0, 1)
+
+#: The four equilibria of Fig. 4 (rows): hanging, link 2 up, link 1 up, upright (x4, the goal).
+ACROBOT_EQUILIBRIA = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0],
+        [0.0, np.pi, 0.0, 0.0],
+        [np.pi, np.pi, 0.0, 0.0],
+        [np.pi, 0.0, 0.0, 0.0],
+    ]
+)
+
+
+@dataclass(frozen=True)
+class AcrobotParameters:
+    """Physical parameters of the acrobot; the defaults are the paper's Table 1 (SI units)."""
+
+    m1: float = 1.0  # kg
+    m2: float = 1.0  # kg
+    l1: float = 1.0  # m
+    lc1: float = 0.5  # m, r1 in the paper
+    lc2: float = 0.5  # m, r2 in the paper
+    Ic1: float = 1.0  # kg m^2, about the centre of mass
+    Ic2: float = 1.0  # kg m^2, about the centre of mass
+    b1: float = 0.0  # N m s / rad
+    b2: float = 0.0  # N m s / rad
+    gravity: float = 9.81  # m / s^2
+
+    def __post_init__(self):
+        for name in ("m1", "m2", "l1", "lc1", "lc2", "Ic1", "Ic2", "gravity"):
+            check_positive(name, getattr(self, name))
+        for name in ("b1", "b2"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+
+
+#: Table 1 of the paper.
+PAPER_ACROBOT = AcrobotParameters()
+
+
+def set_acrobot_parameters(
+    plant: AcrobotPlant, plant_context: Context, params: AcrobotParameters = PAPER_ACROBOT
+) -> None:
+    """Writes ``params`` into the acrobot's parameters in ``plant_context``."""
+    p = plant.get_mutable_parameters(plant_context)
+    p.set_m1(params.m1)
+    p.set_m2(params.m2)
+    p.set_l1(params.l1)
+    p.set_lc1(params.lc1)
+    p.set_lc2(params.lc2)
+    p.set_Ic1(params.Ic1)
+    p.set_Ic2(params.Ic2)
+    p.set_b1(params.b1)
+    p.set_b2(params.b2)
+    p.set_gravity(params.gravity)
+
+
+def AddAcrobot(builder: DiagramBuilder, *, name: str = "acrobot") -> AcrobotPlant:
+    """Adds Drake's ``AcrobotPlant`` to ``builder`` and returns it.
+
+    Its parameters live in the context: call :func:`set_acrobot_parameters` on the plant's subcontext.
+    """
+    plant = builder.AddSystem(AcrobotPlant())
+    plant.set_name(name)
+    return plant
+
+
+def acrobot_context(params: AcrobotParameters = PAPER_ACROBOT) -> tuple[AcrobotPlant, Context]:
+    """A stand-alone ``AcrobotPlant`` and a context that holds ``params``."""
+    plant = AcrobotPlant()
+    context = plant.CreateDefaultContext()
+    set_acrobot_parameters(plant, context, params)
+    return plant, context
+
+
+def acrobot_reward_model(
+    operating_point, params: AcrobotParameters = PAPER_ACROBOT
+) -> np.ndarray:
+    """Q_i of Eq. 20: minus the Hessian of Eq. 19's potential reward at ``operating_point``.
+
+    Eq. 19's state part is r(x) = -½(m1 r1 cos θ1 + m2 l1 cos θ1 + m2 r2 cos(θ1 + θ2)) (no g). Its
+    second-order expansion about x_i is r(x_i) + ∇r·δ - ½ δ'Q_i δ, so Q_i = -∇²r(x_i), differentiated
+    symbolically here; the velocity rows and columns are zero. At the four equilibria this gives
+    Appendix 2's Eqs. A.11–A.14.
+    """
+    x = np.asarray(operating_point, dtype=float)
+    th1, th2 = Variable("theta1"), Variable("theta2")
+    reward = -0.5 * (
+        params.m1 * params.lc1 * cos(th1)
+        + params.m2 * params.l1 * cos(th1)
+        + params.m2 * params.lc2 * cos(th1 + th2)
+    )
+    angles = np.array([th1, th2])
+    gradient = Jacobian(np.array([reward]), angles)[0]
+    hessian = Jacobian(gradient, angles)
+    q_angles = -Evaluate(hessian, {th1: x[0], th2: x[1]})
+    q = np.zeros((4, 4))
+    q[:2, :2] = q_angles
+    return q
+
+
+def acrobot_modules(R: float = 0.002, params: AcrobotParameters = PAPER_ACROBOT):
+    """The paper's four acrobot modules (Sec. 3.2.1) at torque cost ``R``."""
+    from .modules import build_modules
+
+    plant, context = acrobot_context(params)
+    return build_modules(
+        plant,
+        ACROBOT_EQUILIBRIA,
+        [acrobot_reward_model(x, params) for x in ACROBOT_EQUILIBRIA],
+        R,
+        plant_context=context,
+        angle_indices=ACROBOT_ANGLE_INDICES,
+    )

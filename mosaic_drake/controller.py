@@ -1,0 +1,138 @@
+"""Builder functions that wire MOSAIC into a user's own ``DiagramBuilder``.
+
+:func:`AddMosaicController` closes the loop around any plant with a state output and a torque input:
+
+::
+
+    plant state x ──┬──────────────────────────► controller_i ──► u_i ──┐
+                    ├─► state_hold (ZOH: x_{k−1}) ─┐                      ▼
+                    └──────────────┬───────────────┴► [x; x_{k−1}]   ResponsibilityMixer ──► u ──► plant
+                                   ▼                    │  ▲  ▲           │ ▲
+                       midpoint ½(x_k + x_{k−1})        │  │  └ prior λ̂  │ │
+                                   ▼                    ▼  │ (optional)   │ │
+                       forward_model_i(x_mid, u_{k−1}) ─┘  (x_k − x_{k−1})/dt
+                                   ▲                                     │
+                                   └──────── held torque u_{k−1} ◄───────┘
+
+The measured derivative is the backward difference (x_k − x_{k−1})/dt, the mean of ẋ over the tick
+just ended, under the torque that acted (u_{k−1} plus its noise); each forward model predicts it at
+the midpoint ½(x_k + x_{k−1}) with u_{k−1}, the mixer's held output. This breaks the λ ↔ u loop without
+an algebraic loop. At tick 0 the hold starts at x_0 (see :meth:`MosaicController.SetInitialState`), so
+the measured derivative is zero: the plant starts at rest, and u_{−1} = 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import Context, DiagramBuilder, InputPort, OutputPort
+from pydrake.systems.primitives import MatrixGain, Multiplexer, ZeroOrderHold
+
+from .errors import InvalidParameterError, check_finite_array, check_positive
+from .mixer import ResponsibilityMixer
+from .module_systems import (
+    AddForwardModels,
+    AddModuleControllers,
+    ForwardModelPorts,
+    ModuleControllerPorts,
+    check_modules,
+)
+from .modules import Module
+
+
+@dataclass(frozen=True)
+class MosaicController:
+    """The systems :func:`AddMosaicController` added to the builder.
+
+    Attributes:
+        mixer: the :class:`~mosaic_drake.mixer.ResponsibilityMixer`; its ``responsibility``, ``torque``
+            and ``prediction_errors`` output ports are the ones to log.
+        forward_models, controllers: the ports of the modules' forward models and controllers.
+        state_hold: the ``ZeroOrderHold`` that keeps x_{k−1}.
+        midpoint, finite_difference: the ``MatrixGain`` s giving ½(x_k + x_{k−1}) and (x_k − x_{k−1})/dt.
+    """
+
+    mixer: ResponsibilityMixer
+    forward_models: ForwardModelPorts
+    controllers: ModuleControllerPorts
+    state_hold: ZeroOrderHold
+    midpoint: MatrixGain
+    finite_difference: MatrixGain
+    modules: tuple[Module, ...]
+
+    def SetInitialState(self, root_context: Context, x0) -> None:
+        """Starts the held previous state at x0 (call with the same x0 you give the plant)."""
+        x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
+        self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
+
+
+def AddMosaicController(
+    builder: DiagramBuilder,
+    *,
+    plant_state: OutputPort,
+    plant_torque: InputPort,
+    modules: Sequence[Module],
+    dt: float = 0.01,
+    sigma: float = 1.0,
+    epsilon: float = 0.0,
+    use_prior: bool = False,
+    torque_limit: float | None = None,
+) -> MosaicController:
+    """Adds MOSAIC's modules and mixer between ``plant_state`` and ``plant_torque`` (Eqs. 4, 13, 14, 18).
+
+    Args:
+        builder: the user's builder, which already holds the plant.
+        plant_state: the plant's full-state output port x (nx).
+        plant_torque: the plant's (or a noise adder's) torque input port u (nu).
+        modules: the modules from :func:`~mosaic_drake.modules.build_modules`.
+        dt: the tick [s]; λ and u update every dt and u is held in between.
+        sigma: the softmax width σ (Eq. 4). epsilon: the brief-average time constant ε [s] (Eq. 7).
+        use_prior: declare the mixer's ``prior`` input port λ̂; connect it yourself.
+        torque_limit: optional |u| limit [N·m] (the paper has none).
+
+    Returns:
+        The added systems; call ``SetInitialState(root_context, x0)`` before simulating.
+    """
+    modules = check_modules(modules)
+    nx, nu = modules[0].num_states, modules[0].num_inputs
+    if plant_state.size() != nx or plant_torque.size() != nu:
+        raise InvalidParameterError(
+            "plant_state",
+            f"plant_state and plant_torque must have sizes ({nx}, {nu}) to match the modules, "
+            f"got ({plant_state.size()}, {plant_torque.size()}).",
+        )
+    dt = check_positive("dt", dt)
+    mixer = builder.AddNamedSystem(
+        "responsibility_mixer",
+        ResponsibilityMixer(
+            len(modules), nx, nu, dt=dt, sigma=sigma, epsilon=epsilon,
+            use_prior=use_prior, torque_limit=torque_limit,
+        ),
+    )
+    forward = AddForwardModels(builder, modules, shared_torque=True)
+    control = AddModuleControllers(builder, modules)
+
+    hold = builder.AddNamedSystem("state_hold", ZeroOrderHold(dt, nx))
+    both = builder.AddNamedSystem("stack_state_and_previous", Multiplexer([nx, nx]))
+    eye = np.eye(nx)
+    midpoint = builder.AddNamedSystem("midpoint_state", MatrixGain(np.hstack([0.5 * eye, 0.5 * eye])))
+    difference = builder.AddNamedSystem("finite_difference", MatrixGain(np.hstack([eye, -eye]) / dt))
+    builder.Connect(plant_state, hold.get_input_port())
+    builder.Connect(plant_state, both.get_input_port(0))
+    builder.Connect(hold.get_output_port(), both.get_input_port(1))
+    builder.Connect(both.get_output_port(), midpoint.get_input_port())
+    builder.Connect(both.get_output_port(), difference.get_input_port())
+
+    builder.Connect(midpoint.get_output_port(), forward.state)
+    builder.Connect(mixer.GetOutputPort("torque"), forward.torque)
+    builder.Connect(plant_state, control.state)
+    builder.Connect(forward.predicted_derivatives, mixer.GetInputPort("predicted_derivatives"))
+    builder.Connect(control.torques, mixer.GetInputPort("module_torques"))
+    builder.Connect(difference.get_output_port(), mixer.GetInputPort("measured_derivative"))
+    builder.Connect(mixer.GetOutputPort("torque"), plant_torque)
+    return MosaicController(
+        mixer=mixer, forward_models=forward, controllers=control, state_hold=hold,
+        midpoint=midpoint, finite_difference=difference, modules=modules,
+    )

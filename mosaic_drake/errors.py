@@ -1,0 +1,85 @@
+"""Typed errors and the one place input checks live.
+
+Every check raises an error that names the offending parameter and says what was expected, so a
+misuse reads as one full sentence (cf. python-control's ``control/exception.py`` and ``_check_shape``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+
+class MosaicError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class InvalidParameterError(MosaicError, ValueError):
+    """A parameter has the wrong shape, a non-finite value or is out of range.
+
+    Attributes:
+        parameter: the name of the offending parameter.
+    """
+
+    def __init__(self, parameter: str, message: str):
+        super().__init__(message)
+        self.parameter = parameter
+
+
+class SimulationFailedError(MosaicError, RuntimeError):
+    """A simulation stopped before its end (e.g. its state became non-finite)."""
+
+
+def check_finite_array(
+    name: str,
+    value,
+    shape: Sequence[int | None] | None = None,
+) -> np.ndarray:
+    """Returns ``value`` as a float array after checking its shape and finiteness.
+
+    Args:
+        name: the parameter's name, used in the error message.
+        value: anything ``np.asarray`` accepts.
+        shape: the expected shape; ``None`` entries match any length.
+
+    Raises:
+        InvalidParameterError: wrong shape, a non-numeric entry, NaN or inf.
+    """
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(name, f"{name} must be numeric, got {value!r}.") from exc
+    if shape is not None:
+        ok = array.ndim == len(shape) and all(
+            want is None or got == want for got, want in zip(array.shape, shape)
+        )
+        if not ok:
+            want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+            raise InvalidParameterError(
+                name, f"{name} must have shape {want}, got shape {array.shape}."
+            )
+    if not np.all(np.isfinite(array)):
+        raise InvalidParameterError(name, f"{name} must be finite, got {array.tolist()!r}.")
+    return array
+
+
+def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
+    """Returns ``value`` as a float after checking it is finite and positive (or >= 0)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(name, f"{name} must be a number, got {value!r}.") from exc
+    bad = not math.isfinite(number) or (number < 0 if allow_zero else number <= 0)
+    if bad:
+        expected = "finite and >= 0" if allow_zero else "finite and > 0"
+        raise InvalidParameterError(name, f"{name} must be {expected}, got {value!r}.")
+    return number
+
+
+def check_symmetric(name: str, matrix: np.ndarray, *, tol: float = 1e-10) -> None:
+    """Raises unless ``matrix`` is symmetric to a relative tolerance."""
+    scale = max(1.0, float(np.max(np.abs(matrix))) if matrix.size else 1.0)
+    if not np.allclose(matrix, matrix.T, atol=tol * scale, rtol=0.0):
+        raise InvalidParameterError(name, f"{name} must be symmetric, got {matrix.tolist()!r}.")

@@ -1,0 +1,264 @@
+"""MOSAIC modules as data: a forward model and an LQR controller per operating point (Eqs. 9–17).
+
+:func:`build_modules` takes any Drake ``System`` with continuous state and a vector input, a list of
+operating points x_i, one reward model Q_i per point and the torque cost R, and returns one
+:class:`Module` record per point:
+
+* the forward model ẋ̂_i = c_i + A_i·wrap(x − x_i) + B_i·u (Eq. 14), with (A_i, B_i) Drake's
+  first-order Taylor expansion of the plant at (x_i, u = 0) and c_i = f(x_i, 0), zero at an equilibrium;
+* the controller u_i = −K_i·wrap(x − x_i) (Eq. 13), with K_i from Drake's ``LinearQuadraticRegulator``
+  after Appendix 2's sign trick (:func:`synthesize_controller`).
+
+``wrap`` maps the angle components of a difference to (−π, π].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.controllers import LinearQuadraticRegulator
+from pydrake.systems.framework import InputPortIndex, OutputPortSelection, System
+from pydrake.systems.primitives import FirstOrderTaylorApproximation
+
+from .errors import InvalidParameterError, MosaicError, check_finite_array, check_symmetric
+
+
+class ControllerSynthesisError(MosaicError, ValueError):
+    """LQR found no gain for a module (e.g. its (A_i, B_i) is not stabilizable)."""
+
+
+def wrap_angles(dx: np.ndarray, angle_indices: Sequence[int]) -> np.ndarray:
+    """Returns a copy of ``dx`` (last axis = state) with the angle entries wrapped to (−π, π]."""
+    out = np.array(dx, dtype=float, copy=True)
+    if len(angle_indices):
+        idx = list(angle_indices)
+        out[..., idx] = np.pi - np.mod(np.pi - out[..., idx], 2.0 * np.pi)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Module:
+    """One MOSAIC module: the linear forward model and LQR controller about ``x`` (Eqs. 13–17).
+
+    Attributes:
+        index: 1-based module number, as in the paper.
+        x: operating point x_i, shape (nx,).
+        A, B: forward-model matrices, shapes (nx, nx) and (nx, nu).
+        c: forward-model offset f(x_i, 0), shape (nx,); zero at an equilibrium.
+        Q: the reward model Q_i (Eq. 15) before the sign trick, shape (nx, nx).
+        Q_lqr: the positive semi-definite matrix handed to LQR (Appendix 2).
+        R: torque cost, shape (nu, nu).
+        K: the module's gain after the sign trick, shape (nu, nx).
+        S: the Riccati solution P_i of (A, B, Q_lqr, R) (Eq. 16).
+        flipped_joints: 1-based joints whose sign was flipped (Appendix 2).
+        angle_indices: 0-based state entries wrapped in every difference x − x_i.
+    """
+
+    index: int
+    x: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    Q: np.ndarray
+    Q_lqr: np.ndarray
+    R: np.ndarray
+    K: np.ndarray
+    S: np.ndarray
+    flipped_joints: tuple[int, ...]
+    angle_indices: tuple[int, ...]
+
+    @property
+    def num_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def num_inputs(self) -> int:
+        return self.B.shape[1]
+
+    def error(self, x: np.ndarray) -> np.ndarray:
+        """wrap(x − x_i); ``x`` may be a batch (..., nx)."""
+        return wrap_angles(np.asarray(x, dtype=float) - self.x, self.angle_indices)
+
+    def predict(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The forward model ẋ̂_i (Eq. 14) for states (..., nx) and torques (..., nu)."""
+        return self.c + self.error(x) @ self.A.T + np.asarray(u, dtype=float) @ self.B.T
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """The controller u_i = −K_i·wrap(x − x_i) (Eq. 13) for states (..., nx)."""
+        return -self.error(x) @ self.K.T
+
+    def to_dict(self) -> dict:
+        """A JSON-ready description (1-based ``index`` and ``flipped_joints``)."""
+        return {
+            "index": self.index,
+            "x": self.x.tolist(),
+            "A": self.A.tolist(),
+            "B": self.B[:, 0].tolist() if self.num_inputs == 1 else self.B.tolist(),
+            "c": self.c.tolist(),
+            "Q": self.Q.tolist(),
+            "Q_lqr": self.Q_lqr.tolist(),
+            "R": self.R.tolist(),
+            "flipped_joints": list(self.flipped_joints),
+            "K": self.K[0].tolist() if self.num_inputs == 1 else self.K.tolist(),
+        }
+
+
+def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:
+    R = check_finite_array("R", np.atleast_2d(np.asarray(R, dtype=float)), (num_inputs, num_inputs))
+    check_symmetric("R", R)
+    if np.min(np.linalg.eigvalsh(R)) <= 0.0:
+        raise InvalidParameterError("R", f"R must be positive definite (R > 0), got {R.tolist()!r}.")
+    return R
+
+
+def synthesize_controller(
+    A, B, Q, R, *, num_positions: int | None = None, module: str = "module", q_name: str = "Q"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
+    """Appendix 2's LQR synthesis with the sign trick; returns (K, S, Q_lqr, flipped_joints).
+
+    For every joint j (a position coordinate, j < num_positions) whose diagonal entry Q[j, j] is
+    negative, that entry is negated; LQR is solved on (A, B, Q̃, R) by Drake's
+    ``LinearQuadraticRegulator`` (Eqs. 16–17); then the gain's angle and velocity entries of the flipped
+    joints are negated. The result destabilizes ("pumps") the flipped joints and stabilizes the rest.
+
+    Shapes, symmetry, R > 0 and Q̃ ⪰ 0 are checked here, because Drake's LQR aborts the process on
+    wrong shapes and returns a gain for an indefinite Q̃ without complaint.
+
+    Raises:
+        InvalidParameterError: a wrongly shaped, non-finite, asymmetric or indefinite matrix.
+        ControllerSynthesisError: LQR failed (e.g. (A, B) not stabilizable).
+    """
+    A = check_finite_array(f"A ({module})", A)
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+        raise InvalidParameterError("A", f"A ({module}) must be a square matrix, got shape {A.shape}.")
+    nx = A.shape[0]
+    B = check_finite_array(f"B ({module})", B)
+    if B.ndim == 1:
+        B = B.reshape(nx, 1) if B.shape[0] == nx else B
+    if B.ndim != 2 or B.shape[0] != nx or B.shape[1] == 0:
+        raise InvalidParameterError("B", f"B ({module}) must have shape ({nx}, nu), got {B.shape}.")
+    nu = B.shape[1]
+    Q = check_finite_array(f"{q_name} ({module})", Q, (nx, nx))
+    check_symmetric(f"{q_name} ({module})", Q)
+    R = _as_cost_matrix(R, nu)
+    nq = nx // 2 if num_positions is None else int(num_positions)
+    if not 0 <= nq <= nx or 2 * nq > nx:
+        raise InvalidParameterError(
+            "num_positions", f"num_positions must be in [0, {nx // 2}], got {num_positions!r}."
+        )
+    flipped = tuple(j for j in range(nq) if Q[j, j] < 0.0)
+    Q_lqr = Q.copy()
+    for j in flipped:
+        Q_lqr[j, j] = -Q_lqr[j, j]
+    min_eig = float(np.min(np.linalg.eigvalsh(Q_lqr)))
+    if min_eig < -1e-9 * max(1.0, float(np.max(np.abs(Q_lqr)))):
+        raise InvalidParameterError(
+            q_name,
+            f"{q_name} ({module}) stays indefinite after the sign trick (smallest eigenvalue "
+            f"{min_eig:.3g}); LQR needs a positive semi-definite Q, got {Q_lqr.tolist()!r}.",
+        )
+    try:
+        K, S = LinearQuadraticRegulator(A, B, Q_lqr, R)
+    except RuntimeError as exc:
+        raise ControllerSynthesisError(f"LQR failed for {module}: {exc}") from exc
+    K = np.array(K)
+    for j in flipped:
+        K[:, j] = -K[:, j]
+        K[:, j + nq] = -K[:, j + nq]
+    return K, np.array(S), Q_lqr, tuple(j + 1 for j in flipped)
+
+
+def _check_plant(plant: System, input_port_index: int) -> tuple[int, int]:
+    if not isinstance(plant, System):
+        raise InvalidParameterError("plant", f"plant must be a Drake System, got {type(plant).__name__}.")
+    nx = plant.num_continuous_states()
+    if nx == 0:
+        raise InvalidParameterError(
+            "plant", f"plant {plant.get_name()!r} must have continuous state; it has none."
+        )
+    if plant.num_input_ports() <= input_port_index:
+        raise InvalidParameterError(
+            "plant",
+            f"plant {plant.get_name()!r} must have a vector input port (index {input_port_index}); "
+            f"it has {plant.num_input_ports()} input ports.",
+        )
+    return nx, plant.get_input_port(input_port_index).size()
+
+
+def build_modules(
+    plant: System,
+    operating_points,
+    reward_models,
+    R,
+    *,
+    plant_context=None,
+    angle_indices: Sequence[int] = (),
+    num_positions: int | None = None,
+    input_port_index: int = 0,
+) -> list[Module]:
+    """Builds one :class:`Module` per operating point of ``plant`` (Eqs. 13–17, Appendix 2).
+
+    Args:
+        plant: a Drake ``System`` with continuous state x (nx) and a vector input u (nu).
+        operating_points: x_i, shape (n, nx).
+        reward_models: Q_i, shape (n, nx, nx), symmetric (indefinite is fine: see the sign trick).
+        R: torque cost, a positive scalar or an (nu, nu) positive-definite matrix.
+        plant_context: a context of ``plant`` holding its parameters (default: a new default one).
+        angle_indices: the state entries that are angles, wrapped in x − x_i.
+        num_positions: how many leading state entries are joint positions (default nx // 2); their
+            velocities are the next ``num_positions`` entries.
+        input_port_index: which input port carries u.
+
+    Raises:
+        InvalidParameterError: bad shapes, NaN, R <= 0, an indefinite Q̃, a plant with no input port.
+        ControllerSynthesisError: LQR failed for some module.
+    """
+    nx, nu = _check_plant(plant, input_port_index)
+    points = check_finite_array("operating_points", operating_points)
+    if points.ndim != 2 or points.shape[1] != nx or points.shape[0] == 0:
+        raise InvalidParameterError(
+            "operating_points",
+            f"operating_points must have shape (n, {nx}) with n >= 1, got shape {points.shape}.",
+        )
+    n = points.shape[0]
+    Qs = check_finite_array("reward_models", reward_models, (n, nx, nx))
+    R = _as_cost_matrix(R, nu)
+    angles = tuple(int(i) for i in angle_indices)
+    if any(not 0 <= i < nx for i in angles):
+        raise InvalidParameterError(
+            "angle_indices", f"angle_indices must lie in [0, {nx}), got {list(angle_indices)!r}."
+        )
+    base = plant.CreateDefaultContext() if plant_context is None else plant_context
+    modules = []
+    for i in range(n):
+        context = base.Clone()
+        context.SetContinuousState(points[i])
+        plant.get_input_port(input_port_index).FixValue(context, np.zeros(nu))
+        taylor = FirstOrderTaylorApproximation(
+            plant, context, InputPortIndex(input_port_index), OutputPortSelection.kNoOutput
+        )
+        c = np.array(plant.EvalTimeDerivatives(context).CopyToVector())
+        name = f"module {i + 1} (x = {points[i].tolist()})"
+        K, S, Q_lqr, flipped = synthesize_controller(
+            taylor.A(), taylor.B(), Qs[i], R, num_positions=num_positions, module=name,
+            q_name=f"reward_models[{i}]",
+        )
+        modules.append(
+            Module(
+                index=i + 1,
+                x=points[i].copy(),
+                A=np.array(taylor.A()),
+                B=np.array(taylor.B()),
+                c=c,
+                Q=Qs[i].copy(),
+                Q_lqr=Q_lqr,
+                R=R.copy(),
+                K=K,
+                S=S,
+                flipped_joints=flipped,
+                angle_indices=angles,
+            )
+        )
+    return modules

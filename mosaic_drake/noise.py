@@ -1,0 +1,57 @@
+"""Seeded torque noise N(0, dt) per tick (Appendix 1: "noise N(0, dt) ... at the final stage input")."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pydrake.common import RandomDistribution, RandomGenerator
+from pydrake.systems.framework import Context, DiagramBuilder, InputPort
+from pydrake.systems.primitives import Adder, Gain, RandomSource
+
+from .errors import InvalidParameterError, check_positive
+
+
+@dataclass(frozen=True)
+class TorqueNoise:
+    """The systems :func:`AddTorqueNoise` added.
+
+    Attributes:
+        source: Drake's ``RandomSource``, a standard normal held over each tick.
+        scale: the ``Gain`` √dt that makes it N(0, dt).
+        adder: the ``Adder`` of commanded torque and noise, feeding the plant.
+        command_input: where the controller's commanded torque goes (the adder's first input).
+    """
+
+    source: RandomSource
+    scale: Gain
+    adder: Adder
+    command_input: InputPort
+
+    def seed(self, root_context: Context, seed: int) -> None:
+        """Redraws the noise sequence in ``root_context`` from ``seed`` (same seed, same noise)."""
+        if int(seed) != seed or seed < 0:
+            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {seed!r}.")
+        context = self.source.GetMyMutableContextFromRoot(root_context)
+        self.source.SetRandomContext(context, RandomGenerator(int(seed)))
+
+
+def AddTorqueNoise(
+    builder: DiagramBuilder, *, torque_input: InputPort, dt: float = 0.01
+) -> TorqueNoise:
+    """Adds u_applied = u_command + √dt·w_k, w_k ~ N(0, 1) drawn once per tick, in front of ``torque_input``.
+
+    Connect the controller's torque to the returned ``command_input``. Seed the draws per context with
+    :meth:`TorqueNoise.seed`; an unseeded context repeats Drake's default sequence.
+    """
+    dt = check_positive("dt", dt)
+    size = torque_input.size()
+    source = builder.AddNamedSystem(
+        "torque_noise", RandomSource(RandomDistribution.kGaussian, size, sampling_interval_sec=dt)
+    )
+    scale = builder.AddNamedSystem("torque_noise_scale", Gain(math.sqrt(dt), size))
+    adder = builder.AddNamedSystem("torque_plus_noise", Adder(2, size))
+    builder.Connect(source.get_output_port(), scale.get_input_port())
+    builder.Connect(scale.get_output_port(), adder.get_input_port(1))
+    builder.Connect(adder.get_output_port(), torque_input)
+    return TorqueNoise(source=source, scale=scale, adder=adder, command_input=adder.get_input_port(0))

@@ -1,0 +1,290 @@
+"""The swing-up experiment (Sec. 3.2, Fig. 5): MOSAIC's four modules swing the acrobot up from rest.
+
+``simulate_swingup(config=SwingUpConfig())`` runs one trial on Drake's ``Simulator``; for many trials
+build a :class:`SwingUpRunner` once and call :meth:`SwingUpRunner.run` per trial (the diagram is reused,
+only the context is reset).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Optional
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from .acrobot import (
+    ACROBOT_ANGLE_INDICES,
+    ACROBOT_EQUILIBRIA,
+    PAPER_ACROBOT,
+    AddAcrobot,
+    acrobot_modules,
+    set_acrobot_parameters,
+)
+from .controller import AddMosaicController
+from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
+from .modules import Module, wrap_angles
+from .noise import AddTorqueNoise
+from .symbols import symbol_sequence
+
+#: Drake's fixed-step explicit Runge–Kutta schemes (error control off, one step per tick).
+INTEGRATORS = ("runge_kutta2", "runge_kutta3", "runge_kutta5")
+
+
+@dataclass
+class SuccessRegion:
+    """The swing-up region around the upright x4 (the paper does not define it; DESIGN.md does).
+
+    Inside when |wrap(θ1 − π)| and |wrap(θ2)| are below ``angle`` [rad] and |θ̇1|, |θ̇2| below
+    ``velocity`` [rad/s]. A run *stays* when it is inside at every tick of its last ``stay`` seconds.
+    """
+
+    angle: float = 0.3
+    velocity: float = 1.5
+    stay: float = 3.0
+
+    def validate(self) -> None:
+        check_positive("success.angle", self.angle)
+        check_positive("success.velocity", self.velocity)
+        check_positive("success.stay", self.stay)
+
+    def inside(self, x: np.ndarray, goal: np.ndarray = ACROBOT_EQUILIBRIA[3]) -> np.ndarray:
+        """Per row of x (…, 4): is the state inside the region?"""
+        dx = wrap_angles(np.asarray(x) - goal, ACROBOT_ANGLE_INDICES)
+        return np.all(np.abs(dx[..., :2]) < self.angle, axis=-1) & np.all(
+            np.abs(dx[..., 2:]) < self.velocity, axis=-1
+        )
+
+
+@dataclass
+class SwingUpConfig:
+    """One swing-up trial. The defaults are the paper's Fig. 5 run (R = 0.002, θ1 = π/6, noise on).
+
+    Attributes:
+        R: torque cost of Eq. 19 [1/(N·m)²], > 0.
+        sigma: responsibility width σ (Eq. 4), > 0.
+        epsilon: brief-average time constant ε [s] (Eq. 7); 0 = off.
+        dt: controller tick [s]; λ and u update every tick and u is held in between.
+        duration: simulated time [s].
+        initial_state: x0 = (θ1, θ2, θ̇1, θ̇2) [rad, rad, rad/s, rad/s].
+        noise: add torque noise N(0, dt) per tick (Appendix 1).
+        seed: the noise seed (same seed, same run).
+        torque_limit: optional |u| limit [N·m]; the paper has none.
+        integrator: one of :data:`INTEGRATORS`, fixed step dt (the paper's RK4 is not in Drake).
+        success: the swing-up region.
+        min_symbol_duration: the shortest run kept in the symbol sequence [s].
+    """
+
+    R: float = 0.002
+    sigma: float = 1.0
+    epsilon: float = 0.0
+    dt: float = 0.01
+    duration: float = 30.0
+    initial_state: list[float] = field(default_factory=lambda: [math.pi / 6, 0.0, 0.0, 0.0])
+    noise: bool = True
+    seed: int = 0
+    torque_limit: Optional[float] = None
+    integrator: str = "runge_kutta3"
+    success: SuccessRegion = field(default_factory=SuccessRegion)
+    min_symbol_duration: float = 0.1
+
+    def validate(self) -> None:
+        """Raises :class:`InvalidParameterError` naming the first bad field."""
+        check_positive("R", self.R)
+        check_positive("sigma", self.sigma)
+        check_positive("epsilon", self.epsilon, allow_zero=True)
+        check_positive("dt", self.dt)
+        check_positive("duration", self.duration)
+        if self.duration < self.dt:
+            raise InvalidParameterError(
+                "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}."
+            )
+        check_finite_array("initial_state", self.initial_state, (4,))
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
+            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
+        if self.torque_limit is not None:
+            check_positive("torque_limit", self.torque_limit)
+        if self.integrator not in INTEGRATORS:
+            raise InvalidParameterError(
+                "integrator", f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}."
+            )
+        self.success.validate()
+        check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class SwingUpResult:
+    """What one swing-up produced, one row per tick k (t_k = k·dt).
+
+    Attributes:
+        config: the configuration it ran.
+        t: tick times [s], shape (N,).
+        x: state x_k at each tick, shape (N, 4).
+        lam: responsibility λ_k computed from x_k, shape (N, n).
+        u: commanded torque u_k held over [t_k, t_k + dt) [N·m], shape (N,); the noise is not in it.
+        errors: the (averaged) prediction errors E_k behind λ_k, shape (N, n).
+        final_state: x at the end of the run, shape (4,).
+        symbols: the symbol sequence, e.g. ``"1-2-1-3-4"``.
+        success: the state entered the swing-up region.
+        time_to_goal: when it first did [s], or None.
+        stays: it was inside at every tick of the last ``config.success.stay`` seconds.
+        peak_torque: max |u_k| [N·m].
+    """
+
+    config: SwingUpConfig
+    t: np.ndarray
+    x: np.ndarray
+    lam: np.ndarray
+    u: np.ndarray
+    errors: np.ndarray
+    final_state: np.ndarray
+    symbols: str
+    success: bool
+    time_to_goal: Optional[float]
+    stays: bool
+    peak_torque: float
+
+    def summary(self) -> dict:
+        """The JSON-ready summary the CLI prints."""
+        return {
+            "success": bool(self.success),
+            "stays": bool(self.stays),
+            "time_to_goal": self.time_to_goal,
+            "symbols": self.symbols,
+            "peak_torque": float(self.peak_torque),
+            "final_state": [float(v) for v in self.final_state],
+            "config": self.config.to_dict(),
+        }
+
+
+class SwingUpRunner:
+    """The swing-up diagram, built once; :meth:`run` simulates one trial on it.
+
+    Diagram: ``AcrobotPlant`` ← torque-noise adder ← :func:`AddMosaicController` ← plant state, with
+    ``VectorLogSink`` s on the state, λ, the torque and the prediction errors. With ``prior`` the mixer's
+    prior port is connected to that output port's builder-side source (imitation, Eq. 4); pass
+    ``add_prior`` to wire it yourself.
+    """
+
+    def __init__(self, config: SwingUpConfig, modules: Optional[list[Module]] = None, *, add_prior=None):
+        config.validate()
+        self.config = config
+        self.modules = acrobot_modules(config.R) if modules is None else list(modules)
+        builder = DiagramBuilder()
+        self.plant = AddAcrobot(builder)
+        torque_input = self.plant.get_input_port()
+        self.noise = None
+        if config.noise:
+            self.noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt)
+            torque_input = self.noise.command_input
+        self.controller = AddMosaicController(
+            builder,
+            plant_state=self.plant.get_output_port(),
+            plant_torque=torque_input,
+            modules=self.modules,
+            dt=config.dt,
+            sigma=config.sigma,
+            epsilon=config.epsilon,
+            use_prior=add_prior is not None,
+            torque_limit=config.torque_limit,
+        )
+        if add_prior is not None:
+            add_prior(builder, self.controller.mixer.GetInputPort("prior"))
+        mixer = self.controller.mixer
+        self._logs = {
+            "x": LogVectorOutput(self.plant.get_output_port(), builder, config.dt),
+            "lam": LogVectorOutput(mixer.GetOutputPort("responsibility"), builder, config.dt),
+            "u": LogVectorOutput(mixer.GetOutputPort("torque"), builder, config.dt),
+            "errors": LogVectorOutput(mixer.GetOutputPort("prediction_errors"), builder, config.dt),
+        }
+        for name, logger in self._logs.items():
+            logger.set_name(f"log_{name}")
+        self.diagram = builder.Build()
+        self.diagram.set_name("mosaic_swingup")
+        self.simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(
+            SimulatorConfig(
+                integration_scheme=config.integrator,
+                max_step_size=config.dt,
+                use_error_control=False,
+            ),
+            self.simulator,
+        )
+        self.simulator.get_mutable_integrator().set_fixed_step_mode(True)
+
+    def run(self, *, initial_state=None, seed: Optional[int] = None) -> SwingUpResult:
+        """Simulates one trial from ``initial_state`` (default: the config's) with noise ``seed``."""
+        config = self.config
+        x0 = check_finite_array(
+            "initial_state", config.initial_state if initial_state is None else initial_state, (4,)
+        )
+        seed = config.seed if seed is None else seed
+        context = self.simulator.get_mutable_context()
+        self.diagram.SetDefaultContext(context)
+        context.SetTime(0.0)
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        set_acrobot_parameters(self.plant, plant_context, PAPER_ACROBOT)
+        plant_context.SetContinuousState(x0)
+        self.controller.SetInitialState(context, x0)
+        if self.noise is not None:
+            self.noise.seed(context, seed)
+        for logger in self._logs.values():
+            logger.FindMutableLog(context).Clear()
+        self.simulator.Initialize()
+        try:
+            self.simulator.AdvanceTo(config.duration)
+        except RuntimeError as exc:
+            raise SimulationFailedError(
+                f"The swing-up (seed {seed}) stopped at t = {context.get_time():.2f} s: {exc}"
+            ) from exc
+        return self._result(context, x0, seed)
+
+    def _result(self, context, x0, seed) -> SwingUpResult:
+        config = self.config
+        # Copy: the log arrays are views of buffers the next run clears and reuses.
+        data = {k: np.array(log.FindLog(context).data().T) for k, log in self._logs.items()}
+        # A log sample at t_k holds x_k but the mixer's outputs from the tick before (Drake publishes
+        # before the tick's update), so λ_k, u_k and E_k are the samples at t_{k+1}.
+        ticks = data["lam"].shape[0] - 1
+        x_all = data["x"]
+        x = x_all[:ticks]
+        if not np.all(np.isfinite(x_all)):
+            raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
+        t = np.arange(ticks) * config.dt
+        inside = config.success.inside(x_all)
+        success = bool(inside.any())
+        time_to_goal = float(np.argmax(inside) * config.dt) if success else None
+        stay_ticks = max(1, int(round(config.success.stay / config.dt)))
+        stays = bool(inside[-stay_ticks:].all())
+        lam = data["lam"][1:]
+        u = data["u"][1:, 0]
+        if x0 is not None:
+            config = SwingUpConfig(**{**asdict(config), "success": config.success})
+            config.initial_state = [float(v) for v in x0]
+            config.seed = int(seed)
+        return SwingUpResult(
+            config=config,
+            t=t,
+            x=x,
+            lam=lam,
+            u=u,
+            errors=data["errors"][1:],
+            final_state=x_all[-1].copy(),
+            symbols=symbol_sequence(lam, config.dt, config.min_symbol_duration),
+            success=success,
+            time_to_goal=time_to_goal,
+            stays=stays,
+            peak_torque=float(np.max(np.abs(u))) if u.size else 0.0,
+        )
+
+
+def simulate_swingup(*, config: Optional[SwingUpConfig] = None, modules=None) -> SwingUpResult:
+    """Runs one swing-up trial (Sec. 3.2) and returns its result."""
+    config = SwingUpConfig() if config is None else config
+    return SwingUpRunner(config, modules).run()

@@ -1,0 +1,77 @@
+"""Movement as symbols: the dominant module over time (Sec. 2.2, Fig. 6)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InvalidParameterError, check_finite_array, check_positive
+
+
+@dataclass(frozen=True)
+class SymbolRun:
+    """One symbol of a sequence: ``module`` (1-based) was dominant from ``start`` for ``duration`` s."""
+
+    module: int
+    start: float
+    duration: float
+
+
+def dominant_modules(lam) -> np.ndarray:
+    """The 1-based dominant module argmax_i λ_i per tick; a tie goes to the lowest-numbered module."""
+    lam = check_finite_array("lam", lam, (None, None))
+    if lam.shape[1] == 0:
+        raise InvalidParameterError("lam", "lam must have at least one module column.")
+    return np.argmax(lam, axis=1) + 1
+
+
+def symbol_runs(lam, dt: float, min_duration: float = 0.1) -> list[SymbolRun]:
+    """The runs of the dominant module, with runs shorter than ``min_duration`` merged away.
+
+    Rule (DESIGN.md): take the dominant module per tick (ties to the lowest number); split into runs;
+    then, while some run lasts less than ``min_duration`` and more than one run remains, merge the
+    shortest such run (the earliest on a tie) into the longer of its neighbours (the earlier on a tie),
+    joining neighbours that now name the same module. So a brief flicker never becomes a symbol, and
+    A-B-A with a short B becomes A.
+
+    Args:
+        lam: responsibilities, shape (ticks, modules), one row per tick of ``dt`` seconds.
+        dt: the tick [s], > 0.
+        min_duration: the shortest run kept [s], >= 0.
+    """
+    dominant = dominant_modules(lam)
+    dt = check_positive("dt", dt)
+    min_duration = check_positive("min_duration", min_duration, allow_zero=True)
+    if dominant.size == 0:
+        return []
+    change = np.flatnonzero(np.diff(dominant)) + 1
+    starts = np.concatenate([[0], change])
+    lengths = np.diff(np.concatenate([starts, [dominant.size]]))
+    runs = [[int(dominant[s]), int(s), int(n)] for s, n in zip(starts, lengths)]
+    min_ticks = min_duration / dt - 1e-9
+    while len(runs) > 1:
+        short = [i for i, r in enumerate(runs) if r[2] < min_ticks]
+        if not short:
+            break
+        i = min(short, key=lambda j: (runs[j][2], j))
+        left = runs[i - 1] if i > 0 else None
+        right = runs[i + 1] if i + 1 < len(runs) else None
+        target = left if right is None or (left is not None and left[2] >= right[2]) else right
+        target[2] += runs[i][2]
+        if target is right:
+            right[1] = runs[i][1]
+        del runs[i]
+        merged = [runs[0]]
+        for r in runs[1:]:
+            if r[0] == merged[-1][0]:
+                merged[-1][2] += r[2]
+            else:
+                merged.append(r)
+        runs = merged
+    return [SymbolRun(module=m, start=s * dt, duration=n * dt) for m, s, n in runs]
+
+
+def symbol_sequence(lam, dt: float, min_duration: float = 0.1) -> str:
+    """The movement's symbol sequence, e.g. ``"1-2-1-3-4"`` (see :func:`symbol_runs` for the rule)."""
+    return "-".join(str(r.module) for r in symbol_runs(lam, dt, min_duration))

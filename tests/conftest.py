@@ -1,0 +1,11 @@
+import numpy as np
+import pytest
+
+from mosaic_drake.acrobot import acrobot_modules
+
+
+@pytest.fixture(scope="session")
+def paper_modules():
+    """The paper's four modules at R = 0.002."""
+    return acrobot_modules(0.002)
+

@@ -1,0 +1,68 @@
+"""The command line, run as a user would: a subprocess."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "mosaic_drake", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_swingup_json_is_one_object_with_the_documented_keys():
+    proc = cli("swingup", "--json", "--duration", "8", "--seed", "2")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert set(out) == {"success", "stays", "time_to_goal", "symbols", "peak_torque", "final_state", "config"}
+    assert isinstance(out["success"], bool) and isinstance(out["stays"], bool)
+    assert out["time_to_goal"] is None or 0 <= out["time_to_goal"] <= 8
+    assert all(s.isdigit() for s in out["symbols"].split("-"))
+    assert len(out["final_state"]) == 4
+    assert out["config"]["R"] == 0.002 and out["config"]["seed"] == 2 and out["config"]["noise"] is True
+    assert out["config"]["initial_state"][0] == pytest.approx(np.pi / 6)
+
+
+def test_swingup_summary_prints_the_symbol_sequence():
+    proc = cli("swingup", "--duration", "3", "--no-noise")
+    assert proc.returncode == 0, proc.stderr
+    assert "Symbol sequence: 1" in proc.stdout
+
+
+def test_modules_json():
+    proc = cli("modules", "--R", "0.001", "--json")
+    assert proc.returncode == 0, proc.stderr
+    modules = json.loads(proc.stdout)["modules"]
+    assert [m["index"] for m in modules] == [1, 2, 3, 4]
+    assert [m["flipped_joints"] for m in modules] == [[1, 2], [1], [2], []]
+    for m in modules:
+        assert np.array(m["A"]).shape == (4, 4) and np.array(m["B"]).shape == (4,)
+        assert np.array(m["Q"]).shape == (4, 4) and np.array(m["Q_lqr"]).shape == (4, 4)
+        assert np.array(m["K"]).shape == (4,) and len(m["x"]) == 4
+        # Q_lqr is Q with the flipped joints' diagonal entries negated.
+        diff = np.array(m["Q_lqr"]) - np.array(m["Q"])
+        for j in m["flipped_joints"]:
+            assert diff[j - 1, j - 1] == pytest.approx(-2 * m["Q"][j - 1][j - 1])
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["swingup", "--R", "-1"], "R"),
+        (["swingup", "--theta1", "nan"], "theta1"),
+        (["swingup", "--duration", "0"], "duration"),
+        (["swingup", "--bogus"], "--bogus"),
+        (["modules", "--R", "0"], "R"),
+        (["frobnicate"], "frobnicate"),
+    ],
+)
+def test_bad_input_exits_nonzero_with_one_clear_line(args, word):
+    proc = cli(*args)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert word in lines[0] and "Traceback" not in proc.stderr

@@ -1,0 +1,82 @@
+"""The swing-up diagram: no algebraic loop, and each tick is Eqs. 4, 14 and 18 on the logged signals."""
+
+import numpy as np
+import pytest
+
+from mosaic_drake.errors import InvalidParameterError
+from mosaic_drake.mixer import ResponsibilityMixer
+from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+
+from .paper_equations import wrap
+
+
+def _wrap_state(dx):
+    out = np.array(dx, dtype=float)
+    out[..., :2] = wrap(out[..., :2])
+    return out
+
+
+@pytest.fixture(scope="module")
+def run():
+    runner = SwingUpRunner(SwingUpConfig(duration=4.0, seed=3))
+    return runner, runner.run()
+
+
+def test_each_tick_is_the_papers_equations_on_the_logged_signals(run):
+    runner, result = run
+    dt, sigma = result.config.dt, result.config.sigma
+    x, u, lam, E = result.x, result.u, result.lam, result.errors
+    modules = runner.modules
+    for k in range(len(result.t)):
+        x_prev = x[k - 1] if k else x[0]
+        u_prev = u[k - 1] if k else 0.0
+        measured = (x[k] - x_prev) / dt  # backward difference over the tick just ended
+        midpoint = 0.5 * (x[k] + x_prev)
+        e = np.array([
+            np.sum((m.A @ _wrap_state(midpoint - m.x) + m.B[:, 0] * u_prev - measured) ** 2)
+            for m in modules
+        ])
+        np.testing.assert_allclose(E[k], e, rtol=1e-9, atol=1e-9, err_msg=f"tick {k}")
+        w = np.exp(-(e - e.min()) / (2 * sigma**2))  # Eq. 1
+        np.testing.assert_allclose(lam[k], w / w.sum(), rtol=1e-9, atol=1e-12, err_msg=f"tick {k}")
+        u_i = np.array([-(m.K[0] @ _wrap_state(x[k] - m.x)) for m in modules])  # Eq. 13
+        np.testing.assert_allclose(u[k], lam[k] @ u_i, rtol=1e-9, atol=1e-9, err_msg=f"tick {k}")
+
+
+def test_lambda_rows_are_probability_vectors(run):
+    _, result = run
+    assert np.all(result.lam >= 0)
+    np.testing.assert_allclose(result.lam.sum(axis=1), 1.0, rtol=1e-12)
+
+
+def test_diagram_has_no_algebraic_loop_and_the_mixer_no_feedthrough(run):
+    runner, _ = run
+    # Build() would have raised on an algebraic loop; the loop is broken by the held torque.
+    assert not runner.controller.mixer.HasAnyDirectFeedthrough()
+
+
+def test_torque_limit_clips_the_commanded_torque():
+    result = SwingUpRunner(SwingUpConfig(duration=3.0, torque_limit=20.0)).run()
+    assert result.peak_torque <= 20.0 + 1e-12
+    assert result.peak_torque == pytest.approx(20.0)
+
+
+def test_non_finite_input_stops_the_mixer_with_a_clear_message():
+    mixer = ResponsibilityMixer(2, 2, 1)
+    context = mixer.CreateDefaultContext()
+    mixer.GetInputPort("predicted_derivatives").FixValue(context, [0.0, np.nan, 0.0, 0.0])
+    mixer.GetInputPort("measured_derivative").FixValue(context, [0.0, 0.0])
+    mixer.GetInputPort("module_torques").FixValue(context, [1.0, 2.0])
+    with pytest.raises(RuntimeError, match="not finite"):
+        mixer.EvalUniquePeriodicDiscreteUpdate(context)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("initial_state", [np.nan, 0, 0, 0]), ("initial_state", [0, 0]), ("R", 0.0), ("sigma", -1.0),
+     ("dt", 0.0), ("duration", -1.0), ("seed", -1), ("integrator", "rk4"), ("torque_limit", 0.0)],
+)
+def test_bad_config_names_the_field(field, value):
+    config = SwingUpConfig(**{field: value})
+    with pytest.raises(InvalidParameterError, match=field):
+        SwingUpRunner(config)

@@ -1,0 +1,118 @@
+"""The responsibility signal (Eqs. 1, 4, 7) as a function and as a Drake system."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from mosaic_drake.errors import InvalidParameterError
+from mosaic_drake.mixer import ResponsibilityMixer, brief_average_decay, responsibility
+
+finite_errors = arrays(
+    np.float64,
+    st.integers(1, 12),
+    elements=st.floats(0.0, 1e12, allow_nan=False, allow_infinity=False),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(errors=finite_errors, sigma=st.floats(1e-3, 1e3), data=st.data())
+def test_lambda_is_a_probability_vector(errors, sigma, data):
+    prior = data.draw(
+        st.none()
+        | arrays(np.float64, errors.shape, elements=st.sampled_from([0.0, 1e-300, 0.1, 1.0, 7.0])).filter(
+            lambda p: p.sum() > 0
+        )
+    )
+    lam = responsibility(errors, sigma, prior)
+    assert lam.shape == errors.shape
+    assert np.all(np.isfinite(lam)) and np.all(lam >= 0)
+    assert math.isclose(lam.sum(), 1.0, rel_tol=1e-12)
+    if prior is not None:
+        assert np.all(lam[prior == 0] == 0)
+
+
+@given(offset=st.floats(1e6, 1e9))
+def test_huge_errors_keep_their_relative_weights(offset):
+    # Eq. 1 depends only on differences of errors: exp(-(E + c)/2σ²) ∝ exp(-E/2σ²).
+    base = np.array([0.0, 1.0, 2.0, 5.0])
+    np.testing.assert_allclose(responsibility(base + offset, 1.0), responsibility(base, 1.0), atol=1e-6)
+
+
+def test_matches_eq_4_written_out():
+    E = np.array([0.3, 1.2, 4.0, 0.1])
+    prior = np.array([0.1, 0.2, 0.3, 0.4])
+    sigma = 2.0
+    w = prior * np.exp(-E / (2 * sigma**2))
+    np.testing.assert_allclose(responsibility(E, sigma, prior), w / w.sum(), rtol=1e-14)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_errors_raise(bad):
+    with pytest.raises(InvalidParameterError, match="errors"):
+        responsibility([0.0, bad, 1.0], 1.0)
+
+
+@pytest.mark.parametrize("sigma", [0.0, -1.0, np.nan])
+def test_non_positive_sigma_raises(sigma):
+    with pytest.raises(InvalidParameterError, match="sigma"):
+        responsibility([0.0, 1.0], sigma)
+
+
+@pytest.mark.parametrize("prior", [[0.0, 0.0], [-0.1, 1.0], [np.nan, 1.0], [1.0, 1.0, 1.0]])
+def test_bad_prior_raises(prior):
+    with pytest.raises(InvalidParameterError, match="prior"):
+        responsibility([0.0, 1.0], 1.0, prior)
+
+
+def test_brief_average_is_the_exact_solution_of_eq_7():
+    # ε·Ė = −E + e with e constant: E(t) = e + (E0 − e)·exp(−t/ε).
+    dt, eps, E0, e = 0.01, 0.02, 3.0, 1.0
+    a = brief_average_decay(dt, eps)
+    assert math.isclose(a * E0 + (1 - a) * e, e + (E0 - e) * math.exp(-dt / eps), rel_tol=1e-14)
+    assert brief_average_decay(dt, 0.0) == 0.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(sigma=0.0), "sigma"),
+        (dict(dt=-0.01), "dt"),
+        (dict(epsilon=-1.0), "epsilon"),
+        (dict(torque_limit=0.0), "torque_limit"),
+    ],
+)
+def test_mixer_refuses_bad_parameters(kwargs, name):
+    with pytest.raises(InvalidParameterError, match=name):
+        ResponsibilityMixer(4, 4, 1, **kwargs)
+
+
+def test_mixer_update_matches_eqs_4_and_18_with_a_prior():
+    rng = np.random.default_rng(3)
+    n, nx = 4, 4
+    mixer = ResponsibilityMixer(n, nx, 1, sigma=1.5, use_prior=True, torque_limit=50.0)
+    context = mixer.CreateDefaultContext()
+    predicted = rng.normal(size=n * nx) * 3
+    measured = rng.normal(size=nx)
+    torques = rng.normal(size=n) * 40
+    prior = np.array([0.0, 0.5, 0.2, 0.3])
+    mixer.GetInputPort("predicted_derivatives").FixValue(context, predicted)
+    mixer.GetInputPort("measured_derivative").FixValue(context, measured)
+    mixer.GetInputPort("module_torques").FixValue(context, torques)
+    mixer.GetInputPort("prior").FixValue(context, prior)
+    state = mixer.EvalUniquePeriodicDiscreteUpdate(context)
+    E = ((predicted.reshape(n, nx) - measured) ** 2).sum(axis=1)
+    w = prior * np.exp(-E / (2 * 1.5**2))
+    lam = w / w.sum()
+    u = np.clip(lam @ torques, -50.0, 50.0)
+    np.testing.assert_allclose(state.get_vector(1).value(), lam, rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(state.get_vector(0).value(), [u], rtol=1e-12)
+    np.testing.assert_allclose(state.get_vector(2).value(), E, rtol=1e-12)
+
+
+def test_mixer_has_no_direct_feedthrough():
+    mixer = ResponsibilityMixer(4, 4, 1, use_prior=True)
+    assert not mixer.HasAnyDirectFeedthrough()

@@ -1,0 +1,130 @@
+"""Modules: linearization, Appendix 2's sign trick, LQR, and the checks Drake's LQR lacks."""
+
+import numpy as np
+import pytest
+from pydrake.examples import AcrobotPlant, PendulumPlant
+
+from mosaic_drake.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_reward_model
+from mosaic_drake.errors import InvalidParameterError
+from mosaic_drake.modules import ControllerSynthesisError, build_modules, synthesize_controller
+
+from .paper_equations import paper_dynamics
+
+
+def _build(**overrides):
+    plant, context = acrobot_context()
+    kwargs = dict(
+        plant=plant,
+        operating_points=ACROBOT_EQUILIBRIA,
+        reward_models=[acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA],
+        R=0.002,
+        plant_context=context,
+        angle_indices=(0, 1),
+    )
+    kwargs.update(overrides)
+    return build_modules(**kwargs)
+
+
+def test_linearization_matches_finite_differences_of_appendix_1(paper_modules):
+    h = 1e-6
+    for m in paper_modules:
+        A = np.column_stack([
+            (paper_dynamics(m.x + h * e, 0.0) - paper_dynamics(m.x - h * e, 0.0)) / (2 * h)
+            for e in np.eye(4)
+        ])
+        B = (paper_dynamics(m.x, h) - paper_dynamics(m.x, -h)) / (2 * h)
+        np.testing.assert_allclose(m.A, A, atol=1e-6)
+        np.testing.assert_allclose(m.B[:, 0], B, atol=1e-6)
+        np.testing.assert_allclose(m.c, 0.0, atol=1e-12)
+
+
+def test_each_gain_solves_the_riccati_equation_of_its_q_lqr(paper_modules):
+    for m in paper_modules:
+        S, A, B, Q, R = m.S, m.A, m.B, m.Q_lqr, m.R
+        residual = A.T @ S + S @ A - S @ B @ np.linalg.solve(R, B.T @ S) + Q
+        assert np.max(np.abs(residual)) <= 1e-8, f"module {m.index}: Riccati residual {residual}"
+        K_lqr = np.linalg.solve(R, B.T @ S)
+        flip = np.ones(4)
+        for j in m.flipped_joints:
+            flip[[j - 1, j + 1]] = -1.0
+        np.testing.assert_allclose(m.K, K_lqr * flip, rtol=1e-12)
+
+
+def test_sign_trick_flips_the_joints_appendix_2_names(paper_modules):
+    # DESIGN.md: θ1 and θ2 for Q1, θ1 for Q2, θ2 for Q3, none for Q4.
+    assert [m.flipped_joints for m in paper_modules] == [(1, 2), (1,), (2,), ()]
+    for m in paper_modules:
+        assert np.min(np.linalg.eigvalsh(m.Q_lqr)) >= -1e-12
+
+
+def test_module_4_balances_and_modules_1_to_3_pump(paper_modules):
+    for m in paper_modules:
+        max_real = np.max(np.linalg.eigvals(m.A - m.B @ m.K).real)
+        if m.index == 4:
+            assert max_real < 0, f"module 4 closed loop must be stable, max Re λ = {max_real}"
+        else:
+            assert max_real > 0, f"module {m.index} closed loop must be unstable, max Re λ = {max_real}"
+
+
+def test_an_indefinite_q_lqr_is_refused():
+    Q = [acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]
+    Q[2] = Q[2].copy()
+    Q[2][0, 1] = Q[2][1, 0] = 3.0  # |off-diagonal| too large: no diagonal flip makes it PSD
+    with pytest.raises(InvalidParameterError, match="reward_models") as info:
+        _build(reward_models=Q)
+    assert "module 3" in str(info.value)
+
+
+@pytest.mark.parametrize("R", [0.0, -1.0, np.nan, [[1.0, 0.0], [0.0, 1.0]]])
+def test_bad_R_is_refused(R):
+    with pytest.raises(InvalidParameterError, match="R"):
+        _build(R=R)
+
+
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("operating_points", np.zeros((4, 3))),
+        ("operating_points", np.array([[0.0, np.nan, 0.0, 0.0]])),
+        ("reward_models", np.zeros((4, 3, 3))),
+        ("reward_models", np.zeros((3, 4, 4))),
+        ("angle_indices", (0, 7)),
+    ],
+)
+def test_bad_shapes_and_nan_are_refused_without_aborting(name, value):
+    with pytest.raises(ValueError, match=name):
+        _build(**{name: value})
+
+
+def test_synthesize_controller_checks_shapes_before_drake():
+    # Drake's LQR aborts the process on these; we must raise first.
+    with pytest.raises(InvalidParameterError, match="B"):
+        synthesize_controller(np.eye(4), np.ones((3, 1)), np.eye(4), 1.0)
+    with pytest.raises(InvalidParameterError, match="Q"):
+        synthesize_controller(np.eye(4), np.ones((4, 1)), np.eye(3), 1.0)
+    with pytest.raises(InvalidParameterError, match="A"):
+        synthesize_controller(np.ones((4, 3)), np.ones((4, 1)), np.eye(4), 1.0)
+    with pytest.raises(InvalidParameterError, match="symmetric"):
+        synthesize_controller(np.eye(2), np.ones((2, 1)), [[1.0, 0.5], [0.0, 1.0]], 1.0)
+
+
+def test_unstabilizable_pair_names_the_module():
+    with pytest.raises(ControllerSynthesisError, match="my module"):
+        synthesize_controller(np.eye(2), np.zeros((2, 1)), np.eye(2), 1.0, module="my module")
+
+
+def test_a_plant_without_input_or_state_is_refused():
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    with pytest.raises(InvalidParameterError, match="plant"):
+        build_modules(ConstantVectorSource([0.0]), [[0.0]], [[[1.0]]], 1.0)
+    with pytest.raises(InvalidParameterError, match="plant"):
+        build_modules("not a system", [[0.0]], [[[1.0]]], 1.0)
+
+
+def test_build_modules_works_for_another_plant():
+    # Not acrobot-specific: Drake's pendulum, one module at the top.
+    plant = PendulumPlant()
+    (m,) = build_modules(plant, [[np.pi, 0.0]], [np.diag([10.0, 1.0])], 1.0, angle_indices=(0,))
+    assert np.max(np.linalg.eigvals(m.A - m.B @ m.K).real) < 0
+    assert m.flipped_joints == ()

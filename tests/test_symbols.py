@@ -1,0 +1,72 @@
+"""symbol_sequence: the dominant module per tick, short runs merged, repeats collapsed."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mosaic_drake.errors import InvalidParameterError
+from mosaic_drake.symbols import symbol_runs, symbol_sequence
+
+
+def one_hot(sequence, n=4):
+    lam = np.full((len(sequence), n), 0.01)
+    lam[np.arange(len(sequence)), np.array(sequence) - 1] = 1.0
+    return lam
+
+
+def test_collapses_repeats():
+    assert symbol_sequence(one_hot([1] * 30 + [3] * 30 + [4] * 30), 0.01) == "1-3-4"
+
+
+def test_merges_a_short_run_and_joins_its_neighbours():
+    # 5 ticks of module 2 = 0.05 s < 0.1 s: gone, and the two runs of 1 become one.
+    assert symbol_sequence(one_hot([1] * 30 + [2] * 5 + [1] * 30 + [4] * 20), 0.01) == "1-4"
+
+
+def test_a_short_run_between_different_neighbours_joins_the_longer():
+    runs = symbol_runs(one_hot([1] * 40 + [2] * 5 + [3] * 20), 0.01)
+    assert [r.module for r in runs] == [1, 3]
+    assert runs[0].duration == pytest.approx(0.45)
+
+
+def test_runs_exactly_min_duration_are_kept():
+    assert symbol_sequence(one_hot([1] * 10 + [2] * 10 + [1] * 10), 0.01) == "1-2-1"
+
+
+def test_handles_many_modules():
+    seq = [7] * 20 + [12] * 20 + [1] * 20
+    assert symbol_sequence(one_hot(seq, n=12), 0.01) == "7-12-1"
+
+
+def test_ties_go_to_the_lowest_module():
+    lam = np.tile([0.4, 0.1, 0.4, 0.1], (20, 1))
+    assert symbol_sequence(lam, 0.01) == "1"
+
+
+def test_a_run_shorter_than_min_duration_alone_is_kept():
+    assert symbol_sequence(one_hot([2, 2, 2]), 0.01) == "2"
+
+
+def test_min_duration_zero_keeps_every_run():
+    assert symbol_sequence(one_hot([1, 2, 1, 3]), 0.01, min_duration=0) == "1-2-1-3"
+
+
+@given(st.lists(st.integers(1, 5), min_size=1, max_size=300), st.floats(0.0, 0.5))
+def test_properties(sequence, min_duration):
+    runs = symbol_runs(one_hot(sequence, n=5), 0.01, min_duration)
+    modules = [r.module for r in runs]
+    assert all(a != b for a, b in zip(modules, modules[1:]))
+    assert set(modules) <= set(sequence)
+    assert sum(r.duration for r in runs) == pytest.approx(len(sequence) * 0.01)
+    if len(runs) > 1:
+        assert all(r.duration >= min_duration - 1e-9 for r in runs)
+
+
+@pytest.mark.parametrize(
+    "lam, dt, name",
+    [(np.zeros(4), 0.01, "lam"), (np.full((3, 2), np.nan), 0.01, "lam"), (np.ones((3, 2)), 0.0, "dt")],
+)
+def test_bad_input_raises(lam, dt, name):
+    with pytest.raises(InvalidParameterError, match=name):
+        symbol_sequence(lam, dt)
