@@ -4,21 +4,17 @@
 
 ::
 
-    plant state x ──┬──────────────────────────► controller_i ──► u_i ──┐
-                    ├─► state_hold (ZOH: x_{k−1}) ─┐                      ▼
-                    └──────────────┬───────────────┴► [x; x_{k−1}]   ResponsibilityMixer ──► u ──► plant
-                                   ▼                    │  ▲  ▲           │ ▲
-                       midpoint ½(x_k + x_{k−1})        │  │  └ prior λ̂  │ │
-                                   ▼                    ▼  │ (optional)   │ │
-                       forward_model_i(x_mid, u_{k−1}) ─┘  (x_k − x_{k−1})/dt
-                                   ▲                                     │
-                                   └──────── held torque u_{k−1} ◄───────┘
+    plant state x_k ─┬───────────────────────────► controllers ── u_1 … u_n ──┐
+                     ├─► state_hold (ZOH) ─ x_{k−1} ─┐                          ▼
+                     └───────────────────────────────┴► forward_models ─ r_i ─► ResponsibilityMixer ─ u ─► plant
+                                                            ▲                   ▲  (optional prior λ̂)  │
+                                                            └──── held u_{k−1} ◄────────────────────────┘
 
 The measured derivative is the backward difference (x_k − x_{k−1})/dt, the mean of ẋ over the tick
-just ended, under the torque that acted (u_{k−1} plus its noise); each forward model predicts it at
-the midpoint ½(x_k + x_{k−1}) with u_{k−1}, the mixer's held output. This breaks the λ ↔ u loop without
-an algebraic loop. At tick 0 the hold starts at x_0 (see :meth:`MosaicController.SetInitialState`), so
-the measured derivative is zero: the plant starts at rest, and u_{−1} = 0.
+just ended, under the torque that acted (u_{k−1} plus its noise); each forward model predicts it at the
+midpoint ½(x_k + x_{k−1}) with u_{k−1}, the mixer's held output. This breaks the λ ↔ u loop without an
+algebraic loop. At tick 0 the hold starts at x_0 (see :meth:`MosaicController.SetInitialState`), so the
+measured derivative is zero: the plant starts at rest, and u_{−1} = 0.
 """
 
 from __future__ import annotations
@@ -26,9 +22,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
 from pydrake.systems.framework import Context, DiagramBuilder, InputPort, OutputPort
-from pydrake.systems.primitives import MatrixGain, Multiplexer, ZeroOrderHold
+from pydrake.systems.primitives import ZeroOrderHold
 
 from .errors import InvalidParameterError, check_finite_array, check_positive
 from .mixer import ResponsibilityMixer
@@ -51,15 +46,13 @@ class MosaicController:
             and ``prediction_errors`` output ports are the ones to log.
         forward_models, controllers: the ports of the modules' forward models and controllers.
         state_hold: the ``ZeroOrderHold`` that keeps x_{k−1}.
-        midpoint, finite_difference: the ``MatrixGain`` s giving ½(x_k + x_{k−1}) and (x_k − x_{k−1})/dt.
+        modules: the modules, in the mixer's order.
     """
 
     mixer: ResponsibilityMixer
     forward_models: ForwardModelPorts
     controllers: ModuleControllerPorts
     state_hold: ZeroOrderHold
-    midpoint: MatrixGain
-    finite_difference: MatrixGain
     modules: tuple[Module, ...]
 
     def SetInitialState(self, root_context: Context, x0) -> None:
@@ -111,28 +104,17 @@ def AddMosaicController(
             use_prior=use_prior, torque_limit=torque_limit,
         ),
     )
-    forward = AddForwardModels(builder, modules, shared_torque=True)
+    forward = AddForwardModels(builder, modules, derivative="backward_difference", dt=dt)
     control = AddModuleControllers(builder, modules)
-
     hold = builder.AddNamedSystem("state_hold", ZeroOrderHold(dt, nx))
-    both = builder.AddNamedSystem("stack_state_and_previous", Multiplexer([nx, nx]))
-    eye = np.eye(nx)
-    midpoint = builder.AddNamedSystem("midpoint_state", MatrixGain(np.hstack([0.5 * eye, 0.5 * eye])))
-    difference = builder.AddNamedSystem("finite_difference", MatrixGain(np.hstack([eye, -eye]) / dt))
     builder.Connect(plant_state, hold.get_input_port())
-    builder.Connect(plant_state, both.get_input_port(0))
-    builder.Connect(hold.get_output_port(), both.get_input_port(1))
-    builder.Connect(both.get_output_port(), midpoint.get_input_port())
-    builder.Connect(both.get_output_port(), difference.get_input_port())
-
-    builder.Connect(midpoint.get_output_port(), forward.state)
+    builder.Connect(plant_state, forward.state)
+    builder.Connect(hold.get_output_port(), forward.previous_state)
     builder.Connect(mixer.GetOutputPort("torque"), forward.torque)
     builder.Connect(plant_state, control.state)
-    builder.Connect(forward.predicted_derivatives, mixer.GetInputPort("predicted_derivatives"))
+    builder.Connect(forward.prediction_residuals, mixer.GetInputPort("prediction_residuals"))
     builder.Connect(control.torques, mixer.GetInputPort("module_torques"))
-    builder.Connect(difference.get_output_port(), mixer.GetInputPort("measured_derivative"))
     builder.Connect(mixer.GetOutputPort("torque"), plant_torque)
     return MosaicController(
-        mixer=mixer, forward_models=forward, controllers=control, state_hold=hold,
-        midpoint=midpoint, finite_difference=difference, modules=modules,
+        mixer=mixer, forward_models=forward, controllers=control, state_hold=hold, modules=modules,
     )

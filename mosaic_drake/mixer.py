@@ -77,8 +77,7 @@ class ResponsibilityMixer(LeafSystem):
 
         name: ResponsibilityMixer
         input_ports:
-        - predicted_derivatives
-        - measured_derivative
+        - prediction_residuals
         - module_torques
         - prior (optional)
         output_ports:
@@ -86,14 +85,14 @@ class ResponsibilityMixer(LeafSystem):
         - torque
         - prediction_errors
 
-    Inputs: ``predicted_derivatives`` the n forward models' ẋ̂_i stacked (n·nx); ``measured_derivative``
-    the observed ẋ (nx); ``module_torques`` the n controllers' u_i stacked (n·nu); ``prior`` λ̂ (n),
-    declared only when ``use_prior`` is true (Eq. 4).
+    Inputs: ``prediction_residuals`` the n forward models' ẋ̂_i − ẋ stacked (n·nx, see
+    :func:`~mosaic_drake.module_systems.AddForwardModels`); ``module_torques`` the n controllers' u_i
+    stacked (n·nu); ``prior`` λ̂ (n), declared only when ``use_prior`` is true (Eq. 4).
 
     Outputs (each a discrete state, held between ticks, so none feeds through an input): ``responsibility``
     λ (n), ``torque`` u = clip(Σ λ_i u_i) (nu, Eq. 18), ``prediction_errors`` E (n).
 
-    At each tick k, e_i = ‖ẋ̂_i − ẋ‖²; E_i follows Eq. 7's brief average (exactly discretized, E = 0
+    At each tick k, e_i = ‖ẋ̂_i − ẋ‖² (Eq. 2, on derivatives as in Eq. 7); E_i follows Eq. 7's brief average (exactly discretized, E = 0
     before the first tick; ε = 0 means E = e); λ = Eq. 4 as a log-sum-exp softmax with width σ; the
     torque is Eq. 18, clipped to ±``torque_limit`` when one is given. In the swing-up diagram the forward
     models are fed the torque this system held over the last tick, which breaks the λ ↔ u loop.
@@ -126,8 +125,7 @@ class ResponsibilityMixer(LeafSystem):
         self._decay = brief_average_decay(self.dt, self.epsilon)
         self._inv_two_sigma_sq = 1.0 / (2.0 * self.sigma**2)
 
-        self._predicted = self.DeclareVectorInputPort("predicted_derivatives", self.n * self.nx)
-        self._measured = self.DeclareVectorInputPort("measured_derivative", self.nx)
+        self._residuals = self.DeclareVectorInputPort("prediction_residuals", self.n * self.nx)
         self._torques = self.DeclareVectorInputPort("module_torques", self.n * self.nu)
         self._prior = self.DeclareVectorInputPort("prior", self.n) if self.use_prior else None
 
@@ -149,12 +147,8 @@ class ResponsibilityMixer(LeafSystem):
         # Runs once per tick of every simulation. With a handful of modules, plain Python floats are
         # about three times faster than numpy calls on 4-element arrays (benchmarks/bench_swingup.py).
         n, nx, nu = self.n, self.nx, self.nu
-        predicted = self._predicted.Eval(context).tolist()
-        measured = self._measured.Eval(context).tolist()
-        e = []
-        for i in range(n):
-            row = predicted[i * nx:(i + 1) * nx]
-            e.append(sum([(a - b) * (a - b) for a, b in zip(row, measured)]))
+        r = self._residuals.Eval(context).tolist()
+        e = [sum([v * v for v in r[i * nx:(i + 1) * nx]]) for i in range(n)]
         if self._decay:
             a = self._decay
             previous = context.get_discrete_state(self._err_state).value().tolist()

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort, System
 from pydrake.systems.primitives import AffineSystem, Multiplexer, WrapToSystem
 
-from .errors import InvalidParameterError
+from .errors import InvalidParameterError, check_positive
 from .modules import Module
 
 
@@ -51,42 +52,41 @@ def _static_affine(D: np.ndarray, y0: np.ndarray) -> AffineSystem:
     )
 
 
-def _add_wrapped_copies(builder, modules, name, extra: int):
-    """Adds [x; v] ↦ [w_1; …; w_n; v] with w_i = −x wrapped so that −w_i − x_i = wrap(x − x_i).
-
-    ``v`` (of size ``extra``) passes through. Returns (input port, output port).
-    """
-    n, nx = len(modules), modules[0].num_states
-    copy = np.zeros((n * nx + extra, nx + extra))
-    for i in range(n):
-        copy[i * nx:(i + 1) * nx, :nx] = -np.eye(nx)
-    copy[n * nx:, nx:] = np.eye(extra)
-    replicate = builder.AddNamedSystem(f"{name}_negate_state", _static_affine(copy, np.zeros(len(copy))))
-    wrap = builder.AddNamedSystem(f"{name}_wrap_angles", WrapToSystem(n * nx + extra))
+def _negated_wrap(modules, size: int) -> WrapToSystem:
+    """Wraps entry i·nx + j (module i's angle j) of a ``size`` input into [−x_i[j] − π, −x_i[j] + π)."""
+    nx = modules[0].num_states
+    wrap = WrapToSystem(size)
     for i, m in enumerate(modules):
         for j in m.angle_indices:
             wrap.set_interval(i * nx + j, -m.x[j] - np.pi, -m.x[j] + np.pi)
-    builder.Connect(replicate.get_output_port(), wrap.get_input_port())
-    return replicate.get_input_port(), wrap.get_output_port()
+    return wrap
 
 
 @dataclass(frozen=True)
 class ForwardModelPorts:
-    """The modules' forward models ẋ̂_i = c_i + A_i·wrap(x − x_i) + B_i·u_i (Eq. 14; Eq. 6), as added.
+    """The modules' forward models (Eq. 14; Eq. 6) and their prediction residuals, as added.
+
+    Each module predicts ẋ̂_i = c_i + A_i·wrap(x − x_i) + B_i·u_i; the output is the residual
+    r_i = ẋ̂_i − ẋ against the measured derivative ẋ, whose squared norm is the prediction error of
+    Eqs. 2 and 7.
 
     Attributes:
         modules: the modules, in block order.
-        state: input port x (nx).
+        state: input port x (nx): x_k, or x_obs(t) when observing.
+        previous_state: input port x_{k−1} (nx) with ``derivative="backward_difference"``, else None.
+        measured_derivative: input port ẋ (nx) with ``derivative="input"``, else None.
         torque: input port, u (nu) shared by every module when ``shared_torque``, else the modules' own
             torques u_1 … u_n stacked (n·nu), as when observing (Eq. 6).
-        predicted_derivatives: output port ẋ̂_1 … ẋ̂_n stacked (n·nx), direct feedthrough of both inputs.
+        prediction_residuals: output port r_1 … r_n stacked (n·nx), direct feedthrough of the inputs.
         systems: the leaf systems added.
     """
 
     modules: tuple[Module, ...]
     state: InputPort
+    previous_state: Optional[InputPort]
+    measured_derivative: Optional[InputPort]
     torque: InputPort
-    predicted_derivatives: OutputPort
+    prediction_residuals: OutputPort
     systems: tuple[System, ...]
 
 
@@ -108,32 +108,75 @@ class ModuleControllerPorts:
 
 
 def AddForwardModels(
-    builder: DiagramBuilder, modules: Sequence[Module], *, shared_torque: bool = True,
+    builder: DiagramBuilder,
+    modules: Sequence[Module],
+    *,
+    derivative: str = "input",
+    dt: Optional[float] = None,
+    shared_torque: bool = True,
     name: str = "forward_models",
 ) -> ForwardModelPorts:
-    """Adds every module's forward model (Eq. 14) to ``builder``; returns their ports."""
+    """Adds every module's forward model (Eq. 14) and its residual against the measured ẋ.
+
+    Args:
+        builder: where to add the systems.
+        modules: the modules.
+        derivative: how ẋ is measured. ``"input"``: from the ``measured_derivative`` port, and the
+            models are evaluated at ``state`` (observing a trajectory). ``"backward_difference"``:
+            ẋ = (x_k − x_{k−1})/dt from ``state`` and ``previous_state``, the mean derivative over the
+            tick just ended, and the models are evaluated at the midpoint ½(x_k + x_{k−1}), where
+            that mean is second-order accurate (closing the loop around a plant).
+        dt: the tick [s], needed for ``"backward_difference"``.
+        shared_torque: one torque for every module (control), or each module's own (observing).
+        name: prefix of the added systems' names.
+    """
     modules = check_modules(modules)
     n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
     torque_size = nu if shared_torque else n * nu
-    stack = builder.AddNamedSystem(f"{name}_stack_state_torque", Multiplexer([nx, torque_size]))
-    copies_in, copies_out = _add_wrapped_copies(builder, modules, name, torque_size)
-    D = np.zeros((n * nx, n * nx + torque_size))
+    if derivative == "input":
+        at_a, at_b, slope_a, slope_b = 1.0, 0.0, 0.0, 1.0  # models at a = x; ẋ = b
+    elif derivative == "backward_difference":
+        dt = check_positive("dt", dt)
+        at_a, at_b, slope_a, slope_b = 0.5, 0.5, 1.0 / dt, -1.0 / dt  # at ½(a + b); ẋ = (a − b)/dt
+    else:
+        raise InvalidParameterError(
+            "derivative", f"derivative must be 'input' or 'backward_difference', got {derivative!r}."
+        )
+    stack = builder.AddNamedSystem(f"{name}_stack_inputs", Multiplexer([nx, nx, torque_size]))
+    # [a; b; u] ↦ [−(at_a·a + at_b·b) once per module; a; b; u], then wrap the per-module angles.
+    eye = np.eye(nx)
+    prepare = np.zeros((n * nx + 2 * nx + torque_size, 2 * nx + torque_size))
+    for i in range(n):
+        prepare[i * nx:(i + 1) * nx, :nx] = -at_a * eye
+        prepare[i * nx:(i + 1) * nx, nx:2 * nx] = -at_b * eye
+    prepare[n * nx:, :] = np.eye(2 * nx + torque_size)
+    negate = builder.AddNamedSystem(f"{name}_negate_state", _static_affine(prepare, np.zeros(len(prepare))))
+    wrap = builder.AddNamedSystem(f"{name}_wrap_angles", _negated_wrap(modules, len(prepare)))
+    # r_i = c_i + A_i·(−w_i − x_i) + B_i·u_i − (slope_a·a + slope_b·b)
+    D = np.zeros((n * nx, len(prepare)))
     y0 = np.zeros(n * nx)
+    a_cols, b_cols = slice(n * nx, n * nx + nx), slice(n * nx + nx, n * nx + 2 * nx)
     for i, m in enumerate(modules):
         rows = slice(i * nx, (i + 1) * nx)
-        D[rows, rows] = -m.A  # A_i·wrap(x − x_i) = A_i·(−w_i − x_i)
-        cols = slice(n * nx, n * nx + nu) if shared_torque else slice(n * nx + i * nu, n * nx + (i + 1) * nu)
-        D[rows, cols] = m.B
+        D[rows, rows] = -m.A
+        u0 = n * nx + 2 * nx + (0 if shared_torque else i * nu)
+        D[rows, u0:u0 + nu] = m.B
+        D[rows, a_cols] = -slope_a * eye
+        D[rows, b_cols] = -slope_b * eye
         y0[rows] = m.c - m.A @ m.x
     linear = builder.AddNamedSystem(name, _static_affine(D, y0))
-    builder.Connect(stack.get_output_port(), copies_in)
-    builder.Connect(copies_out, linear.get_input_port())
+    builder.Connect(stack.get_output_port(), negate.get_input_port())
+    builder.Connect(negate.get_output_port(), wrap.get_input_port())
+    builder.Connect(wrap.get_output_port(), linear.get_input_port())
+    second = stack.get_input_port(1)
     return ForwardModelPorts(
         modules=modules,
         state=stack.get_input_port(0),
-        torque=stack.get_input_port(1),
-        predicted_derivatives=linear.get_output_port(),
-        systems=(stack, copies_in.get_system(), copies_out.get_system(), linear),
+        previous_state=second if derivative == "backward_difference" else None,
+        measured_derivative=second if derivative == "input" else None,
+        torque=stack.get_input_port(2),
+        prediction_residuals=linear.get_output_port(),
+        systems=(stack, negate, wrap, linear),
     )
 
 
@@ -143,15 +186,18 @@ def AddModuleControllers(
     """Adds every module's LQR controller (Eq. 13) to ``builder``; returns their ports."""
     modules = check_modules(modules)
     n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
-    copies_in, copies_out = _add_wrapped_copies(builder, modules, name, 0)
+    copies = np.vstack([-np.eye(nx)] * n)  # x ↦ [−x; …; −x], then wrapped per module into w_i
+    negate = builder.AddNamedSystem(f"{name}_negate_state", _static_affine(copies, np.zeros(n * nx)))
+    wrap = builder.AddNamedSystem(f"{name}_wrap_angles", _negated_wrap(modules, n * nx))
     D = np.zeros((n * nu, n * nx))
     y0 = np.zeros(n * nu)
     for i, m in enumerate(modules):
         D[i * nu:(i + 1) * nu, i * nx:(i + 1) * nx] = m.K  # −K_i·wrap(x − x_i) = K_i·(w_i + x_i)
         y0[i * nu:(i + 1) * nu] = m.K @ m.x
     gain = builder.AddNamedSystem(name, _static_affine(D, y0))
-    builder.Connect(copies_out, gain.get_input_port())
+    builder.Connect(negate.get_output_port(), wrap.get_input_port())
+    builder.Connect(wrap.get_output_port(), gain.get_input_port())
     return ModuleControllerPorts(
-        modules=modules, state=copies_in, torques=gain.get_output_port(),
-        systems=(copies_in.get_system(), copies_out.get_system(), gain),
+        modules=modules, state=negate.get_input_port(), torques=gain.get_output_port(),
+        systems=(negate, wrap, gain),
     )

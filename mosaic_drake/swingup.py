@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer
 
 from .acrobot import (
     ACROBOT_ANGLE_INDICES,
@@ -196,15 +196,22 @@ class SwingUpRunner:
         )
         if add_prior is not None:
             add_prior(builder, self.controller.mixer.GetInputPort("prior"))
+        # One logger on [x; λ; u; E]: each VectorLogSink costs a publish event per tick.
         mixer = self.controller.mixer
-        self._logs = {
-            "x": LogVectorOutput(self.plant.get_output_port(), builder, config.dt),
-            "lam": LogVectorOutput(mixer.GetOutputPort("responsibility"), builder, config.dt),
-            "u": LogVectorOutput(mixer.GetOutputPort("torque"), builder, config.dt),
-            "errors": LogVectorOutput(mixer.GetOutputPort("prediction_errors"), builder, config.dt),
+        n, nx, nu = len(self.modules), 4, 1
+        self._slices = {
+            "x": slice(0, nx),
+            "lam": slice(nx, nx + n),
+            "u": slice(nx + n, nx + n + nu),
+            "errors": slice(nx + n + nu, nx + 2 * n + nu),
         }
-        for name, logger in self._logs.items():
-            logger.set_name(f"log_{name}")
+        stack = builder.AddNamedSystem("stack_logged_signals", Multiplexer([nx, n, nu, n]))
+        builder.Connect(self.plant.get_output_port(), stack.get_input_port(0))
+        builder.Connect(mixer.GetOutputPort("responsibility"), stack.get_input_port(1))
+        builder.Connect(mixer.GetOutputPort("torque"), stack.get_input_port(2))
+        builder.Connect(mixer.GetOutputPort("prediction_errors"), stack.get_input_port(3))
+        self._logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
+        self._logger.set_name("log")
         self.diagram = builder.Build()
         self.diagram.set_name("mosaic_swingup")
         self.simulator = Simulator(self.diagram)
@@ -234,8 +241,7 @@ class SwingUpRunner:
         self.controller.SetInitialState(context, x0)
         if self.noise is not None:
             self.noise.seed(context, seed)
-        for logger in self._logs.values():
-            logger.FindMutableLog(context).Clear()
+        self._logger.FindMutableLog(context).Clear()
         self.simulator.Initialize()
         try:
             self.simulator.AdvanceTo(config.duration)
@@ -247,8 +253,9 @@ class SwingUpRunner:
 
     def _result(self, context, x0, seed) -> SwingUpResult:
         config = self.config
-        # Copy: the log arrays are views of buffers the next run clears and reuses.
-        data = {k: np.array(log.FindLog(context).data().T) for k, log in self._logs.items()}
+        # Copy: the log array is a view of a buffer the next run clears and reuses.
+        log = np.array(self._logger.FindLog(context).data().T)
+        data = {k: log[:, s] for k, s in self._slices.items()}
         # A log sample at t_k holds x_k but the mixer's outputs from the tick before (Drake publishes
         # before the tick's update), so λ_k, u_k and E_k are the samples at t_{k+1}.
         ticks = data["lam"].shape[0] - 1

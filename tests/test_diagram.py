@@ -64,8 +64,7 @@ def test_torque_limit_clips_the_commanded_torque():
 def test_non_finite_input_stops_the_mixer_with_a_clear_message():
     mixer = ResponsibilityMixer(2, 2, 1)
     context = mixer.CreateDefaultContext()
-    mixer.GetInputPort("predicted_derivatives").FixValue(context, [0.0, np.nan, 0.0, 0.0])
-    mixer.GetInputPort("measured_derivative").FixValue(context, [0.0, 0.0])
+    mixer.GetInputPort("prediction_residuals").FixValue(context, [0.0, np.nan, 0.0, 0.0])
     mixer.GetInputPort("module_torques").FixValue(context, [1.0, 2.0])
     with pytest.raises(RuntimeError, match="not finite"):
         mixer.EvalUniquePeriodicDiscreteUpdate(context)

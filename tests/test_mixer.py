@@ -99,8 +99,7 @@ def test_mixer_update_matches_eqs_4_and_18_with_a_prior():
     measured = rng.normal(size=nx)
     torques = rng.normal(size=n) * 40
     prior = np.array([0.0, 0.5, 0.2, 0.3])
-    mixer.GetInputPort("predicted_derivatives").FixValue(context, predicted)
-    mixer.GetInputPort("measured_derivative").FixValue(context, measured)
+    mixer.GetInputPort("prediction_residuals").FixValue(context, predicted - np.tile(measured, n))
     mixer.GetInputPort("module_torques").FixValue(context, torques)
     mixer.GetInputPort("prior").FixValue(context, prior)
     state = mixer.EvalUniquePeriodicDiscreteUpdate(context)
