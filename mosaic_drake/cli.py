@@ -48,11 +48,48 @@ def _add_swingup_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
 
+def _float_list(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected positive finite numbers, got {text!r}")
+    return values
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="mosaic-drake", description="MOSAIC on Drake: swing the acrobot up.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     swing = sub.add_parser("swingup", help="one swing-up trial (the paper's Fig. 5 run by default)")
     _add_swingup_options(swing)
+    swing.add_argument("--save", metavar="FILE.npz", help="save the run as a teacher file")
+
+    obs = sub.add_parser("observe", help="recognize a teacher's movement with one's own modules")
+    obs.add_argument("teacher", metavar="FILE.npz", help="a teacher file (t, x, optional u, lam)")
+    obs.add_argument("--R", type=_finite_float, default=0.002, help="the observer's torque cost R")
+    obs.add_argument("--sigma", type=_finite_float, default=2.0, help="σ_obs; default 2")
+    obs.add_argument("--epsilon", type=_finite_float, default=0.02, help="ε [s]; default 0.02")
+    obs.add_argument("--json", action="store_true", help="print JSON")
+
+    imi = sub.add_parser("imitate", help="swing up with a teacher's recognized λ as the prior")
+    imi.add_argument("--teacher", metavar="FILE.npz", required=True, help="a teacher file")
+    imi.add_argument("--R", type=_finite_float, default=0.002, help="the learner's torque cost R")
+    imi.add_argument("--theta1", type=_finite_float, default=math.pi / 12,
+                     help="initial θ1 [rad]; default π/12")
+    imi.add_argument("--seed", type=int, default=0, help="torque-noise seed; default 0")
+    imi.add_argument("--duration", type=_finite_float, default=30.0, help="simulated time [s]")
+    imi.add_argument("--json", action="store_true", help="print JSON")
+
+    sw = sub.add_parser("sweep", help="the Fig. 8 sweep over R, with and without imitation")
+    sw.add_argument("--R-values", type=_float_list, default=None,
+                    help="comma-separated R values; default the paper's seven")
+    sw.add_argument("--trials", type=int, default=50, help="noisy trials per cell; default 50")
+    sw.add_argument("--workers", type=int, default=0, help="worker processes; default all cores")
+    sw.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
+    sw.add_argument("--out", default="mosaic-output/sweep", help="where sweep.csv/json/png go")
+    sw.add_argument("--json", action="store_true", help="print {\"cells\": [...]} as JSON")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     modules = sub.add_parser("modules", help="the four acrobot modules (A, B, Q, K)")
     modules.add_argument("--R", type=_finite_float, default=0.002, help="torque cost R (> 0)")
     modules.add_argument("--json", action="store_true", help="print JSON")
@@ -81,6 +118,11 @@ def _cmd_swingup(args) -> int:
 
     result = simulate_swingup(config=_swingup_config(args))
     summary = result.summary()
+    if args.save:
+        from .teacher import Teacher, save_teacher
+
+        path = save_teacher(args.save, Teacher.from_result(result))
+        print(f"Saved the run as a teacher: {path}", file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -89,6 +131,71 @@ def _cmd_swingup(args) -> int:
           f"{'stays up' if result.stays else 'does not stay up'}.")
     print(f"Symbol sequence: {result.symbols}")
     print(f"Peak torque: {result.peak_torque:.1f} N·m")
+    return 0
+
+
+def _cmd_observe(args) -> int:
+    from .observer import ObserveConfig, observe
+    from .teacher import load_teacher
+
+    teacher = load_teacher(args.teacher)
+    observation = observe(teacher, config=ObserveConfig(R=args.R, sigma=args.sigma, epsilon=args.epsilon))
+    if args.json:
+        print(json.dumps(observation.summary()))
+        return 0
+    print(f"Observed {teacher.source} ({observation.duration:.2f} s) with the R = {args.R:g} modules.")
+    print(f"Recognized symbol sequence: {observation.symbols}")
+    if observation.agreement is not None:
+        print(f"Agreement with the teacher's own λ: {100 * observation.agreement:.1f} % of ticks")
+    return 0
+
+
+def _cmd_imitate(args) -> int:
+    from .imitation import imitate, learner_config
+    from .teacher import load_teacher
+
+    teacher = load_teacher(args.teacher)
+    config = learner_config(R=args.R, seed=args.seed, duration=args.duration,
+                            initial_state=[args.theta1, 0.0, 0.0, 0.0])
+    result = imitate(teacher, config=config)
+    if args.json:
+        print(json.dumps(result.summary()))
+        return 0
+    run = result.swingup
+    goal = f"reached the goal at t = {run.time_to_goal:.2f} s" if run.success else "never reached the goal"
+    print(f"Imitating {teacher.source} (R = {args.R:g}, θ1 = {args.theta1:.4f} rad): {goal}; "
+          f"{'stays up' if run.stays else 'does not stay up'}.")
+    print(f"Teacher's symbols:    {result.teacher_symbols}")
+    print(f"Recognized symbols:   {result.recognized_symbols}")
+    print(f"Learner's symbols:    {run.symbols}")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from .sweep import PAPER_R_VALUES, SweepConfig, run_sweep, write_sweep
+
+    config = SweepConfig(
+        R_values=args.R_values or list(PAPER_R_VALUES), trials=args.trials, workers=args.workers,
+        seed=args.seed,
+    )
+    config.validate()
+    result = run_sweep(config, progress=not args.no_progress)
+    paths = write_sweep(result, args.out)
+    if args.json:
+        from dataclasses import asdict
+
+        print(json.dumps({"cells": [asdict(c) for c in result.cells],
+                          "teacher_seed": result.teacher_seed}))
+        return 0
+    print(f"Teacher: R = {config.teacher_R:g}, seed {result.teacher_seed}, symbols {result.teacher_symbols}")
+    print(f"{'R':>8} {'imitation':>9} {'success':>9} {'95% CI':>13} {'mean t':>7} {'stays':>6} "
+          f"{'peak u':>7} {'failed':>6}")
+    for c in result.cells:
+        mean = f"{c.mean_time:7.2f}" if c.mean_time is not None else "      -"
+        peak = f"{c.peak_torque_median:7.0f}" if c.peak_torque_median is not None else "      -"
+        print(f"{c.R:8g} {str(c.imitation):>9} {c.successes:4d}/{c.trials:<4d} "
+              f"[{c.ci_low:4.2f}, {c.ci_high:4.2f}] {mean} {c.stays_rate:6.2f} {peak} {c.failures:6d}")
+    print(f"{len(result.trials)} trials in {result.elapsed:.1f} s; wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 
 
@@ -110,7 +217,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = _build_parser()
     try:
         args = parser.parse_args(argv)
-        return {"swingup": _cmd_swingup, "modules": _cmd_modules}[args.command](args)
+        commands = {"swingup": _cmd_swingup, "modules": _cmd_modules, "observe": _cmd_observe,
+                    "imitate": _cmd_imitate, "sweep": _cmd_sweep}
+        return commands[args.command](args)
     except _UsageError as exc:
         print(str(exc), file=sys.stderr)
         return 2

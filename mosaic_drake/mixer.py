@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem
 
-from .errors import InvalidParameterError, check_finite_array, check_positive
+from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
 
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
@@ -96,7 +96,8 @@ class ResponsibilityMixer(LeafSystem):
     before the first tick; ε = 0 means E = e); λ = Eq. 4 as a log-sum-exp softmax with width σ; the
     torque is Eq. 18, clipped to ±``torque_limit`` when one is given. In the swing-up diagram the forward
     models are fed the torque this system held over the last tick, which breaks the λ ↔ u loop.
-    Non-finite inputs stop the simulation with a failed event status that names the input.
+    Non-finite errors or torque, or a bad prior, stop the simulation with a
+    :class:`~mosaic_drake.errors.SimulationFailedError` that says what and when.
     """
 
     def __init__(
@@ -138,9 +139,11 @@ class ResponsibilityMixer(LeafSystem):
         self.DeclareStateOutputPort("prediction_errors", self._err_state)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
 
-    def _fail(self, what: str, value) -> EventStatus:
-        return EventStatus.Failed(
-            self, f"ResponsibilityMixer: {what} is not finite: {np.asarray(value).tolist()!r}."
+    def _fail(self, context, problem: str):
+        # Raised, not returned as EventStatus.Failed: pydrake 1.51 crashes formatting a failed status of
+        # a Python system while AdvanceTo runs without the GIL. The simulator re-raises this error.
+        raise SimulationFailedError(
+            f"ResponsibilityMixer at t = {context.get_time():.2f} s: {problem}"
         )
 
     def _update(self, context, discrete_state):
@@ -162,7 +165,7 @@ class ResponsibilityMixer(LeafSystem):
             try:
                 log_prior = _log_prior(prior).tolist()
             except InvalidParameterError as exc:
-                return EventStatus.Failed(self, f"ResponsibilityMixer: {exc}")
+                self._fail(context, str(exc))
             logits = [lp - x * c for lp, x in zip(log_prior, e)]
             best = max(logits)
             logits = [z - best for z in logits]
@@ -172,7 +175,7 @@ class ResponsibilityMixer(LeafSystem):
         torques = self._torques.Eval(context).tolist()
         u = [sum([lam[i] * torques[i * nu + k] for i in range(n)]) for k in range(nu)]
         if not math.isfinite(total + sum(e) + sum(u)):
-            return self._fail("the prediction error or torque", e + u)
+            self._fail(context, f"the prediction errors or torque are not finite: {e + u!r}.")
         if self.torque_limit is not None:
             limit = self.torque_limit
             u = [min(max(v, -limit), limit) for v in u]

@@ -14,7 +14,8 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource
+from pydrake.trajectories import Trajectory
 
 from .acrobot import (
     ACROBOT_ANGLE_INDICES,
@@ -167,12 +168,19 @@ class SwingUpRunner:
     """The swing-up diagram, built once; :meth:`run` simulates one trial on it.
 
     Diagram: ``AcrobotPlant`` ← torque-noise adder ← :func:`AddMosaicController` ← plant state, with
-    ``VectorLogSink`` s on the state, λ, the torque and the prediction errors. With ``prior`` the mixer's
-    prior port is connected to that output port's builder-side source (imitation, Eq. 4); pass
-    ``add_prior`` to wire it yourself.
+    one ``VectorLogSink`` on [x; λ; u; E]. With ``prior`` (a trajectory of λ̂(t), e.g.
+    :meth:`~mosaic_drake.observer.Observation.prior_trajectory`), a ``TrajectorySource`` feeds it into
+    the mixer's prior port (imitation, Eq. 4); Drake's ``PiecewisePolynomial`` holds its last value
+    after its end.
     """
 
-    def __init__(self, config: SwingUpConfig, modules: Optional[list[Module]] = None, *, add_prior=None):
+    def __init__(
+        self,
+        config: SwingUpConfig,
+        modules: Optional[list[Module]] = None,
+        *,
+        prior: Optional[Trajectory] = None,
+    ):
         config.validate()
         self.config = config
         self.modules = acrobot_modules(config.R) if modules is None else list(modules)
@@ -191,11 +199,20 @@ class SwingUpRunner:
             dt=config.dt,
             sigma=config.sigma,
             epsilon=config.epsilon,
-            use_prior=add_prior is not None,
+            use_prior=prior is not None,
             torque_limit=config.torque_limit,
         )
-        if add_prior is not None:
-            add_prior(builder, self.controller.mixer.GetInputPort("prior"))
+        self.prior_source = None
+        if prior is not None:
+            if prior.rows() != len(self.modules) or prior.cols() != 1:
+                raise InvalidParameterError(
+                    "prior", f"prior must be a trajectory of {len(self.modules)} values, "
+                    f"got {prior.rows()}x{prior.cols()}."
+                )
+            self.prior_source = builder.AddNamedSystem("prior_responsibility", TrajectorySource(prior))
+            builder.Connect(
+                self.prior_source.get_output_port(), self.controller.mixer.GetInputPort("prior")
+            )
         # One logger on [x; λ; u; E]: each VectorLogSink costs a publish event per tick.
         mixer = self.controller.mixer
         n, nx, nu = len(self.modules), 4, 1

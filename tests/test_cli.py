@@ -66,3 +66,60 @@ def test_bad_input_exits_nonzero_with_one_clear_line(args, word):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     assert word in lines[0] and "Traceback" not in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def teacher_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("teacher") / "teacher.npz"
+    proc = cli("swingup", "--R", "0.001", "--duration", "6", "--save", str(path), "--json")
+    assert proc.returncode == 0, proc.stderr
+    json.loads(proc.stdout)  # still exactly one JSON object on stdout
+    return path
+
+
+def test_observe_json(teacher_file):
+    proc = cli("observe", str(teacher_file), "--R", "0.001", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["symbols"] == "1-3-4"
+    assert len(out["dominant"]) == 600 and set(out["dominant"]) <= {1, 2, 3, 4}
+    assert out["duration"] == pytest.approx(5.99)
+    assert out["agreement"] >= 0.95
+
+
+def test_imitate_json(teacher_file):
+    proc = cli("imitate", "--teacher", str(teacher_file), "--duration", "8", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert {"success", "stays", "time_to_goal", "symbols", "peak_torque", "final_state", "config",
+            "teacher_symbols", "recognized_symbols"} <= set(out)
+    assert out["teacher_symbols"] == "1-3-4"
+    assert out["config"]["initial_state"][0] == pytest.approx(np.pi / 12)
+
+
+def test_sweep_json(tmp_path):
+    proc = cli("sweep", "--R-values", "0.01", "--trials", "2", "--workers", "1", "--out", str(tmp_path),
+               "--json", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    cells = json.loads(proc.stdout)["cells"]
+    assert len(cells) == 2
+    for cell in cells:
+        assert set(cell) == {"R", "imitation", "trials", "successes", "success_rate", "ci_low", "ci_high",
+                             "mean_time", "median_time", "stays_rate", "peak_torque_median", "failures"}
+    assert (tmp_path / "sweep.csv").exists() and (tmp_path / "sweep.png").exists()
+
+
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (["observe", "/nonexistent/teacher.npz"], "no such file"),
+        (["imitate"], "--teacher"),
+        (["sweep", "--R-values", "0.01,-2"], "R-values"),
+        (["sweep", "--trials", "0"], "trials"),
+    ],
+)
+def test_bad_observe_imitate_sweep_input(args, word):
+    proc = cli(*args)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], proc.stderr

@@ -1,0 +1,321 @@
+"""The Fig. 8 sweep: success rate and time to goal against R, with and without imitation (Sec. 3.3).
+
+The teacher is the first of ``teacher_candidates`` seeded swing-ups of the R = 0.001 controller from
+θ1 = π/6 that succeeds and stays up. For each R, the learner observes it with its own modules, then
+runs ``trials`` noisy swing-ups from θ1 = π/12 with the same seeds with and without imitation. Trials
+run in parallel worker processes, each reusing one diagram per (R, imitation) cell; a trial that raises
+is recorded with its error, counted as a failure (and as not successful), and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from .errors import InvalidParameterError, MosaicError, check_positive
+from .observer import ObserveConfig, observe
+from .swingup import SwingUpConfig, SwingUpRunner
+from .teacher import Teacher
+
+PAPER_R_VALUES = [0.0001, 0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01]
+
+
+@dataclass
+class SweepConfig:
+    """The Fig. 8 grid. Trial j of every cell uses noise seed ``seed + j``."""
+
+    R_values: list[float] = field(default_factory=lambda: list(PAPER_R_VALUES))
+    trials: int = 50
+    seed: int = 0
+    workers: int = 0  # 0: one per core
+    learner_theta1: float = math.pi / 12
+    teacher_R: float = 0.001
+    teacher_theta1: float = math.pi / 6
+    teacher_candidates: int = 10
+    duration: float = 30.0
+    sigma_obs: float = 2.0
+    epsilon_obs: float = 0.02
+
+    def validate(self) -> None:
+        if not self.R_values:
+            raise InvalidParameterError("R_values", "R_values must hold at least one R.")
+        for R in self.R_values:
+            check_positive("R_values", R)
+        for name in ("trials", "teacher_candidates"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise InvalidParameterError(name, f"{name} must be a positive integer, got {value!r}.")
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
+        if int(self.workers) != self.workers or self.workers < 0:
+            raise InvalidParameterError("workers", f"workers must be >= 0 (0 = all cores), got {self.workers!r}.")
+        check_positive("duration", self.duration)
+        check_positive("teacher_R", self.teacher_R)
+        check_positive("sigma_obs", self.sigma_obs)
+        check_positive("epsilon_obs", self.epsilon_obs, allow_zero=True)
+
+    def learner(self, R: float) -> SwingUpConfig:
+        return SwingUpConfig(R=R, duration=self.duration, initial_state=[self.learner_theta1, 0.0, 0.0, 0.0])
+
+
+@dataclass
+class TrialOutcome:
+    """One trial: its cell, seed, and what happened (``error`` is set when it raised)."""
+
+    R: float
+    imitation: bool
+    seed: int
+    success: bool = False
+    stays: bool = False
+    time_to_goal: Optional[float] = None
+    peak_torque: Optional[float] = None
+    symbols: Optional[str] = None
+    error: Optional[str] = None
+
+
+@dataclass
+class CellSummary:
+    """Per (R, imitation): rates with a Wilson 95 % interval, times of the successes, peak torque."""
+
+    R: float
+    imitation: bool
+    trials: int
+    successes: int
+    success_rate: float
+    ci_low: float
+    ci_high: float
+    mean_time: Optional[float]
+    median_time: Optional[float]
+    stays_rate: float
+    peak_torque_median: Optional[float]
+    failures: int
+
+
+@dataclass
+class SweepResult:
+    config: SweepConfig
+    teacher_seed: int
+    teacher_symbols: str
+    teacher_time_to_goal: float
+    recognized_symbols: dict
+    cells: list[CellSummary]
+    trials: list[TrialOutcome]
+    elapsed: float
+
+    def to_dict(self) -> dict:
+        return {
+            "config": asdict(self.config),
+            "teacher": {"R": self.config.teacher_R, "seed": self.teacher_seed,
+                        "symbols": self.teacher_symbols, "time_to_goal": self.teacher_time_to_goal},
+            "recognized_symbols": {str(k): v for k, v in self.recognized_symbols.items()},
+            "cells": [asdict(c) for c in self.cells],
+            "failed_trials": [asdict(t) for t in self.trials if t.error is not None],
+            "elapsed_seconds": self.elapsed,
+        }
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval for a binomial proportion (95 % by default)."""
+    if trials <= 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    # Clamped so that rounding never puts p outside its own interval.
+    return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
+
+
+def summarize(R: float, imitation: bool, outcomes: list[TrialOutcome]) -> CellSummary:
+    n = len(outcomes)
+    successes = [o for o in outcomes if o.success]
+    times = [o.time_to_goal for o in successes]
+    peaks = [o.peak_torque for o in outcomes if o.peak_torque is not None]
+    low, high = wilson_interval(len(successes), n)
+    return CellSummary(
+        R=R, imitation=imitation, trials=n, successes=len(successes),
+        success_rate=len(successes) / n if n else 0.0, ci_low=low, ci_high=high,
+        mean_time=float(np.mean(times)) if times else None,
+        median_time=float(np.median(times)) if times else None,
+        stays_rate=sum(o.stays for o in outcomes) / n if n else 0.0,
+        peak_torque_median=float(np.median(peaks)) if peaks else None,
+        failures=sum(o.error is not None for o in outcomes),
+    )
+
+
+# --- what a worker does ------------------------------------------------------------------------
+
+_RUNNERS: dict = {}  # per worker process: one diagram per (R, imitation, prior id)
+
+
+def run_trial(runner: SwingUpRunner, seed: int) -> dict:
+    """The default trial: one swing-up with noise ``seed``; returns the outcome's fields."""
+    result = runner.run(seed=seed)
+    return {"success": result.success, "stays": result.stays, "time_to_goal": result.time_to_goal,
+            "peak_torque": result.peak_torque, "symbols": result.symbols}
+
+
+def _run_task(task) -> list[TrialOutcome]:
+    config, R, imitation, prior, seeds, trial = task
+    outcomes = []
+    key = (R, imitation)
+    try:
+        if key not in _RUNNERS:
+            prior_traj = None
+            if imitation:
+                from pydrake.trajectories import PiecewisePolynomial
+
+                prior_traj = PiecewisePolynomial.ZeroOrderHold(prior[0], prior[1])
+            _RUNNERS[key] = SwingUpRunner(config.learner(R), prior=prior_traj)
+        runner = _RUNNERS[key]
+    except Exception as exc:  # the cell cannot even be built: every trial fails with the reason
+        message = f"{type(exc).__name__}: {exc}"
+        return [TrialOutcome(R=R, imitation=imitation, seed=s, error=message) for s in seeds]
+    for seed in seeds:
+        try:
+            outcomes.append(TrialOutcome(R=R, imitation=imitation, seed=seed, **trial(runner, seed)))
+        except Exception as exc:
+            outcomes.append(TrialOutcome(
+                R=R, imitation=imitation, seed=seed, error=f"{type(exc).__name__}: {exc}"))
+    return outcomes
+
+
+# --- the sweep ---------------------------------------------------------------------------------
+
+def choose_teacher(config: SweepConfig):
+    """The first of the seeded candidates (R = teacher_R, θ1 = teacher_theta1) that succeeds and stays."""
+    runner = SwingUpRunner(SwingUpConfig(
+        R=config.teacher_R, duration=config.duration,
+        initial_state=[config.teacher_theta1, 0.0, 0.0, 0.0]))
+    for seed in range(config.teacher_candidates):
+        result = runner.run(seed=seed)
+        if result.success and result.stays:
+            return seed, result
+    raise MosaicError(
+        f"None of the {config.teacher_candidates} teacher candidates (R = {config.teacher_R}, "
+        f"seeds 0-{config.teacher_candidates - 1}) swung up and stayed up; raise teacher_candidates."
+    )
+
+
+def run_sweep(
+    config: Optional[SweepConfig] = None,
+    *,
+    progress: bool = True,
+    trial: Callable[[SwingUpRunner, int], dict] = run_trial,
+    chunk: int = 5,
+) -> SweepResult:
+    """Runs the Fig. 8 sweep; ``trial`` (a picklable function of (runner, seed)) runs one trial."""
+    config = SweepConfig() if config is None else config
+    config.validate()
+    start = time.perf_counter()
+    teacher_seed, teacher_run = choose_teacher(config)
+    teacher = Teacher.from_result(teacher_run)
+
+    priors, recognized = {}, {}
+    for R in config.R_values:
+        observation = observe(teacher, config=ObserveConfig(
+            R=R, sigma=config.sigma_obs, epsilon=config.epsilon_obs))
+        priors[R] = observation.prior_samples()
+        recognized[R] = observation.symbols
+
+    seeds = [config.seed + j for j in range(config.trials)]
+    tasks = [
+        (config, R, imitation, priors[R] if imitation else None, seeds[i:i + chunk], trial)
+        for R in config.R_values for imitation in (False, True) for i in range(0, len(seeds), chunk)
+    ]
+    workers = config.workers or os.cpu_count() or 1
+    outcomes: list[TrialOutcome] = []
+    bar = _progress(len(seeds) * len(config.R_values) * 2, progress)
+    if workers == 1:
+        for task in tasks:
+            done = _run_task(task)
+            outcomes.extend(done)
+            bar.update(len(done))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+            futures = {pool.submit(_run_task, task): task for task in tasks}
+            for future in as_completed(futures):
+                task = futures[future]
+                try:
+                    done = future.result()
+                except Exception as exc:  # the worker itself died
+                    done = [TrialOutcome(R=task[1], imitation=task[2], seed=s,
+                                         error=f"worker failed: {type(exc).__name__}: {exc}")
+                            for s in task[4]]
+                outcomes.extend(done)
+                bar.update(len(done))
+    bar.close()
+    outcomes.sort(key=lambda o: (config.R_values.index(o.R), o.imitation, o.seed))
+    cells = [
+        summarize(R, imitation, [o for o in outcomes if o.R == R and o.imitation == imitation])
+        for R in config.R_values for imitation in (False, True)
+    ]
+    return SweepResult(
+        config=config, teacher_seed=teacher_seed, teacher_symbols=teacher_run.symbols,
+        teacher_time_to_goal=teacher_run.time_to_goal, recognized_symbols=recognized,
+        cells=cells, trials=outcomes, elapsed=time.perf_counter() - start,
+    )
+
+
+def _pool_context():
+    """Fork where the platform has it (workers start in milliseconds and need no ``__main__`` guard
+    in the caller's script); spawn elsewhere."""
+    import multiprocessing
+
+    return get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    tqdm.monitor_interval = 0  # no monitor thread: the worker pool forks after this
+    return tqdm(total=total, desc="sweep trials", unit="trial", disable=not enabled, leave=False)
+
+
+# --- writing results ---------------------------------------------------------------------------
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def cells_csv(cells: list[CellSummary]) -> str:
+    out = io.StringIO()
+    names = list(asdict(cells[0]).keys())
+    writer = csv.DictWriter(out, fieldnames=names, lineterminator="\n")
+    writer.writeheader()
+    for c in cells:
+        writer.writerow({k: ("" if v is None else v) for k, v in asdict(c).items()})
+    return out.getvalue()
+
+
+def write_sweep(result: SweepResult, out_dir) -> dict:
+    """Writes ``sweep.csv``, ``sweep.json`` and ``sweep.png`` (Fig. 8) to ``out_dir``, each atomically."""
+    from .plots import plot_fig8
+
+    out_dir = Path(out_dir)
+    paths = {"csv": out_dir / "sweep.csv", "json": out_dir / "sweep.json", "png": out_dir / "sweep.png"}
+    _write_atomic(paths["csv"], cells_csv(result.cells).encode())
+    _write_atomic(paths["json"], json.dumps(result.to_dict(), indent=2).encode())
+    _write_atomic(paths["png"], plot_fig8(result.cells))
+    return paths

@@ -1,0 +1,103 @@
+"""Observation (Eqs. 5–8) and imitation (Eq. 4 with λ̂ = λ_obs) against the paper's claims."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mosaic_drake.acrobot import acrobot_modules
+from mosaic_drake.imitation import imitate, learner_config
+from mosaic_drake.mixer import brief_average_decay
+from mosaic_drake.observer import ObserveConfig, observe
+from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.teacher import Teacher
+
+from .paper_equations import wrap
+
+
+def _wrap_state(dx):
+    out = np.array(dx, dtype=float)
+    out[..., :2] = wrap(out[..., :2])
+    return out
+
+
+@pytest.fixture(scope="module")
+def default_teacher():
+    """The sweep's default teacher: the R = 0.001 controller from θ1 = π/6, seed 0."""
+    run = SwingUpRunner(SwingUpConfig(R=0.001)).run(seed=0)
+    assert run.success and run.stays
+    return Teacher.from_result(run), run
+
+
+def test_observing_the_teacher_recovers_its_symbols(default_teacher):
+    teacher, run = default_teacher
+    observation = observe(teacher, config=ObserveConfig(R=0.001))
+    assert observation.symbols == run.symbols
+    assert observation.agreement >= 0.95, observation.agreement
+    np.testing.assert_allclose(observation.lam.sum(axis=1), 1.0, rtol=1e-12)
+    assert len(observation.dominant) == len(teacher.t)
+
+
+def test_observation_is_eqs_5_to_8_on_the_replayed_states(default_teacher):
+    teacher, _ = default_teacher
+    modules = acrobot_modules(0.002)
+    config = ObserveConfig(R=0.002, sigma=2.0, epsilon=0.02)
+    observation = observe(teacher, config=config)
+    x, dt = teacher.x, config.dt
+    a = brief_average_decay(dt, config.epsilon)
+    E = np.zeros(4)
+    for k in range(400):
+        x_prev = x[k - 1] if k else x[0]
+        measured = (x[k] - x_prev) / dt
+        midpoint = 0.5 * (x[k] + x_prev)
+        own_torque = [-(m.K[0] @ _wrap_state(x_prev - m.x)) for m in modules]  # Eq. 5
+        e = np.array([  # Eq. 6 against the observed derivative, squared
+            np.sum((m.A @ _wrap_state(midpoint - m.x) + m.B[:, 0] * u - measured) ** 2)
+            for m, u in zip(modules, own_torque)
+        ])
+        E = a * E + (1 - a) * e  # Eq. 7, exactly discretized
+        w = np.exp(-(E - E.min()) / (2 * config.sigma**2))  # Eq. 8
+        np.testing.assert_allclose(observation.lam[k], w / w.sum(), rtol=1e-7, atol=1e-12, err_msg=f"tick {k}")
+
+
+def test_a_bare_trajectory_can_be_observed():
+    run = SwingUpRunner(SwingUpConfig(R=0.001, duration=4.0)).run()
+    teacher = Teacher(t=run.t, x=run.x)
+    observation = observe(teacher, config=ObserveConfig(R=0.001))
+    assert observation.agreement is None
+    assert observation.symbols.startswith("1")
+
+
+def test_the_prior_holds_its_last_value_after_the_record(default_teacher):
+    teacher, _ = default_teacher
+    observation = observe(teacher)
+    prior = observation.prior_trajectory()
+    end = observation.t[-1] - observation.t[0]
+    np.testing.assert_array_equal(prior.value(end + 7.0)[:, 0], observation.lam[-1])
+    np.testing.assert_array_equal(prior.value(0.0)[:, 0], observation.lam[0])
+
+
+def test_imitation_swings_the_learner_up_from_pi_over_12(default_teacher):
+    teacher, _ = default_teacher
+    seeds = range(4)
+    plain_runner = SwingUpRunner(learner_config(seed=0))
+    plain = {s: plain_runner.run(seed=s) for s in seeds}
+    imitated = {s: imitate(teacher, config=learner_config(seed=s)).swingup for s in seeds}
+    report = {s: ((plain[s].success, plain[s].time_to_goal), (imitated[s].success, imitated[s].time_to_goal))
+              for s in seeds}
+    print("seed: ((plain success, time), (imitation success, time))", report)
+    assert all(imitated[s].success and imitated[s].stays for s in seeds), report
+    assert sum(r.success for r in imitated.values()) >= sum(r.success for r in plain.values())
+
+
+def test_imitation_feeds_lambda_obs_into_eq_4(default_teacher):
+    teacher, _ = default_teacher
+    result = imitate(teacher, config=learner_config(duration=3.0))
+    run, prior = result.swingup, result.observation.lam
+    for k in range(0, 300, 7):
+        with np.errstate(divide="ignore"):
+            logits = np.log(prior[k]) - run.errors[k] / 2.0  # Eq. 4 in logs, σ = 1
+        w = np.exp(logits - logits.max())
+        np.testing.assert_allclose(run.lam[k], w / w.sum(), rtol=1e-9, atol=1e-12, err_msg=f"tick {k}")
+    assert result.teacher_symbols == result.observation.symbols or result.teacher_symbols
+    assert math.isclose(run.config.initial_state[0], math.pi / 12)

@@ -1,0 +1,81 @@
+"""The Fig. 8 sweep: the paper's claim at R = 0.01, determinism across workers, surviving failures."""
+
+import csv
+import json
+import math
+
+import pytest
+
+from mosaic_drake.sweep import SweepConfig, run_sweep, run_trial, wilson_interval, write_sweep
+
+
+def _cell(result, R, imitation):
+    (cell,) = [c for c in result.cells if c.R == R and c.imitation == imitation]
+    return cell
+
+
+def test_at_R_0_01_only_imitation_swings_up():
+    result = run_sweep(SweepConfig(R_values=[0.01], trials=8, workers=2), progress=False)
+    plain, imitated = _cell(result, 0.01, False), _cell(result, 0.01, True)
+    print("R = 0.01, 8 trials: without", plain, "with", imitated)
+    assert plain.successes == 0
+    assert imitated.successes >= 1
+    assert plain.failures == 0 and imitated.failures == 0
+
+
+def test_same_seed_same_numbers_with_one_and_two_workers():
+    config = dict(R_values=[0.002, 0.01], trials=3, seed=5)
+    one = run_sweep(SweepConfig(workers=1, **config), progress=False)
+    two = run_sweep(SweepConfig(workers=2, **config), progress=False)
+    assert one.cells == two.cells
+    assert one.trials == two.trials
+    assert one.teacher_seed == two.teacher_seed
+
+
+def flaky_trial(runner, seed):
+    """A trial function that raises for seed 1 (module level, so worker processes can import it)."""
+    if seed == 1:
+        raise RuntimeError("this trial broke on purpose")
+    return run_trial(runner, seed)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failing_trial_is_recorded_and_the_sweep_completes(workers):
+    result = run_sweep(
+        SweepConfig(R_values=[0.002], trials=3, workers=workers), progress=False, trial=flaky_trial
+    )
+    failed = [t for t in result.trials if t.error is not None]
+    assert {(t.seed, t.imitation) for t in failed} == {(1, False), (1, True)}
+    assert all("broke on purpose" in t.error for t in failed)
+    for cell in result.cells:
+        assert cell.trials == 3 and cell.failures == 1
+        assert cell.successes <= 2
+
+
+def test_written_results_are_complete_files(tmp_path):
+    result = run_sweep(SweepConfig(R_values=[0.01], trials=2, workers=1), progress=False)
+    paths = write_sweep(result, tmp_path)
+    rows = list(csv.DictReader(paths["csv"].open()))
+    assert [(r["R"], r["imitation"]) for r in rows] == [("0.01", "False"), ("0.01", "True")]
+    data = json.loads(paths["json"].read_text())
+    assert data["teacher"]["seed"] == result.teacher_seed and len(data["cells"]) == 2
+    assert paths["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+@pytest.mark.parametrize(
+    "k, n, low, high",
+    # Reference values of the Wilson score interval at 95 % (Newcombe 1998, Table I method 3).
+    [(0, 8, 0.0, 0.3244), (8, 8, 0.6756, 1.0), (5, 10, 0.2366, 0.7634), (81, 263, 0.2553, 0.3662)],
+)
+def test_wilson_interval(k, n, low, high):
+    lo, hi = wilson_interval(k, n)
+    assert math.isclose(lo, low, abs_tol=1e-4) and math.isclose(hi, high, abs_tol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "field, value", [("R_values", []), ("R_values", [0.001, -1.0]), ("trials", 0), ("workers", -1)]
+)
+def test_bad_sweep_config_names_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        run_sweep(SweepConfig(**{field: value}), progress=False)

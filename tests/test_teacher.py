@@ -1,0 +1,84 @@
+"""Teacher files: round trip, bare trajectories, and every way a file can be hostile or corrupt."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.teacher import Teacher, TeacherFileError, load_teacher, save_teacher
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return SwingUpRunner(SwingUpConfig(duration=2.0)).run()
+
+
+def test_round_trip_keeps_every_array(tmp_path, short_run):
+    path = save_teacher(tmp_path / "teacher.npz", Teacher.from_result(short_run))
+    loaded = load_teacher(path)
+    np.testing.assert_array_equal(loaded.t, short_run.t)
+    np.testing.assert_array_equal(loaded.x, short_run.x)
+    np.testing.assert_array_equal(loaded.u, short_run.u)
+    np.testing.assert_array_equal(loaded.lam, short_run.lam)
+    assert loaded.config["R"] == short_run.config.R
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_bare_trajectory_is_a_teacher(tmp_path):
+    t = np.linspace(0.0, 1.0, 11)
+    np.savez(tmp_path / "mocap.npz", t=t, x=np.zeros((11, 4)))
+    loaded = load_teacher(tmp_path / "mocap.npz")
+    assert loaded.u is None and loaded.lam is None and loaded.config is None
+
+
+def _write(tmp_path, **arrays):
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+GOOD_T = np.linspace(0.0, 1.0, 5)
+GOOD_X = np.zeros((5, 4))
+
+
+@pytest.mark.parametrize(
+    "arrays, words",
+    [
+        (dict(t=np.array([0.0, 1.0], dtype=object), x=GOOD_X[:2]), "pickle"),
+        (dict(t=GOOD_T), "missing"),
+        (dict(t=GOOD_T, x=np.zeros((5, 3))), "shape"),
+        (dict(t=GOOD_T, x=np.zeros((4, 4))), "shape"),
+        (dict(t=GOOD_T[::-1], x=GOOD_X), "strictly increase"),
+        (dict(t=np.array([0.0, 0.1, 0.1, 0.2, 0.3]), x=GOOD_X), "strictly increase"),
+        (dict(t=GOOD_T, x=np.where(np.eye(5, 4) > 0, np.nan, 0.0)), "NaN"),
+        (dict(t=GOOD_T, x=GOOD_X, u=np.full(5, np.inf)), "NaN or inf"),
+        (dict(t=GOOD_T, x=GOOD_X, lam=np.ones((4, 4))), "'lam'"),
+        (dict(t=GOOD_T, x=GOOD_X, config=np.array("{not json")), "JSON"),
+        (dict(t=GOOD_T[:1], x=GOOD_X[:1]), "n >= 2"),
+    ],
+)
+def test_hostile_or_corrupt_files_are_refused(tmp_path, arrays, words):
+    path = _write(tmp_path, **arrays)
+    with pytest.raises(TeacherFileError) as info:
+        load_teacher(path)
+    assert str(path) in str(info.value) and words in str(info.value)
+
+
+def test_a_file_that_is_no_archive_is_refused(tmp_path):
+    path = tmp_path / "notes.npz"
+    path.write_text("hello")
+    with pytest.raises(TeacherFileError, match="not an .npz archive"):
+        load_teacher(path)
+    with pytest.raises(TeacherFileError, match="no such file"):
+        load_teacher(tmp_path / "missing.npz")
+
+
+def test_a_pickled_payload_is_never_loaded(tmp_path):
+    # An object array holding a dict: loading it would need pickle, and pickle could run code.
+    payload = np.empty(1, dtype=object)
+    payload[0] = {"evil": True}
+    path = _write(tmp_path, t=GOOD_T, x=GOOD_X, lam=payload)
+    with pytest.raises(TeacherFileError, match="pickle"):
+        load_teacher(path)
+    json.dumps({"ok": True})
