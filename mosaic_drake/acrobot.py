@@ -7,7 +7,7 @@ second link's angle relative to the first; the torque u [N·m] acts at joint 2 o
 symbol        field              value   meaning
 ============  =================  ======  ===========================================
 m1, m2        ``m1``, ``m2``     1 kg    link masses
-l1            ``l1``             1 m     length of link 1 (l2 = 1 m does not enter)
+l1, l2        ``l1``, ``l2``     1 m     link lengths (l2 only draws the acrobot)
 r1, r2        ``lc1``, ``lc2``   0.5 m   joint-to-centre-of-mass distances
 I1, I2        ``Ic1``, ``Ic2``   1 kg·m² moments of inertia about each centre of mass
 b1, b2        ``b1``, ``b2``     0       joint damping [N·m·s/rad] (the paper has none)
@@ -50,6 +50,7 @@ class AcrobotParameters:
     m1: float = 1.0  # kg
     m2: float = 1.0  # kg
     l1: float = 1.0  # m
+    l2: float = 1.0  # m, drawn only: the dynamics do not depend on it
     lc1: float = 0.5  # m, r1 in the paper
     lc2: float = 0.5  # m, r2 in the paper
     Ic1: float = 1.0  # kg m^2, about the centre of mass
@@ -59,7 +60,7 @@ class AcrobotParameters:
     gravity: float = 9.81  # m / s^2
 
     def __post_init__(self):
-        for name in ("m1", "m2", "l1", "lc1", "lc2", "Ic1", "Ic2", "gravity"):
+        for name in ("m1", "m2", "l1", "l2", "lc1", "lc2", "Ic1", "Ic2", "gravity"):
             check_positive(name, getattr(self, name))
         for name in ("b1", "b2"):
             check_positive(name, getattr(self, name), allow_zero=True)
@@ -73,10 +74,15 @@ def set_acrobot_parameters(
     plant: AcrobotPlant, plant_context: Context, params: AcrobotParameters = PAPER_ACROBOT
 ) -> None:
     """Writes ``params`` into the acrobot's parameters in ``plant_context``."""
-    p = plant.get_mutable_parameters(plant_context)
+    write_acrobot_params(params, plant.get_mutable_parameters(plant_context))
+
+
+def write_acrobot_params(params: AcrobotParameters, p) -> None:
+    """Copies ``params`` into Drake's ``AcrobotParams`` vector ``p``."""
     p.set_m1(params.m1)
     p.set_m2(params.m2)
     p.set_l1(params.l1)
+    p.SetAtIndex(3, params.l2)  # pydrake binds no set_l2; index 3 is l2
     p.set_lc1(params.lc1)
     p.set_lc2(params.lc2)
     p.set_Ic1(params.Ic1)

@@ -150,6 +150,26 @@ def _teacher_lambda_at(teacher: Teacher, times: np.ndarray) -> np.ndarray:
     return teacher.lam[index]
 
 
+def build_observer_diagram(teacher: Teacher, config: ObserveConfig, modules: Sequence[Module]):
+    """The observer diagram for ``teacher``: (diagram, observer, λ logger, error logger)."""
+    t0 = float(teacher.t[0])
+    builder = DiagramBuilder()
+    replay = builder.AddNamedSystem(
+        "replay_teacher", TrajectorySource(PiecewisePolynomial.FirstOrderHold(teacher.t - t0, teacher.x.T))
+    )
+    observer = AddMosaicObserver(
+        builder, observed_state=replay.get_output_port(), modules=modules, dt=config.dt,
+        sigma=config.sigma, epsilon=config.epsilon,
+    )
+    lam_log = LogVectorOutput(observer.mixer.GetOutputPort("responsibility"), builder, config.dt)
+    err_log = LogVectorOutput(observer.mixer.GetOutputPort("prediction_errors"), builder, config.dt)
+    lam_log.set_name("log_responsibility")
+    err_log.set_name("log_prediction_errors")
+    diagram = builder.Build()
+    diagram.set_name("mosaic_observer")
+    return diagram, observer, lam_log, err_log
+
+
 def observe(
     teacher: Teacher, *, config: Optional[ObserveConfig] = None, modules: Optional[list[Module]] = None
 ) -> Observation:
@@ -160,19 +180,7 @@ def observe(
     dt = config.dt
     t0 = float(teacher.t[0])
     ticks = int(np.floor(teacher.duration / dt + 1e-9)) + 1
-
-    builder = DiagramBuilder()
-    replay = builder.AddNamedSystem(
-        "replay_teacher", TrajectorySource(PiecewisePolynomial.FirstOrderHold(teacher.t - t0, teacher.x.T))
-    )
-    observer = AddMosaicObserver(
-        builder, observed_state=replay.get_output_port(), modules=modules, dt=dt,
-        sigma=config.sigma, epsilon=config.epsilon,
-    )
-    lam_log = LogVectorOutput(observer.mixer.GetOutputPort("responsibility"), builder, dt)
-    err_log = LogVectorOutput(observer.mixer.GetOutputPort("prediction_errors"), builder, dt)
-    diagram = builder.Build()
-    diagram.set_name("mosaic_observer")
+    diagram, observer, lam_log, err_log = build_observer_diagram(teacher, config, modules)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     observer.SetInitialState(context, teacher.x[0])

@@ -1,33 +1,152 @@
-"""Figures in the paper's style, drawn with matplotlib's Agg backend (no display needed)."""
+"""Figures in the paper's style, drawn with matplotlib's Agg backend (no display needed).
+
+Each ``figure_*`` function returns a matplotlib ``Figure``; :func:`save_figure` writes one as PNG
+atomically. The markers of the dominant module are the paper's: × module 1, □ 2, + 3, ○ 4.
+"""
 
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from .acrobot import PAPER_ACROBOT  # noqa: E402
+from .files import atomic_write  # noqa: E402
+from .symbols import dominant_modules  # noqa: E402
+from .visualization import MODULE_MARKERS, module_color  # noqa: E402
 
 
-def _png(fig) -> bytes:
+def _wrap_from(a, low):
+    """Angles into [low, low + 2π)."""
+    return low + np.mod(np.asarray(a) - low, 2 * np.pi)
+
+
+def save_figure(fig: Figure, path) -> Path:
+    """Writes ``fig`` as a PNG at ``path`` (a temporary file, then a rename)."""
+    return atomic_write(path, figure_png(fig))
+
+
+def figure_png(fig: Figure) -> bytes:
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
+    fig.savefig(buffer, format="png", dpi=100)
     return buffer.getvalue()
 
 
-def plot_fig8(cells) -> bytes:
+def plot_phase(ax, x, lam, *, every: int = 4, title: str = "") -> None:
+    """θ1–θ2 trajectory marked by the dominant module (Figs. 6–7, left column)."""
+    dominant = dominant_modules(lam)
+    th1 = _wrap_from(x[:, 0], -np.pi / 2)
+    th2 = _wrap_from(x[:, 1], -np.pi / 2)
+    for i in range(1, lam.shape[1] + 1):
+        k = np.flatnonzero(dominant == i)[::every]
+        if k.size:
+            marker = MODULE_MARKERS[(i - 1) % len(MODULE_MARKERS)]
+            ax.scatter(th1[k], th2[k], s=14, marker=marker, color=module_color(i),
+                       facecolors="none" if marker in "so" else None, label=f"module {i}", linewidths=0.8)
+    ticks = [-np.pi / 2, 0, np.pi / 2, np.pi, 3 * np.pi / 2]
+    labels = ["−π/2", "0", "π/2", "π", "3π/2"]
+    ax.set_xticks(ticks, labels)
+    ax.set_yticks(ticks, labels)
+    ax.set_xlim(-np.pi / 2, 3 * np.pi / 2)
+    ax.set_ylim(-np.pi / 2, 3 * np.pi / 2)
+    ax.set_xlabel("θ1 [rad]")
+    ax.set_ylabel("θ2 [rad]")
+    ax.set_title(title or "trajectory, marked by the dominant module")
+    ax.legend(loc="upper right", fontsize=7, markerscale=1.2)
+
+
+def plot_responsibility(ax, t, lam, *, title: str = "", prior=None) -> None:
+    """λ_i(t) (Figs. 6–7, right column); ``prior`` adds λ̂ dashed."""
+    for i in range(lam.shape[1]):
+        ax.plot(t, lam[:, i], color=module_color(i + 1), lw=1.0, label=f"λ{i + 1}")
+        if prior is not None:
+            ax.plot(t[: len(prior)], prior[: len(t), i], color=module_color(i + 1), lw=0.8, ls="--")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("responsibility λ")
+    ax.set_title(title or "responsibility signal" + (" (dashed: prior λ̂)" if prior is not None else ""))
+    ax.legend(loc="center right", fontsize=7)
+
+
+def tip_height(x, params=PAPER_ACROBOT, l2: float = 1.0) -> np.ndarray:
+    """Height of link 2's tip above the shoulder [m] (−2 hanging, +2 upright)."""
+    return -params.l1 * np.cos(x[:, 0]) - l2 * np.cos(x[:, 0] + x[:, 1])
+
+
+def plot_tip_and_torque(ax_tip, ax_u, t, x, u) -> None:
+    """Tip height and commanded torque over time."""
+    ax_tip.plot(t, tip_height(x), color="k", lw=1.0)
+    ax_tip.axhline(2.0, color="grey", ls=":", lw=0.8)
+    ax_tip.set_xlabel("t [s]")
+    ax_tip.set_ylabel("tip height [m]")
+    ax_tip.set_title("tip height (2 m = upright)")
+    ax_u.plot(t, u, color="tab:red", lw=0.8)
+    ax_u.set_xlabel("t [s]")
+    ax_u.set_ylabel("torque u [N·m]")
+    ax_u.set_title(f"torque (peak {np.max(np.abs(u)):.0f} N·m)" if len(u) else "torque")
+
+
+def figure_swingup(result, *, title: str = "", prior=None) -> Figure:
+    """A swing-up: Fig. 6-style panel above, tip height and torque below."""
+    fig = Figure(figsize=(11, 8))
+    (a, b), (c, d) = fig.subplots(2, 2)
+    plot_phase(a, result.x, result.lam)
+    plot_responsibility(b, result.t, result.lam, prior=prior)
+    plot_tip_and_torque(c, d, result.t, result.x, result.u)
+    if result.success:  # show the swing-up, not the long balance after it
+        end = min(result.t[-1], result.time_to_goal + 5.0)
+        for ax in (b, c, d):
+            ax.set_xlim(0.0, end)
+    outcome = f"goal at {result.time_to_goal:.2f} s" if result.success else "goal not reached"
+    fig.suptitle(title or f"MOSAIC swing-up, R = {result.config.R:g}: {outcome}; symbols {result.symbols}")
+    fig.tight_layout()
+    return fig
+
+
+def figure_observation(teacher, observation) -> Figure:
+    """An observation: the teacher's trajectory marked by λ_obs, and λ_obs beside the teacher's own λ."""
+    fig = Figure(figsize=(11, 4.2))
+    a, b = fig.subplots(1, 2)
+    n = len(observation.t)
+    plot_phase(a, teacher.x[:n], observation.lam, title="teacher's trajectory, marked by λ_obs")
+    plot_responsibility(b, observation.t, observation.lam, title="λ_obs (dashed: the teacher's own λ)",
+                        prior=teacher.lam)
+    fig.suptitle(f"Observed with R = {observation.config.R:g}: symbols {observation.symbols}"
+                 + (f", agreement {100 * observation.agreement:.1f} %" if observation.agreement is not None else ""))
+    fig.tight_layout()
+    return fig
+
+
+def figure_imitation(imitation) -> Figure:
+    """An imitation (Fig. 7): the learner's swing-up with its prior λ̂ = λ_obs dashed."""
+    run = imitation.swingup
+    outcome = f"goal at {run.time_to_goal:.2f} s" if run.success else "goal not reached"
+    return figure_swingup(
+        run, prior=imitation.observation.lam,
+        title=f"Imitation, R = {run.config.R:g} from θ1 = {run.config.initial_state[0]:.3f}: {outcome}; "
+              f"symbols {run.symbols} (teacher {imitation.teacher_symbols}, recognized "
+              f"{imitation.recognized_symbols})",
+    )
+
+
+def figure_fig8(cells) -> Figure:
     """Fig. 8: (a) success rate with Wilson 95 % intervals and (b) mean time to goal, against R.
 
-    ○ with imitation, □ without, as in the paper. Returns the PNG's bytes.
+    ○ with imitation, □ without, as in the paper.
     """
-    fig, (ax_rate, ax_time) = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    ax_rate, ax_time = fig.subplots(1, 2)
     for imitation, marker, label in ((True, "o", "with imitation"), (False, "s", "without imitation")):
         rows = sorted((c for c in cells if c.imitation == imitation), key=lambda c: c.R)
         R = [c.R for c in rows]
         rate = [c.success_rate for c in rows]
-        err = [[c.success_rate - c.ci_low for c in rows], [c.ci_high - c.success_rate for c in rows]]
+        err = [[max(0.0, c.success_rate - c.ci_low) for c in rows],
+               [max(0.0, c.ci_high - c.success_rate) for c in rows]]
         ax_rate.errorbar(R, rate, yerr=err, marker=marker, mfc="none", capsize=3, label=label)
         timed = [(c.R, c.mean_time) for c in rows if c.mean_time is not None]
         if timed:
@@ -44,4 +163,4 @@ def plot_fig8(cells) -> bytes:
     ax_time.set_ylabel("mean time to goal [s]")
     ax_time.set_title("(b) time to goal of the successes")
     fig.tight_layout()
-    return _png(fig)
+    return fig

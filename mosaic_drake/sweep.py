@@ -14,7 +14,6 @@ import io
 import json
 import math
 import os
-import tempfile
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -26,6 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .errors import InvalidParameterError, MosaicError, check_positive
+from .files import atomic_write
 from .observer import ObserveConfig, observe
 from .swingup import SwingUpConfig, SwingUpRunner
 from .teacher import Teacher
@@ -287,18 +287,6 @@ def _progress(total: int, enabled: bool):
 
 # --- writing results ---------------------------------------------------------------------------
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def cells_csv(cells: list[CellSummary]) -> str:
     out = io.StringIO()
     names = list(asdict(cells[0]).keys())
@@ -311,11 +299,11 @@ def cells_csv(cells: list[CellSummary]) -> str:
 
 def write_sweep(result: SweepResult, out_dir) -> dict:
     """Writes ``sweep.csv``, ``sweep.json`` and ``sweep.png`` (Fig. 8) to ``out_dir``, each atomically."""
-    from .plots import plot_fig8
+    from .plots import figure_fig8, figure_png
 
     out_dir = Path(out_dir)
     paths = {"csv": out_dir / "sweep.csv", "json": out_dir / "sweep.json", "png": out_dir / "sweep.png"}
-    _write_atomic(paths["csv"], cells_csv(result.cells).encode())
-    _write_atomic(paths["json"], json.dumps(result.to_dict(), indent=2).encode())
-    _write_atomic(paths["png"], plot_fig8(result.cells))
+    atomic_write(paths["csv"], cells_csv(result.cells))
+    atomic_write(paths["json"], json.dumps(result.to_dict(), indent=2))
+    atomic_write(paths["png"], figure_png(figure_fig8(result.cells)))
     return paths

@@ -15,7 +15,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource
-from pydrake.trajectories import Trajectory
+from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
 from .acrobot import (
     ACROBOT_ANGLE_INDICES,
@@ -171,7 +171,9 @@ class SwingUpRunner:
     one ``VectorLogSink`` on [x; λ; u; E]. With ``prior`` (a trajectory of λ̂(t), e.g.
     :meth:`~mosaic_drake.observer.Observation.prior_trajectory`), a ``TrajectorySource`` feeds it into
     the mixer's prior port (imitation, Eq. 4); Drake's ``PiecewisePolynomial`` holds its last value
-    after its end.
+    after its end. With a ``meshcat``, the acrobot and its λ bars are drawn there
+    (:func:`~mosaic_drake.visualization.AddMosaicVisualizer`), and a ``ghost`` teacher
+    (:class:`~mosaic_drake.teacher.Teacher`) replays beside it; ``run(record=True)`` records the run.
     """
 
     def __init__(
@@ -180,6 +182,8 @@ class SwingUpRunner:
         modules: Optional[list[Module]] = None,
         *,
         prior: Optional[Trajectory] = None,
+        meshcat=None,
+        ghost=None,
     ):
         config.validate()
         self.config = config
@@ -229,6 +233,19 @@ class SwingUpRunner:
         builder.Connect(mixer.GetOutputPort("prediction_errors"), stack.get_input_port(3))
         self._logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
         self._logger.set_name("log")
+        self.visualizer = None
+        self.ghost = None
+        if meshcat is not None:
+            from .visualization import AddMosaicVisualizer, AddTeacherGhost
+
+            self.visualizer = AddMosaicVisualizer(
+                builder, acrobot_state=self.plant.get_output_port(), meshcat=meshcat,
+                responsibility=mixer.GetOutputPort("responsibility"))
+            if ghost is not None:
+                replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(
+                    PiecewisePolynomial.FirstOrderHold(ghost.t - ghost.t[0], ghost.x.T)))
+                self.ghost = AddTeacherGhost(
+                    builder, teacher_state=replay.get_output_port(), meshcat=meshcat)
         self.diagram = builder.Build()
         self.diagram.set_name("mosaic_swingup")
         self.simulator = Simulator(self.diagram)
@@ -242,8 +259,16 @@ class SwingUpRunner:
         )
         self.simulator.get_mutable_integrator().set_fixed_step_mode(True)
 
-    def run(self, *, initial_state=None, seed: Optional[int] = None) -> SwingUpResult:
-        """Simulates one trial from ``initial_state`` (default: the config's) with noise ``seed``."""
+    def run(
+        self, *, initial_state=None, seed: Optional[int] = None, record: bool = False,
+        realtime_rate: float = 0.0,
+    ) -> SwingUpResult:
+        """Simulates one trial from ``initial_state`` (default: the config's) with noise ``seed``.
+
+        With a Meshcat: ``record`` stores the run as Meshcat's recording (publish it, then
+        :func:`~mosaic_drake.visualization.write_recording`); ``realtime_rate`` = 1 paces the run for a
+        live browser (0: as fast as possible).
+        """
         config = self.config
         x0 = check_finite_array(
             "initial_state", config.initial_state if initial_state is None else initial_state, (4,)
@@ -259,13 +284,20 @@ class SwingUpRunner:
         if self.noise is not None:
             self.noise.seed(context, seed)
         self._logger.FindMutableLog(context).Clear()
+        self.simulator.set_target_realtime_rate(realtime_rate)
+        if record and self.visualizer is not None:
+            self.visualizer.StartRecording()
         self.simulator.Initialize()
+        if self.ghost is not None:
+            self.ghost.Restyle()
         try:
             self.simulator.AdvanceTo(config.duration)
         except RuntimeError as exc:
             raise SimulationFailedError(
                 f"The swing-up (seed {seed}) stopped at t = {context.get_time():.2f} s: {exc}"
             ) from exc
+        if record and self.visualizer is not None:
+            self.visualizer.PublishRecording()
         return self._result(context, x0, seed)
 
     def _result(self, context, x0, seed) -> SwingUpResult:

@@ -19,9 +19,8 @@ strictly increase, and NaN or inf, with a :class:`TeacherFileError` naming the f
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Optional
 import numpy as np
 
 from .errors import MosaicError
+from .files import atomic_write
 
 
 class TeacherFileError(MosaicError, ValueError):
@@ -141,13 +141,6 @@ def save_teacher(path, teacher: Teacher) -> Path:
         arrays["lam"] = teacher.lam
     if teacher.config is not None:
         arrays["config"] = np.array(json.dumps(teacher.config))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return atomic_write(path, buffer.getvalue())

@@ -1,0 +1,206 @@
+"""Watching MOSAIC in Meshcat: the acrobot, its responsibility bars, and a teacher's ghost.
+
+:func:`AddMosaicVisualizer` adds Drake's ``AcrobotGeometry`` and ``MeshcatVisualizer`` (2-D render
+mode) for the acrobot, and a :class:`ResponsibilityBars` system that draws λ_1 … λ_n as coloured bars
+beside it. :func:`AddTeacherGhost` adds a translucent second acrobot replaying a teacher. Both work
+live in a browser (``meshcat.web_url()``) and in a recording saved as one standalone HTML page
+(:func:`write_recording`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydrake.examples import AcrobotGeometry, AcrobotParams
+from pydrake.geometry import Box, Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Rgba, SceneGraph
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
+
+from .acrobot import PAPER_ACROBOT, AcrobotParameters, write_acrobot_params
+from .errors import check_positive
+from .files import atomic_write
+
+#: One colour per module (1: hanging, 2: link 2 up, 3: link 1 up, 4: upright); more modules cycle.
+MODULE_COLORS = [
+    (0.85, 0.33, 0.10),
+    (0.00, 0.45, 0.74),
+    (0.47, 0.67, 0.19),
+    (0.49, 0.18, 0.56),
+    (0.93, 0.69, 0.13),
+    (0.30, 0.75, 0.93),
+]
+#: The paper's markers for modules 1–4 (Figs. 6–7).
+MODULE_MARKERS = ["x", "s", "+", "o", "^", "v"]
+
+_BAR_WIDTH = 0.25  # m
+_BAR_HEIGHT = 1.5  # m at λ = 1
+_BARS_ORIGIN = np.array([2.4, 0.0, -1.9])  # m, the left bar's base, beside the acrobot
+_VIEW = dict(xmin=-4.6, xmax=4.0, ymin=-3.0, ymax=3.0)  # m, the 2-D view (aspect about 1.43)
+
+
+def module_color(i: int) -> tuple[float, float, float]:
+    """The RGB colour of 1-based module ``i``."""
+    return MODULE_COLORS[(i - 1) % len(MODULE_COLORS)]
+
+
+def _acrobot_params(params: AcrobotParameters) -> AcrobotParams:
+    p = AcrobotParams()
+    write_acrobot_params(params, p)
+    return p
+
+
+class ResponsibilityBars(LeafSystem):
+    """Draws λ as n coloured bars in Meshcat, live and into a recording.
+
+    Input ports:
+        responsibility: λ (n).
+
+    A periodic publish (every ``period`` s) scales bar i to height λ_i·1.5 m; while the Meshcat is
+    recording, each update is also stored in the animation at the context's time.
+    """
+
+    def __init__(self, meshcat: Meshcat, num_modules: int, *, period: float = 1 / 32,
+                 path: str = "/responsibility"):
+        super().__init__()
+        self._meshcat = meshcat
+        self._n = int(num_modules)
+        self._path = path
+        self._lam = self.DeclareVectorInputPort("responsibility", self._n)
+        self.DeclarePeriodicPublishEvent(check_positive("period", period), 0.0, self._publish)
+        self.DeclareInitializationPublishEvent(self._publish)
+        for i in range(self._n):
+            r, g, b = module_color(i + 1)
+            meshcat.SetObject(self._bar(i), Box(_BAR_WIDTH, 0.05, 1.0), Rgba(r, g, b, 1.0))
+            base = Box(_BAR_WIDTH, 0.05, 0.02)
+            meshcat.SetObject(f"{path}/base_{i + 1}", base, Rgba(0.2, 0.2, 0.2, 1.0))
+            meshcat.SetTransform(f"{path}/base_{i + 1}", RigidTransform(self._x(i) + [0, 0, -0.01]))
+
+    def _bar(self, i: int) -> str:
+        return f"{self._path}/module_{i + 1}"
+
+    def _x(self, i: int) -> np.ndarray:
+        return _BARS_ORIGIN + np.array([i * (_BAR_WIDTH + 0.1), 0.0, 0.0])
+
+    def _publish(self, context):
+        lam = self._lam.Eval(context)
+        t = context.get_time()
+        for i in range(self._n):
+            height = max(float(lam[i]), 1e-3) * _BAR_HEIGHT
+            self._meshcat.SetTransform(self._bar(i), RigidTransform(self._x(i) + [0, 0, height / 2]), t)
+            self._meshcat.SetProperty(self._bar(i), "scale", [1.0, 1.0, height], t)
+
+
+@dataclass(frozen=True)
+class TeacherGhost:
+    """The translucent teacher :func:`AddTeacherGhost` added."""
+
+    meshcat: Meshcat
+    visualizer: MeshcatVisualizer
+    offset: float
+    opacity: float
+    path: str = "/drake/teacher"
+
+    def Restyle(self) -> None:
+        """Re-applies the offset and opacity (call after the geometry exists, e.g. after Initialize)."""
+        self.meshcat.SetTransform(self.path, RigidTransform([self.offset, 0.0, 0.0]))
+        self.meshcat.SetProperty(self.path, "modulated_opacity", self.opacity)
+
+
+@dataclass(frozen=True)
+class MosaicVisualizer:
+    """The systems :func:`AddMosaicVisualizer` added."""
+
+    meshcat: Meshcat
+    scene_graph: SceneGraph
+    geometry: AcrobotGeometry
+    visualizer: MeshcatVisualizer
+    bars: Optional[ResponsibilityBars]
+
+    def StartRecording(self) -> None:
+        self.visualizer.StartRecording(set_transforms_while_recording=False)
+
+    def PublishRecording(self) -> None:
+        self.visualizer.PublishRecording()
+
+
+def _add_acrobot_view(builder, state_port, meshcat, params, prefix, period, delete_on_init=True):
+    scene_graph = builder.AddNamedSystem(f"{prefix}_scene_graph", SceneGraph())
+    geometry = AcrobotGeometry.AddToBuilder(builder, state_port, _acrobot_params(params), scene_graph)
+    viz_params = MeshcatVisualizerParams()
+    viz_params.prefix = prefix
+    viz_params.publish_period = period
+    viz_params.delete_on_initialization_event = delete_on_init
+    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, viz_params)
+    return scene_graph, geometry, visualizer
+
+
+def AddMosaicVisualizer(
+    builder: DiagramBuilder,
+    *,
+    acrobot_state: OutputPort,
+    meshcat: Meshcat,
+    responsibility: Optional[OutputPort] = None,
+    params: AcrobotParameters = PAPER_ACROBOT,
+    publish_period: float = 1 / 32,
+) -> MosaicVisualizer:
+    """Adds the acrobot (2-D render mode) and, given ``responsibility``, its λ bars to Meshcat."""
+    meshcat.Set2dRenderMode(**_VIEW)
+    scene_graph, geometry, visualizer = _add_acrobot_view(
+        builder, acrobot_state, meshcat, params, "acrobot", publish_period)
+    bars = None
+    if responsibility is not None:
+        bars = builder.AddNamedSystem(
+            "responsibility_bars",
+            ResponsibilityBars(meshcat, responsibility.size(), period=publish_period),
+        )
+        builder.Connect(responsibility, bars.get_input_port())
+    return MosaicVisualizer(meshcat=meshcat, scene_graph=scene_graph, geometry=geometry,
+                            visualizer=visualizer, bars=bars)
+
+
+def AddTeacherGhost(
+    builder: DiagramBuilder,
+    *,
+    teacher_state: OutputPort,
+    meshcat: Meshcat,
+    params: AcrobotParameters = PAPER_ACROBOT,
+    offset: float = -2.4,
+    opacity: float = 0.35,
+    publish_period: float = 1 / 32,
+) -> TeacherGhost:
+    """Adds a translucent acrobot replaying ``teacher_state``, ``offset`` m to the side of the learner.
+
+    Call the returned ghost's ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
+    """
+    _, _, visualizer = _add_acrobot_view(
+        builder, teacher_state, meshcat, params, "teacher", publish_period, delete_on_init=False)
+    ghost = TeacherGhost(meshcat=meshcat, visualizer=visualizer, offset=offset, opacity=opacity)
+    ghost.Restyle()
+    return ghost
+
+
+_LEGEND = """<div style="position:fixed;top:8px;left:8px;z-index:10;background:rgba(255,255,255,.85);
+font:13px sans-serif;padding:6px 10px;border-radius:4px">
+<b>{title}</b><br>responsibility λ (bars, right):<br>{rows}</div>"""
+
+
+def legend_html(num_modules: int, title: str = "MOSAIC swing-up") -> str:
+    names = {1: "hanging", 2: "link 2 up", 3: "link 1 up", 4: "upright"}
+    rows = "<br>".join(
+        f'<span style="display:inline-block;width:10px;height:10px;background:rgb'
+        f'{tuple(int(255 * c) for c in module_color(i))}"></span> module {i}'
+        f'{" (" + names[i] + ")" if num_modules == 4 and i in names else ""}'
+        for i in range(1, num_modules + 1)
+    )
+    return _LEGEND.format(title=title, rows=rows)
+
+
+def write_recording(meshcat: Meshcat, path, *, legend: Optional[str] = None) -> Path:
+    """Writes Meshcat's scene and published recording as one standalone HTML page, atomically."""
+    html = meshcat.StaticHtml()
+    if legend:
+        html = html.replace("<body>", "<body>" + legend, 1)
+    return atomic_write(path, html)
