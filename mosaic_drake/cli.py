@@ -48,6 +48,45 @@ def _add_swingup_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
 
+def _add_view_options(p: argparse.ArgumentParser, name: str) -> None:
+    p.add_argument("--plot", metavar="FILE.png", help="write the run's figure (Fig. 6/7 panel, tip, torque)")
+    p.add_argument("--html", metavar="FILE.html", help="write a standalone Meshcat recording of the run")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help=f"write {name}.png and {name}.html into DIR (default without --json: mosaic-output)")
+    p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (prints the URL)")
+    p.add_argument("--wait", action="store_true", help="with --meshcat: wait for a browser to connect")
+
+
+def _view_targets(args, name: str):
+    """(plot path, html path): explicit flags win; else --out DIR, or ./mosaic-output without --json."""
+    out = args.out if args.out is not None else (None if args.json else "mosaic-output")
+    plot = args.plot or (f"{out}/{name}.png" if out else None)
+    html = args.html or (f"{out}/{name}.html" if out else None)
+    return plot, html
+
+
+def _open_meshcat(args, html):
+    """A Meshcat when one is needed (live view or a recording), else None."""
+    if not (args.meshcat or html):
+        return None
+    from pydrake.geometry import Meshcat
+
+    meshcat = Meshcat()
+    if args.meshcat:
+        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr if args.json else sys.stdout, flush=True)
+        if args.wait:
+            import time
+
+            print("Waiting for a browser to connect ...", file=sys.stderr, flush=True)
+            while meshcat.GetNumActiveConnections() == 0:
+                time.sleep(0.2)
+    return meshcat
+
+
+def _say(args, text: str) -> None:
+    print(text, file=sys.stderr if args.json else sys.stdout)
+
+
 def _float_list(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
@@ -64,6 +103,7 @@ def _build_parser() -> argparse.ArgumentParser:
     swing = sub.add_parser("swingup", help="one swing-up trial (the paper's Fig. 5 run by default)")
     _add_swingup_options(swing)
     swing.add_argument("--save", metavar="FILE.npz", help="save the run as a teacher file")
+    _add_view_options(swing, "swingup")
 
     obs = sub.add_parser("observe", help="recognize a teacher's movement with one's own modules")
     obs.add_argument("teacher", metavar="FILE.npz", help="a teacher file (t, x, optional u, lam)")
@@ -71,6 +111,10 @@ def _build_parser() -> argparse.ArgumentParser:
     obs.add_argument("--sigma", type=_finite_float, default=2.0, help="σ_obs; default 2")
     obs.add_argument("--epsilon", type=_finite_float, default=0.02, help="ε [s]; default 0.02")
     obs.add_argument("--json", action="store_true", help="print JSON")
+    obs.add_argument("--plot", metavar="FILE.png", help="write the observation's figure")
+
+    dia = sub.add_parser("diagrams", help="redraw the package's diagram pictures (needs Graphviz)")
+    dia.add_argument("--out", default="diagrams", help="where NAME.dot and NAME.svg go; default diagrams/")
 
     imi = sub.add_parser("imitate", help="swing up with a teacher's recognized λ as the prior")
     imi.add_argument("--teacher", metavar="FILE.npz", required=True, help="a teacher file")
@@ -80,6 +124,7 @@ def _build_parser() -> argparse.ArgumentParser:
     imi.add_argument("--seed", type=int, default=0, help="torque-noise seed; default 0")
     imi.add_argument("--duration", type=_finite_float, default=30.0, help="simulated time [s]")
     imi.add_argument("--json", action="store_true", help="print JSON")
+    _add_view_options(imi, "imitate")
 
     sw = sub.add_parser("sweep", help="the Fig. 8 sweep over R, with and without imitation")
     sw.add_argument("--R-values", type=_float_list, default=None,
@@ -114,24 +159,47 @@ def _swingup_config(args):
 
 
 def _cmd_swingup(args) -> int:
-    from .swingup import simulate_swingup
+    from .swingup import SwingUpRunner
 
-    result = simulate_swingup(config=_swingup_config(args))
-    summary = result.summary()
+    config = _swingup_config(args)
+    plot, html = _view_targets(args, "swingup")
+    meshcat = _open_meshcat(args, html)
+    runner = SwingUpRunner(config, meshcat=meshcat)
+    result = runner.run(record=bool(html), realtime_rate=1.0 if args.meshcat else 0.0)
+    if args.json:
+        print(json.dumps(result.summary()))
+    else:
+        goal = (f"reached the goal at t = {result.time_to_goal:.2f} s" if result.success
+                else "never reached the goal")
+        print(f"Swing-up (R = {args.R:g}, θ1 = {args.theta1:.4f} rad, seed {args.seed}): {goal}; "
+              f"{'stays up' if result.stays else 'does not stay up'}.")
+        print(f"Symbol sequence: {result.symbols}")
+        print(f"Peak torque: {result.peak_torque:.1f} N·m")
     if args.save:
         from .teacher import Teacher, save_teacher
 
-        path = save_teacher(args.save, Teacher.from_result(result))
-        print(f"Saved the run as a teacher: {path}", file=sys.stderr if args.json else sys.stdout)
-    if args.json:
-        print(json.dumps(summary))
-        return 0
-    goal = f"reached the goal at t = {result.time_to_goal:.2f} s" if result.success else "never reached the goal"
-    print(f"Swing-up (R = {args.R:g}, θ1 = {args.theta1:.4f} rad, seed {args.seed}): {goal}; "
-          f"{'stays up' if result.stays else 'does not stay up'}.")
-    print(f"Symbol sequence: {result.symbols}")
-    print(f"Peak torque: {result.peak_torque:.1f} N·m")
+        _say(args, f"Saved the run as a teacher: {save_teacher(args.save, Teacher.from_result(result))}")
+    _write_views(args, plot, html, meshcat, lambda: _figure("swingup", result), "MOSAIC swing-up",
+                 len(runner.modules))
     return 0
+
+
+def _figure(kind, *objects):
+    from . import plots
+
+    return {"swingup": plots.figure_swingup, "observe": plots.figure_observation,
+            "imitate": plots.figure_imitation}[kind](*objects)
+
+
+def _write_views(args, plot, html, meshcat, make_figure, title, num_modules) -> None:
+    if plot:
+        from .plots import save_figure
+
+        _say(args, f"Wrote the plot: {save_figure(make_figure(), plot)}")
+    if html:
+        from .visualization import legend_html, write_recording
+
+        _say(args, f"Wrote the Meshcat recording: {write_recording(meshcat, html, legend=legend_html(num_modules, title))}")
 
 
 def _cmd_observe(args) -> int:
@@ -140,6 +208,10 @@ def _cmd_observe(args) -> int:
 
     teacher = load_teacher(args.teacher)
     observation = observe(teacher, config=ObserveConfig(R=args.R, sigma=args.sigma, epsilon=args.epsilon))
+    if args.plot:
+        from .plots import save_figure
+
+        _say(args, f"Wrote the plot: {save_figure(_figure('observe', teacher, observation), args.plot)}")
     if args.json:
         print(json.dumps(observation.summary()))
         return 0
@@ -157,17 +229,22 @@ def _cmd_imitate(args) -> int:
     teacher = load_teacher(args.teacher)
     config = learner_config(R=args.R, seed=args.seed, duration=args.duration,
                             initial_state=[args.theta1, 0.0, 0.0, 0.0])
-    result = imitate(teacher, config=config)
+    plot, html = _view_targets(args, "imitate")
+    meshcat = _open_meshcat(args, html)
+    result = imitate(teacher, config=config, meshcat=meshcat, record=bool(html),
+                     realtime_rate=1.0 if args.meshcat else 0.0)
+    run = result.swingup
     if args.json:
         print(json.dumps(result.summary()))
-        return 0
-    run = result.swingup
-    goal = f"reached the goal at t = {run.time_to_goal:.2f} s" if run.success else "never reached the goal"
-    print(f"Imitating {teacher.source} (R = {args.R:g}, θ1 = {args.theta1:.4f} rad): {goal}; "
-          f"{'stays up' if run.stays else 'does not stay up'}.")
-    print(f"Teacher's symbols:    {result.teacher_symbols}")
-    print(f"Recognized symbols:   {result.recognized_symbols}")
-    print(f"Learner's symbols:    {run.symbols}")
+    else:
+        goal = f"reached the goal at t = {run.time_to_goal:.2f} s" if run.success else "never reached the goal"
+        print(f"Imitating {teacher.source} (R = {args.R:g}, θ1 = {args.theta1:.4f} rad): {goal}; "
+              f"{'stays up' if run.stays else 'does not stay up'}.")
+        print(f"Teacher's symbols:    {result.teacher_symbols}")
+        print(f"Recognized symbols:   {result.recognized_symbols}")
+        print(f"Learner's symbols:    {run.symbols}")
+    _write_views(args, plot, html, meshcat, lambda: _figure("imitate", result),
+                 "Imitation (left: the teacher)", run.lam.shape[1])
     return 0
 
 
@@ -199,6 +276,14 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_diagrams(args) -> int:
+    from .diagrams import write_diagrams
+
+    for path in write_diagrams(args.out):
+        print(f"Wrote {path}")
+    return 0
+
+
 def _cmd_modules(args) -> int:
     from .acrobot import acrobot_modules
 
@@ -218,7 +303,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         args = parser.parse_args(argv)
         commands = {"swingup": _cmd_swingup, "modules": _cmd_modules, "observe": _cmd_observe,
-                    "imitate": _cmd_imitate, "sweep": _cmd_sweep}
+                    "imitate": _cmd_imitate, "sweep": _cmd_sweep, "diagrams": _cmd_diagrams}
         return commands[args.command](args)
     except _UsageError as exc:
         print(str(exc), file=sys.stderr)

@@ -25,14 +25,28 @@ _ID = re.compile(r"\b(s|_|cluster)(\d+)(diagram|subsystems)?\b")
 
 
 def normalized_dot(diagram, max_depth: int = 1) -> str:
-    """``diagram.GetGraphvizString`` with system ids renumbered 0, 1, … in order of appearance."""
+    """``diagram.GetGraphvizString`` made reproducible.
+
+    Drake numbers systems by creation order across the whole process and lists connections in an
+    order that varies from build to build; here the ids are renumbered 0, 1, … in order of appearance
+    (the node declarations come first, in subsystem order) and each run of edge lines is sorted.
+    """
     ids: dict[str, int] = {}
 
     def renumber(match):
         ids.setdefault(match.group(2), len(ids))
         return f"{match.group(1)}{ids[match.group(2)]}{match.group(3) or ''}"
 
-    return _ID.sub(renumber, diagram.GetGraphvizString(max_depth=max_depth))
+    lines = _ID.sub(renumber, diagram.GetGraphvizString(max_depth=max_depth)).split("\n")
+    out, edges = [], []
+    for line in lines + [""]:
+        if " -> " in line:
+            edges.append(line)
+            continue
+        out += sorted(edges, key=lambda e: [int(n) for n in re.findall(r"\d+", e)])
+        edges = []
+        out.append(line)
+    return "\n".join(out[:-1])
 
 
 def package_diagrams() -> dict:

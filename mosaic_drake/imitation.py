@@ -50,13 +50,22 @@ def imitate(
     *,
     config: Optional[SwingUpConfig] = None,
     observe_config: Optional[ObserveConfig] = None,
+    meshcat=None,
+    record: bool = False,
+    realtime_rate: float = 0.0,
 ) -> ImitationResult:
-    """Observes ``teacher`` with the learner's modules, then swings up with λ_obs as the prior."""
+    """Observes ``teacher`` with the learner's modules, then swings up with λ_obs as the prior.
+
+    With a ``meshcat``, the learner is drawn with the teacher as a ghost beside it; ``record`` and
+    ``realtime_rate`` are passed to :meth:`~mosaic_drake.swingup.SwingUpRunner.run`.
+    """
     config = learner_config() if config is None else config
     config.validate()
     observe_config = ObserveConfig(R=config.R, dt=config.dt) if observe_config is None else observe_config
     observation = observe(teacher, config=observe_config)
-    swingup = SwingUpRunner(config, prior=observation.prior_trajectory()).run()
+    runner = SwingUpRunner(config, prior=observation.prior_trajectory(), meshcat=meshcat,
+                           ghost=teacher if meshcat is not None else None)
+    swingup = runner.run(record=record, realtime_rate=realtime_rate)
     teacher_symbols = None
     if teacher.lam is not None:
         teacher_dt = float(np.median(np.diff(teacher.t)))

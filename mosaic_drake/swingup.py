@@ -238,14 +238,16 @@ class SwingUpRunner:
         if meshcat is not None:
             from .visualization import AddMosaicVisualizer, AddTeacherGhost
 
+            period = 4 * config.dt  # a power-of-two multiple of the tick: no extra steps (see there)
             self.visualizer = AddMosaicVisualizer(
                 builder, acrobot_state=self.plant.get_output_port(), meshcat=meshcat,
-                responsibility=mixer.GetOutputPort("responsibility"))
+                responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
             if ghost is not None:
                 replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(
                     PiecewisePolynomial.FirstOrderHold(ghost.t - ghost.t[0], ghost.x.T)))
                 self.ghost = AddTeacherGhost(
-                    builder, teacher_state=replay.get_output_port(), meshcat=meshcat)
+                    builder, teacher_state=replay.get_output_port(), meshcat=meshcat,
+                    publish_period=period)
         self.diagram = builder.Build()
         self.diagram.set_name("mosaic_swingup")
         self.simulator = Simulator(self.diagram)

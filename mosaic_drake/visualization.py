@@ -62,7 +62,7 @@ class ResponsibilityBars(LeafSystem):
     recording, each update is also stored in the animation at the context's time.
     """
 
-    def __init__(self, meshcat: Meshcat, num_modules: int, *, period: float = 1 / 32,
+    def __init__(self, meshcat: Meshcat, num_modules: int, *, period: float = 0.04,
                  path: str = "/responsibility"):
         super().__init__()
         self._meshcat = meshcat
@@ -144,9 +144,15 @@ def AddMosaicVisualizer(
     meshcat: Meshcat,
     responsibility: Optional[OutputPort] = None,
     params: AcrobotParameters = PAPER_ACROBOT,
-    publish_period: float = 1 / 32,
+    publish_period: float = 0.04,
 ) -> MosaicVisualizer:
-    """Adds the acrobot (2-D render mode) and, given ``responsibility``, its λ bars to Meshcat."""
+    """Adds the acrobot (2-D render mode) and, given ``responsibility``, its λ bars to Meshcat.
+
+    Choose ``publish_period`` as the controller tick times a power of two (the default 0.04 s is
+    4 × 0.01 s): then every publish time is exactly a tick time, the simulator takes no extra step, and
+    a watched run is bit-for-bit the run without the visualizer (0.05 s = 5 × 0.01 s is not: its
+    publish times miss the ticks by a rounding error, and the chaotic swing-up then diverges).
+    """
     meshcat.Set2dRenderMode(**_VIEW)
     scene_graph, geometry, visualizer = _add_acrobot_view(
         builder, acrobot_state, meshcat, params, "acrobot", publish_period)
@@ -169,7 +175,7 @@ def AddTeacherGhost(
     params: AcrobotParameters = PAPER_ACROBOT,
     offset: float = -2.4,
     opacity: float = 0.35,
-    publish_period: float = 1 / 32,
+    publish_period: float = 0.04,
 ) -> TeacherGhost:
     """Adds a translucent acrobot replaying ``teacher_state``, ``offset`` m to the side of the learner.
 
