@@ -37,8 +37,17 @@ from .module_systems import (
 from .modules import Module
 
 
+class HoldsPreviousState:
+    """For systems with a ``state_hold`` (ZOH of x_{k−1}) and ``modules``: how to start the hold."""
+
+    def SetInitialState(self, root_context: Context, x0) -> None:
+        """Starts the held previous state at x0 (call with the same x0 the plant or replay starts at)."""
+        x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
+        self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
+
+
 @dataclass(frozen=True)
-class MosaicController:
+class MosaicController(HoldsPreviousState):
     """The systems :func:`AddMosaicController` added to the builder.
 
     Attributes:
@@ -54,11 +63,6 @@ class MosaicController:
     controllers: ModuleControllerPorts
     state_hold: ZeroOrderHold
     modules: tuple[Module, ...]
-
-    def SetInitialState(self, root_context: Context, x0) -> None:
-        """Starts the held previous state at x0 (call with the same x0 you give the plant)."""
-        x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
-        self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
 
 
 def AddMosaicController(

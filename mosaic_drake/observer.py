@@ -16,12 +16,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Context, DiagramBuilder, OutputPort
+from pydrake.systems.framework import DiagramBuilder, OutputPort
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial
 
 from .acrobot import acrobot_modules
-from .errors import InvalidParameterError, check_finite_array, check_positive
+from .controller import HoldsPreviousState
+from .errors import InvalidParameterError, check_positive
 from .mixer import ResponsibilityMixer
 from .module_systems import AddForwardModels, AddModuleControllers, check_modules
 from .modules import Module
@@ -30,17 +31,12 @@ from .teacher import Teacher
 
 
 @dataclass(frozen=True)
-class MosaicObserver:
+class MosaicObserver(HoldsPreviousState):
     """The systems :func:`AddMosaicObserver` added; log ``mixer``'s ``responsibility`` for λ_obs."""
 
     mixer: ResponsibilityMixer
     state_hold: ZeroOrderHold
     modules: tuple[Module, ...]
-
-    def SetInitialState(self, root_context: Context, x0) -> None:
-        """Starts the held previous state at the first observed state."""
-        x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
-        self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
 
 
 def AddMosaicObserver(

@@ -27,3 +27,10 @@ def paper_dynamics(x, T):
 def wrap(a):
     """Angles to (-π, π], written out independently of the package."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2 * np.pi)
+
+
+def wrap_state(dx):
+    """An acrobot state difference with both angles wrapped to (-π, π]."""
+    out = np.array(dx, dtype=float)
+    out[..., :2] = wrap(out[..., :2])
+    return out

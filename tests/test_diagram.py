@@ -7,13 +7,7 @@ from mosaic_drake.errors import InvalidParameterError
 from mosaic_drake.mixer import ResponsibilityMixer
 from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
 
-from .paper_equations import wrap
-
-
-def _wrap_state(dx):
-    out = np.array(dx, dtype=float)
-    out[..., :2] = wrap(out[..., :2])
-    return out
+from .paper_equations import wrap_state as _wrap_state
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,7 @@ from mosaic_drake.observer import ObserveConfig, observe
 from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.teacher import Teacher
 
-from .paper_equations import wrap
-
-
-def _wrap_state(dx):
-    out = np.array(dx, dtype=float)
-    out[..., :2] = wrap(out[..., :2])
-    return out
+from .paper_equations import wrap_state as _wrap_state
 
 
 @pytest.fixture(scope="module")
