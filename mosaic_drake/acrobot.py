@@ -149,3 +149,24 @@ def acrobot_modules(R: float = 0.002, params: AcrobotParameters = PAPER_ACROBOT)
         plant_context=context,
         angle_indices=ACROBOT_ANGLE_INDICES,
     )
+
+
+def _acrobot_spec():
+    from .plants import PlantSpec
+
+    return PlantSpec(
+        name="acrobot",
+        add=AddAcrobot,
+        configure=lambda plant, context: set_acrobot_parameters(plant, context, PAPER_ACROBOT),
+        operating_points=ACROBOT_EQUILIBRIA,
+        reward_models=np.array([acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]),
+        angle_indices=ACROBOT_ANGLE_INDICES,
+        goal=ACROBOT_EQUILIBRIA[3],
+        default_initial_state=(np.pi / 6, 0.0, 0.0, 0.0),
+        module_names=("hanging", "link 2 up", "link 1 up", "upright"),
+        modules=acrobot_modules,
+    )
+
+
+#: The paper's acrobot as a :class:`~mosaic_drake.plants.PlantSpec`.
+ACROBOT = _acrobot_spec()

@@ -37,19 +37,21 @@ class TorqueNoise:
 
 
 def AddTorqueNoise(
-    builder: DiagramBuilder, *, torque_input: InputPort, dt: float = 0.01
+    builder: DiagramBuilder, *, torque_input: InputPort, dt: float = 0.01, std: float | None = None
 ) -> TorqueNoise:
-    """Adds u_applied = u_command + √dt·w_k, w_k ~ N(0, 1) drawn once per tick, in front of ``torque_input``.
+    """Adds u_applied = u_command + σ_u·w_k, w_k ~ N(0, 1) drawn once per tick, in front of ``torque_input``.
 
-    Connect the controller's torque to the returned ``command_input``. Seed the draws per context with
-    :meth:`TorqueNoise.seed`; an unseeded context repeats Drake's default sequence.
+    σ_u defaults to √dt, the paper's N(0, dt). Connect the controller's torque to the returned
+    ``command_input``. Seed the draws per context with :meth:`TorqueNoise.seed`; an unseeded context
+    repeats Drake's default sequence.
     """
     dt = check_positive("dt", dt)
+    std = math.sqrt(dt) if std is None else check_positive("std", std)
     size = torque_input.size()
     source = builder.AddNamedSystem(
         "torque_noise", RandomSource(RandomDistribution.kGaussian, size, sampling_interval_sec=dt)
     )
-    scale = builder.AddNamedSystem("torque_noise_scale", Gain(math.sqrt(dt), size))
+    scale = builder.AddNamedSystem("torque_noise_scale", Gain(std, size))
     adder = builder.AddNamedSystem("torque_plus_noise", Adder(2, size))
     builder.Connect(source.get_output_port(), scale.get_input_port())
     builder.Connect(scale.get_output_port(), adder.get_input_port(1))

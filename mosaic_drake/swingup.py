@@ -7,7 +7,6 @@ only the context is reset).
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 from typing import Optional
 
@@ -17,18 +16,11 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
-from .acrobot import (
-    ACROBOT_ANGLE_INDICES,
-    ACROBOT_EQUILIBRIA,
-    PAPER_ACROBOT,
-    AddAcrobot,
-    acrobot_modules,
-    set_acrobot_parameters,
-)
 from .controller import AddMosaicController
 from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
 from .modules import Module, wrap_angles
 from .noise import AddTorqueNoise
+from .plants import PlantSpec, plant_spec
 from .symbols import symbol_sequence
 
 #: Drake's fixed-step explicit Runge–Kutta schemes (error control off, one step per tick).
@@ -37,10 +29,12 @@ INTEGRATORS = ("runge_kutta2", "runge_kutta3", "runge_kutta5")
 
 @dataclass
 class SuccessRegion:
-    """The swing-up region around the upright x4 (the paper does not define it; DESIGN.md does).
+    """The swing-up region around the goal (the paper does not define it; DESIGN.md does).
 
-    Inside when |wrap(θ1 − π)| and |wrap(θ2)| are below ``angle`` [rad] and |θ̇1|, |θ̇2| below
-    ``velocity`` [rad/s]. A run *stays* when it is inside at every tick of its last ``stay`` seconds.
+    For the acrobot: inside when |wrap(θ1 − π)| and |wrap(θ2)| are below ``angle`` [rad] and |θ̇1|,
+    |θ̇2| below ``velocity`` [rad/s]; for another plant, every position's wrapped distance to the goal
+    below ``angle`` and every velocity below ``velocity``. A run *stays* when it is inside at every tick
+    of its last ``stay`` seconds.
     """
 
     angle: float = 0.3
@@ -52,11 +46,13 @@ class SuccessRegion:
         check_positive("success.velocity", self.velocity)
         check_positive("success.stay", self.stay)
 
-    def inside(self, x: np.ndarray, goal: np.ndarray = ACROBOT_EQUILIBRIA[3]) -> np.ndarray:
-        """Per row of x (…, 4): is the state inside the region?"""
-        dx = wrap_angles(np.asarray(x) - goal, ACROBOT_ANGLE_INDICES)
-        return np.all(np.abs(dx[..., :2]) < self.angle, axis=-1) & np.all(
-            np.abs(dx[..., 2:]) < self.velocity, axis=-1
+    def inside(self, x: np.ndarray, plant: Optional[PlantSpec] = None) -> np.ndarray:
+        """Per row of x (…, nx): is the state inside the region around ``plant``'s goal (default acrobot)?"""
+        plant = plant_spec("acrobot") if plant is None else plant
+        nq = plant.num_positions
+        dx = wrap_angles(np.asarray(x) - plant.goal, plant.angle_indices)
+        return np.all(np.abs(dx[..., :nq]) < self.angle, axis=-1) & np.all(
+            np.abs(dx[..., nq:]) < self.velocity, axis=-1
         )
 
 
@@ -65,13 +61,17 @@ class SwingUpConfig:
     """One swing-up trial. The defaults are the paper's Fig. 5 run (R = 0.002, θ1 = π/6, noise on).
 
     Attributes:
+        plant: ``"acrobot"`` (the paper's) or ``"pendulum"`` (see :mod:`mosaic_drake.plants`).
         R: torque cost of Eq. 19 [1/(N·m)²], > 0.
         sigma: responsibility width σ (Eq. 4), > 0.
         epsilon: brief-average time constant ε [s] (Eq. 7); 0 = off.
         dt: controller tick [s]; λ and u update every tick and u is held in between.
         duration: simulated time [s].
-        initial_state: x0 = (θ1, θ2, θ̇1, θ̇2) [rad, rad, rad/s, rad/s].
+        initial_state: x0, e.g. (θ1, θ2, θ̇1, θ̇2) [rad, rad, rad/s, rad/s] for the acrobot; None: the
+            plant's default (θ1 = π/6 at rest).
         noise: add torque noise N(0, dt) per tick (Appendix 1).
+        noise_std: its standard deviation [N·m] when not the paper's √dt (e.g. more excitation for
+            learning); None: √dt.
         seed: the noise seed (same seed, same run).
         torque_limit: optional |u| limit [N·m]; the paper has none.
         integrator: one of :data:`INTEGRATORS`, fixed step dt (the paper's RK4 is not in Drake).
@@ -84,13 +84,24 @@ class SwingUpConfig:
     epsilon: float = 0.0
     dt: float = 0.01
     duration: float = 30.0
-    initial_state: list[float] = field(default_factory=lambda: [math.pi / 6, 0.0, 0.0, 0.0])
+    initial_state: Optional[list[float]] = None
     noise: bool = True
+    noise_std: Optional[float] = None
     seed: int = 0
     torque_limit: Optional[float] = None
     integrator: str = "runge_kutta3"
     success: SuccessRegion = field(default_factory=SuccessRegion)
     min_symbol_duration: float = 0.1
+    plant: str = "acrobot"
+
+    def plant_spec(self) -> PlantSpec:
+        return plant_spec(self.plant)
+
+    def initial(self) -> np.ndarray:
+        """x0: ``initial_state``, or the plant's default."""
+        spec = self.plant_spec()
+        x0 = spec.default_initial_state if self.initial_state is None else self.initial_state
+        return check_finite_array("initial_state", x0, (spec.num_states,))
 
     def validate(self) -> None:
         """Raises :class:`InvalidParameterError` naming the first bad field."""
@@ -103,11 +114,13 @@ class SwingUpConfig:
             raise InvalidParameterError(
                 "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}."
             )
-        check_finite_array("initial_state", self.initial_state, (4,))
+        self.initial()
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
             raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
         if self.torque_limit is not None:
             check_positive("torque_limit", self.torque_limit)
+        if self.noise_std is not None:
+            check_positive("noise_std", self.noise_std)
         if self.integrator not in INTEGRATORS:
             raise InvalidParameterError(
                 "integrator", f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}."
@@ -126,16 +139,17 @@ class SwingUpResult:
     Attributes:
         config: the configuration it ran.
         t: tick times [s], shape (N,).
-        x: state x_k at each tick, shape (N, 4).
+        x: state x_k at each tick, shape (N, nx).
         lam: responsibility λ_k computed from x_k, shape (N, n).
         u: commanded torque u_k held over [t_k, t_k + dt) [N·m], shape (N,); the noise is not in it.
         errors: the (averaged) prediction errors E_k behind λ_k, shape (N, n).
-        final_state: x at the end of the run, shape (4,).
+        final_state: x at the end of the run, shape (nx,).
         symbols: the symbol sequence, e.g. ``"1-2-1-3-4"``.
         success: the state entered the swing-up region.
         time_to_goal: when it first did [s], or None.
         stays: it was inside at every tick of the last ``config.success.stay`` seconds.
         peak_torque: max |u_k| [N·m].
+        u_applied: the torque that acted over [t_k, t_k + dt): u_k plus its noise [N·m], shape (N,).
     """
 
     config: SwingUpConfig
@@ -150,6 +164,7 @@ class SwingUpResult:
     time_to_goal: Optional[float]
     stays: bool
     peak_torque: float
+    u_applied: Optional[np.ndarray] = None
 
     def summary(self) -> dict:
         """The JSON-ready summary the CLI prints."""
@@ -174,6 +189,9 @@ class SwingUpRunner:
     after its end. With a ``meshcat``, the acrobot and its λ bars are drawn there
     (:func:`~mosaic_drake.visualization.AddMosaicVisualizer`), and a ``ghost`` teacher
     (:class:`~mosaic_drake.teacher.Teacher`) replays beside it; ``run(record=True)`` records the run.
+    With a ``learner`` (a :class:`~mosaic_drake.learning.ResponsibilityWeightedRLS`), a
+    :class:`~mosaic_drake.learning.ModuleLearner` learns the forward models while the controller runs;
+    :meth:`learned_models` reads them after a run.
     """
 
     def __init__(
@@ -184,16 +202,19 @@ class SwingUpRunner:
         prior: Optional[Trajectory] = None,
         meshcat=None,
         ghost=None,
+        learner=None,
     ):
         config.validate()
         self.config = config
-        self.modules = acrobot_modules(config.R) if modules is None else list(modules)
+        self.spec = config.plant_spec()
+        self.modules = self.spec.modules(config.R) if modules is None else list(modules)
         builder = DiagramBuilder()
-        self.plant = AddAcrobot(builder)
+        self.plant = self.spec.add(builder)
         torque_input = self.plant.get_input_port()
         self.noise = None
         if config.noise:
-            self.noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt)
+            self.noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt,
+                                        std=config.noise_std)
             torque_input = self.noise.command_input
         self.controller = AddMosaicController(
             builder,
@@ -217,26 +238,39 @@ class SwingUpRunner:
             builder.Connect(
                 self.prior_source.get_output_port(), self.controller.mixer.GetInputPort("prior")
             )
-        # One logger on [x; λ; u; E]: each VectorLogSink costs a publish event per tick.
+        # One logger on [x; λ; u; E; u_applied]: each VectorLogSink costs a publish event per tick.
         mixer = self.controller.mixer
-        n, nx, nu = len(self.modules), 4, 1
-        self._slices = {
-            "x": slice(0, nx),
-            "lam": slice(nx, nx + n),
-            "u": slice(nx + n, nx + n + nu),
-            "errors": slice(nx + n + nu, nx + 2 * n + nu),
-        }
-        stack = builder.AddNamedSystem("stack_logged_signals", Multiplexer([nx, n, nu, n]))
-        builder.Connect(self.plant.get_output_port(), stack.get_input_port(0))
-        builder.Connect(mixer.GetOutputPort("responsibility"), stack.get_input_port(1))
-        builder.Connect(mixer.GetOutputPort("torque"), stack.get_input_port(2))
-        builder.Connect(mixer.GetOutputPort("prediction_errors"), stack.get_input_port(3))
+        n, nx, nu = len(self.modules), self.spec.num_states, 1
+        sizes = {"x": nx, "lam": n, "u": nu, "errors": n, "u_applied": nu}
+        ends = np.cumsum(list(sizes.values()))
+        self._slices = {k: slice(e - s, e) for (k, s), e in zip(sizes.items(), ends)}
+        applied = self.noise.adder.get_output_port() if self.noise else mixer.GetOutputPort("torque")
+        stack = builder.AddNamedSystem("stack_logged_signals", Multiplexer(list(sizes.values())))
+        for i, port in enumerate((self.plant.get_output_port(), mixer.GetOutputPort("responsibility"),
+                                  mixer.GetOutputPort("torque"), mixer.GetOutputPort("prediction_errors"),
+                                  applied)):
+            builder.Connect(port, stack.get_input_port(i))
+        self.learner = None
+        if learner is not None:
+            from .learning import ModuleLearner
+
+            self.learner = builder.AddNamedSystem("module_learner", ModuleLearner(learner, dt=config.dt))
+            builder.Connect(self.plant.get_output_port(), self.learner.GetInputPort("state"))
+            builder.Connect(self.controller.state_hold.get_output_port(),
+                            self.learner.GetInputPort("previous_state"))
+            builder.Connect(applied, self.learner.GetInputPort("applied_torque"))
+            builder.Connect(mixer.GetOutputPort("responsibility"), self.learner.GetInputPort("responsibility"))
         self._logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
         self._logger.set_name("log")
         self.visualizer = None
         self.ghost = None
         if meshcat is not None:
             from .visualization import AddMosaicVisualizer, AddTeacherGhost
+
+            if self.spec.name != "acrobot":
+                raise InvalidParameterError(
+                    "meshcat", f"The Meshcat view draws the acrobot only, not the {self.spec.name}."
+                )
 
             period = 4 * config.dt  # a power-of-two multiple of the tick: no extra steps (see there)
             self.visualizer = AddMosaicVisualizer(
@@ -272,15 +306,14 @@ class SwingUpRunner:
         live browser (0: as fast as possible).
         """
         config = self.config
-        x0 = check_finite_array(
-            "initial_state", config.initial_state if initial_state is None else initial_state, (4,)
-        )
+        x0 = config.initial() if initial_state is None else check_finite_array(
+            "initial_state", initial_state, (self.spec.num_states,))
         seed = config.seed if seed is None else seed
         context = self.simulator.get_mutable_context()
         self.diagram.SetDefaultContext(context)
         context.SetTime(0.0)
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
-        set_acrobot_parameters(self.plant, plant_context, PAPER_ACROBOT)
+        self.spec.configure(self.plant, plant_context)
         plant_context.SetContinuousState(x0)
         self.controller.SetInitialState(context, x0)
         if self.noise is not None:
@@ -302,6 +335,12 @@ class SwingUpRunner:
             self.visualizer.PublishRecording()
         return self._result(context, x0, seed)
 
+    def learned_models(self):
+        """The forward models the learner holds after the last run (needs ``learner``)."""
+        if self.learner is None:
+            raise InvalidParameterError("learner", "This runner was built without a learner.")
+        return self.learner.models(self.learner.GetMyContextFromRoot(self.simulator.get_context()))
+
     def _result(self, context, x0, seed) -> SwingUpResult:
         config = self.config
         # Copy: the log array is a view of a buffer the next run clears and reuses.
@@ -315,13 +354,14 @@ class SwingUpRunner:
         if not np.all(np.isfinite(x_all)):
             raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
         t = np.arange(ticks) * config.dt
-        inside = config.success.inside(x_all)
+        inside = config.success.inside(x_all, self.spec)
         success = bool(inside.any())
-        time_to_goal = float(np.argmax(inside) * config.dt) if success else None
+        time_to_goal = round(float(np.argmax(inside) * config.dt), 9) if success else None
         stay_ticks = max(1, int(round(config.success.stay / config.dt)))
         stays = bool(inside[-stay_ticks:].all())
         lam = data["lam"][1:]
         u = data["u"][1:, 0]
+        u_applied = data["u_applied"][1:, 0]
         if x0 is not None:
             config = SwingUpConfig(**{**asdict(config), "success": config.success})
             config.initial_state = [float(v) for v in x0]
@@ -333,6 +373,7 @@ class SwingUpRunner:
             lam=lam,
             u=u,
             errors=data["errors"][1:],
+            u_applied=u_applied,
             final_state=x_all[-1].copy(),
             symbols=symbol_sequence(lam, config.dt, config.min_symbol_duration),
             success=success,

@@ -57,7 +57,8 @@ class Teacher:
     @classmethod
     def from_result(cls, result) -> "Teacher":
         """A teacher from a :class:`~mosaic_drake.swingup.SwingUpResult`."""
-        return cls(t=result.t, x=result.x, u=result.u, lam=result.lam,
+        u = result.u if result.u_applied is None else result.u_applied
+        return cls(t=result.t, x=result.x, u=u, lam=result.lam,
                    config=result.config.to_dict(), source="<swing-up result>")
 
 

@@ -3,15 +3,19 @@
 import json
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
 
 
 def cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "mosaic_drake", *args], capture_output=True, text=True, timeout=300
-    )
+    """Runs the CLI in a scratch folder, so that default outputs never land in the checkout."""
+    with tempfile.TemporaryDirectory() as cwd:
+        return subprocess.run(
+            [sys.executable, "-m", "mosaic_drake", *args], capture_output=True, text=True, timeout=300,
+            cwd=cwd,
+        )
 
 
 def test_swingup_json_is_one_object_with_the_documented_keys():

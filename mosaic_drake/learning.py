@@ -1,0 +1,222 @@
+"""MOSAIC that learns its modules (Sec. 2.1 step 3; Haruno, Wolpert & Kawato 2001; Doya et al. 2002).
+
+Each module's forward model ẋ ≈ c_i + A_i·wrap(x − x_i) + B_i·u is learned from samples (x, u, ẋ) in
+proportion to its responsibility λ_i, by recursive least squares with exponential forgetting
+(:class:`ResponsibilityWeightedRLS`). The same estimator runs offline over a recorded run
+(:meth:`ResponsibilityWeightedRLS.fit`) and online inside a diagram (:class:`ModuleLearner`), where the
+samples are the controller's own: ẋ is the backward difference over the tick just ended, x its
+midpoint, u the torque that acted over it (noise included: it is what excites the model), and the
+weight the responsibility the module held over that tick. Controllers are re-derived from the learned
+models by Drake's LQR with the same sign trick and checks (:func:`resynthesize`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from .errors import InvalidParameterError, check_finite_array, check_positive
+from .modules import Module, synthesize_controller, wrap_angles
+
+
+def check_forgetting(forgetting) -> float:
+    value = float(forgetting)
+    if not (0.0 < value <= 1.0):
+        raise InvalidParameterError(
+            "forgetting", f"forgetting must lie in (0, 1] (1 = no forgetting), got {forgetting!r}."
+        )
+    return value
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """A learned forward model ẋ ≈ c + A·wrap(x − x_i) + B·u."""
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+
+
+class ResponsibilityWeightedRLS:
+    """Recursive least squares per module, each sample weighted by the module's responsibility.
+
+    For module i the regressor is φ = [wrap(x − x_i); u; 1] and the parameters Θ_i = [A_i B_i c_i]ᵀ.
+    A sample (x, u, ẋ) with weight w = λ_i updates
+
+        k = P φ / (γ_w / w + φᵀ P φ),   Θ ← Θ + k (ẋ − Θᵀφ)ᵀ,   P ← (P − k φᵀ P) / γ_w,
+
+    with the forgetting factor applied in proportion to the weight, γ_w = 1 − (1 − γ)·w, so a module
+    that holds no responsibility neither moves nor forgets. Samples with w below ``min_weight`` are
+    skipped. The state is one flat vector (see :meth:`pack`), so a Drake context can hold it.
+
+    Args:
+        modules: the starting models (and their operating points and angle indices).
+        forgetting: γ in (0, 1]; 1 = ordinary RLS.
+        initial_covariance: P_0 = this × I: how little the starting model is trusted.
+        min_weight: the smallest λ_i that counts as a sample for module i.
+        learn_kinematics: also learn the rows of ẋ that are velocities (θ̇ = velocity is known, so by
+            default those rows keep their starting values).
+    """
+
+    def __init__(self, modules: Sequence[Module], *, forgetting: float = 0.9995,
+                 initial_covariance: float = 100.0, min_weight: float = 1e-3,
+                 learn_kinematics: bool = False):
+        self.modules = tuple(modules)
+        if not self.modules:
+            raise InvalidParameterError("modules", "modules must hold at least one Module.")
+        self.forgetting = check_forgetting(forgetting)
+        self.initial_covariance = check_positive("initial_covariance", initial_covariance)
+        self.min_weight = check_positive("min_weight", min_weight, allow_zero=True)
+        m0 = self.modules[0]
+        self.nx, self.nu = m0.num_states, m0.num_inputs
+        self.p = self.nx + self.nu + 1
+        nq = self.nx // 2
+        self.rows = np.arange(self.nx) if learn_kinematics else np.arange(nq, self.nx)
+        self.theta = np.stack([np.hstack([m.A, m.B, m.c[:, None]]).T for m in self.modules])
+        self.P = np.stack([np.eye(self.p) * self.initial_covariance for _ in self.modules])
+        self.samples = np.zeros(len(self.modules))
+
+    # -- the flat state a Drake context holds ------------------------------------------------------
+    def pack(self) -> np.ndarray:
+        return np.concatenate([self.theta.ravel(), self.P.ravel(), self.samples])
+
+    def unpack(self, vector) -> None:
+        n, p, nx = len(self.modules), self.p, self.nx
+        v = np.asarray(vector, dtype=float)
+        self.theta = v[: n * p * nx].reshape(n, p, nx).copy()
+        self.P = v[n * p * nx: n * p * nx + n * p * p].reshape(n, p, p).copy()
+        self.samples = v[n * p * nx + n * p * p:].copy()
+
+    # -- learning -----------------------------------------------------------------------------------
+    def update(self, x, u, xdot, lam) -> None:
+        """One sample: state x (nx), torque u (nu), derivative ẋ (nx), responsibilities λ (n)."""
+        for i, w in enumerate(np.asarray(lam, dtype=float)):
+            if w < self.min_weight or w <= 0.0:
+                continue
+            m = self.modules[i]
+            phi = np.concatenate([wrap_angles(np.asarray(x) - m.x, m.angle_indices), u, [1.0]])
+            P, theta = self.P[i], self.theta[i]
+            gamma = 1.0 - (1.0 - self.forgetting) * w
+            Pphi = P @ phi
+            k = Pphi / (gamma / w + phi @ Pphi)
+            error = np.asarray(xdot)[self.rows] - phi @ theta[:, self.rows]
+            theta[:, self.rows] += np.outer(k, error)
+            self.P[i] = (P - np.outer(k, Pphi)) / gamma
+            self.samples[i] += w
+
+    def fit(self, x, u, xdot, lam) -> "ResponsibilityWeightedRLS":
+        """Runs :meth:`update` over a batch (rows are samples, in time order); returns self."""
+        x = check_finite_array("x", x, (None, self.nx))
+        n = x.shape[0]
+        u = check_finite_array("u", np.asarray(u, dtype=float).reshape(n, self.nu), (n, self.nu))
+        xdot = check_finite_array("xdot", xdot, (n, self.nx))
+        lam = check_finite_array("lam", lam, (n, len(self.modules)))
+        for k in range(n):
+            self.update(x[k], u[k], xdot[k], lam[k])
+        return self
+
+    def fit_run(self, x, u_applied, lam, dt: float) -> "ResponsibilityWeightedRLS":
+        """Learns from a recorded run exactly as :class:`ModuleLearner` does online.
+
+        Rows k of ``x``, ``u_applied`` (the torque that acted over [t_k, t_k + dt)) and ``lam`` are
+        ticks; sample k ≥ 1 is (½(x_k + x_{k−1}), u_{k−1}, (x_k − x_{k−1})/dt) weighted by λ_{k−1}.
+        """
+        x = check_finite_array("x", x, (None, self.nx))
+        dt = check_positive("dt", dt)
+        u = np.asarray(u_applied, dtype=float).reshape(len(x), self.nu)
+        lam = np.asarray(lam, dtype=float)
+        return self.fit(0.5 * (x[1:] + x[:-1]), u[:-1], (x[1:] - x[:-1]) / dt, lam[:-1])
+
+    def models(self) -> list[LinearModel]:
+        """The current models, one per module."""
+        nx, nu = self.nx, self.nu
+        return [LinearModel(A=t[:nx].T.copy(), B=t[nx:nx + nu].T.copy(), c=t[nx + nu].copy())
+                for t in self.theta]
+
+
+def model_errors(learned: Sequence, truth: Sequence[Module]) -> list[float]:
+    """‖Â_i − A_i‖_F / ‖A_i‖_F per module."""
+    return [float(np.linalg.norm(a.A - m.A) / np.linalg.norm(m.A)) for a, m in zip(learned, truth)]
+
+
+def resynthesize(modules: Sequence[Module], learned: Sequence[LinearModel]) -> list[Module]:
+    """Modules whose forward models are ``learned`` and whose K_i come from them by LQR (sign trick).
+
+    The reward models Q_i and R are kept; :func:`~mosaic_drake.modules.synthesize_controller` checks
+    the learned matrices (finite, shapes, Q̃ ⪰ 0) and names the module when LQR fails.
+    """
+    out = []
+    for m, model in zip(modules, learned):
+        K, S, Q_lqr, flipped = synthesize_controller(
+            model.A, model.B, m.Q, m.R, module=f"module {m.index} (learned)", q_name=f"Q of module {m.index}")
+        out.append(replace(m, A=model.A, B=model.B, c=model.c, K=K, S=S, Q_lqr=Q_lqr, flipped_joints=flipped))
+    return out
+
+
+def perturb_modules(modules: Sequence[Module], relative_error: float, seed: int) -> list[Module]:
+    """The modules with their dynamics rows of [A_i B_i] perturbed and their K_i re-derived.
+
+    Each module's acceleration rows (the velocity rows θ̇ = velocity are kinematics, kept exact) get
+    Gaussian noise shaped like the entries, scaled so that ‖Ã_i − A_i‖_F/‖A_i‖_F = ``relative_error``.
+    Seeded: the same seed gives the same models.
+    """
+    relative_error = check_positive("perturb", relative_error, allow_zero=True)
+    rng = np.random.default_rng(seed)
+    learned = []
+    for m in modules:
+        nq = m.num_states // 2
+        noise_A = np.zeros_like(m.A)
+        noise_A[nq:] = rng.standard_normal(m.A[nq:].shape) * (np.abs(m.A[nq:]) + 1e-3 * np.abs(m.A).max())
+        scale = relative_error * np.linalg.norm(m.A) / max(np.linalg.norm(noise_A), 1e-300)
+        noise_B = np.zeros_like(m.B)
+        noise_B[nq:] = rng.standard_normal(m.B[nq:].shape) * np.abs(m.B[nq:]) * relative_error
+        learned.append(LinearModel(A=m.A + scale * noise_A, B=m.B + noise_B, c=m.c.copy()))
+    return resynthesize(modules, learned)
+
+
+class ModuleLearner(LeafSystem):
+    """Learns the modules' forward models online, once per tick (the same estimator as offline).
+
+    Input ports:
+        state: x_k (nx).
+        previous_state: x_{k−1} (nx), e.g. the controller's state hold.
+        applied_torque: the torque that acted over the tick just ended, u_{k−1} plus noise (nu).
+        responsibility: λ the mixer held over that tick (n).
+
+    Output ports:
+        parameters: the estimator's packed state (see :meth:`ResponsibilityWeightedRLS.pack`); decode
+            it with :meth:`models`.
+
+    The estimator's state lives in the context (one discrete state vector), so each context learns
+    on its own and a reset context starts again from the initial models.
+    """
+
+    def __init__(self, estimator: ResponsibilityWeightedRLS, *, dt: float = 0.01):
+        super().__init__()
+        self._estimator = estimator
+        self.dt = check_positive("dt", dt)
+        nx, nu, n = estimator.nx, estimator.nu, len(estimator.modules)
+        self._x = self.DeclareVectorInputPort("state", nx)
+        self._x_prev = self.DeclareVectorInputPort("previous_state", nx)
+        self._u = self.DeclareVectorInputPort("applied_torque", nu)
+        self._lam = self.DeclareVectorInputPort("responsibility", n)
+        self._state = self.DeclareDiscreteState(BasicVector(estimator.pack()))
+        self.DeclareStateOutputPort("parameters", self._state)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
+
+    def _update(self, context, discrete_state):
+        if context.get_time() < 0.5 * self.dt:
+            return  # tick 0: no tick has ended yet
+        x, x_prev = self._x.Eval(context), self._x_prev.Eval(context)
+        est = self._estimator
+        est.unpack(context.get_discrete_state(self._state).value())
+        est.update(0.5 * (x + x_prev), self._u.Eval(context), (x - x_prev) / self.dt, self._lam.Eval(context))
+        discrete_state.set_value(self._state, est.pack())
+
+    def models(self, context) -> list[LinearModel]:
+        """The models learned so far in ``context`` (this system's own context)."""
+        self._estimator.unpack(context.get_discrete_state(self._state).value())
+        return self._estimator.models()
