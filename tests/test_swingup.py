@@ -62,3 +62,9 @@ def test_same_seed_same_run_and_another_seed_another_run():
 def test_without_noise_the_run_is_deterministic_and_ignores_the_seed():
     runner = SwingUpRunner(SwingUpConfig(duration=3.0, noise=False))
     np.testing.assert_array_equal(runner.run(seed=1).x, runner.run(seed=2).x)
+
+
+def test_applied_torque_is_the_command_plus_noise_of_variance_dt(default_runs):
+    noise = default_runs[0].u_applied - default_runs[0].u
+    assert abs(np.mean(noise)) < 0.01
+    assert 0.095 < np.std(noise) < 0.105  # N(0, dt): σ = 0.1 N·m; 3000 draws put σ̂ within ±5 %

@@ -19,7 +19,7 @@ def test_round_trip_keeps_every_array(tmp_path, short_run):
     loaded = load_teacher(path)
     np.testing.assert_array_equal(loaded.t, short_run.t)
     np.testing.assert_array_equal(loaded.x, short_run.x)
-    np.testing.assert_array_equal(loaded.u, short_run.u)
+    np.testing.assert_array_equal(loaded.u, short_run.u_applied)  # the torque that acted, noise included
     np.testing.assert_array_equal(loaded.lam, short_run.lam)
     assert loaded.config["R"] == short_run.config.R
     assert not list(tmp_path.glob("*.tmp"))
