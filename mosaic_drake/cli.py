@@ -34,10 +34,13 @@ def _finite_float(text: str) -> float:
 
 
 def _add_swingup_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--R", type=_finite_float, default=0.002, help="torque cost R (> 0); default 0.002")
+    p.add_argument("--plant", choices=["acrobot", "pendulum"], default="acrobot",
+                   help="the paper's acrobot (default) or Drake's pendulum (two modules)")
+    p.add_argument("--R", type=_finite_float, default=None,
+                   help="torque cost R (> 0); default 0.002 (acrobot), 0.01 (pendulum)")
     p.add_argument("--theta1", type=_finite_float, default=math.pi / 6,
-                   help="initial θ1 [rad]; default π/6")
-    p.add_argument("--theta2", type=_finite_float, default=0.0, help="initial θ2 [rad]; default 0")
+                   help="initial θ1 [rad] (the pendulum's θ); default π/6")
+    p.add_argument("--theta2", type=_finite_float, default=0.0, help="initial θ2 [rad] (acrobot); default 0")
     p.add_argument("--duration", type=_finite_float, default=30.0, help="simulated time [s]; default 30")
     p.add_argument("--seed", type=int, default=0, help="torque-noise seed; default 0")
     p.add_argument("--no-noise", action="store_true", help="turn the torque noise N(0, dt) off")
@@ -113,6 +116,15 @@ def _build_parser() -> argparse.ArgumentParser:
     obs.add_argument("--json", action="store_true", help="print JSON")
     obs.add_argument("--plot", metavar="FILE.png", help="write the observation's figure")
 
+    lrn = sub.add_parser("learn", help="learn the modules from wrong ones over swing-up episodes")
+    lrn.add_argument("--plant", choices=["acrobot", "pendulum"], default="acrobot", help="default acrobot")
+    lrn.add_argument("--episodes", type=int, default=10, help="swing-up episodes; default 10")
+    lrn.add_argument("--perturb", type=_finite_float, default=0.3,
+                     help="relative error of each starting coefficient; default 0.3")
+    lrn.add_argument("--seed", type=int, default=0, help="perturbation seed; episode e uses noise seed SEED + e")
+    lrn.add_argument("--duration", type=_finite_float, default=30.0, help="seconds per episode; default 30")
+    lrn.add_argument("--json", action="store_true", help='print {"episodes": [...]} as JSON')
+
     dia = sub.add_parser("diagrams", help="redraw the package's diagram pictures (needs Graphviz)")
     dia.add_argument("--out", default="diagrams", help="where NAME.dot and NAME.svg go; default diagrams/")
 
@@ -144,12 +156,17 @@ def _build_parser() -> argparse.ArgumentParser:
 def _swingup_config(args):
     from .swingup import SwingUpConfig
 
+    from .plants import plant_spec
+
+    spec = plant_spec(args.plant)
+    initial = [args.theta1, args.theta2, 0.0, 0.0] if args.plant == "acrobot" else [args.theta1, 0.0]
     config = SwingUpConfig(
-        R=args.R,
+        plant=args.plant,
+        R=spec.default_R if args.R is None else args.R,
         sigma=args.sigma,
         epsilon=args.epsilon,
         duration=args.duration,
-        initial_state=[args.theta1, args.theta2, 0.0, 0.0],
+        initial_state=initial,
         noise=not args.no_noise,
         seed=args.seed,
         torque_limit=args.torque_limit,
@@ -163,6 +180,10 @@ def _cmd_swingup(args) -> int:
 
     config = _swingup_config(args)
     plot, html = _view_targets(args, "swingup")
+    if config.plant != "acrobot":
+        if args.meshcat or args.html:
+            raise _UsageError("mosaic-drake swingup: --meshcat and --html draw the acrobot only.")
+        html = None
     meshcat = _open_meshcat(args, html)
     runner = SwingUpRunner(config, meshcat=meshcat)
     result = runner.run(record=bool(html), realtime_rate=1.0 if args.meshcat else 0.0)
@@ -171,7 +192,8 @@ def _cmd_swingup(args) -> int:
     else:
         goal = (f"reached the goal at t = {result.time_to_goal:.2f} s" if result.success
                 else "never reached the goal")
-        print(f"Swing-up (R = {args.R:g}, θ1 = {args.theta1:.4f} rad, seed {args.seed}): {goal}; "
+        print(f"Swing-up of the {config.plant} (R = {config.R:g}, θ1 = {args.theta1:.4f} rad, "
+              f"seed {args.seed}): {goal}; "
               f"{'stays up' if result.stays else 'does not stay up'}.")
         print(f"Symbol sequence: {result.symbols}")
         print(f"Peak torque: {result.peak_torque:.1f} N·m")
@@ -276,6 +298,25 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_learn(args) -> int:
+    from .learn_experiment import LearnConfig, run_learning
+
+    config = LearnConfig(plant=args.plant, episodes=args.episodes, perturb=args.perturb, seed=args.seed,
+                         duration=args.duration)
+    config.validate()
+
+    def show(e):
+        errors = ", ".join(f"{v:.3f}" for v in e.model_error)
+        outcome = f"goal at {e.time_to_goal:.2f} s" if e.success else (e.error or "goal not reached")
+        print(f"episode {e.episode:2d}: model error [{errors}]; {outcome}",
+              file=sys.stderr if args.json else sys.stdout, flush=True)
+
+    result = run_learning(config, progress=show)
+    if args.json:
+        print(json.dumps(result.summary()))
+    return 0
+
+
 def _cmd_diagrams(args) -> int:
     from .diagrams import write_diagrams
 
@@ -303,7 +344,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         args = parser.parse_args(argv)
         commands = {"swingup": _cmd_swingup, "modules": _cmd_modules, "observe": _cmd_observe,
-                    "imitate": _cmd_imitate, "sweep": _cmd_sweep, "diagrams": _cmd_diagrams}
+                    "imitate": _cmd_imitate, "sweep": _cmd_sweep, "diagrams": _cmd_diagrams,
+                    "learn": _cmd_learn}
         return commands[args.command](args)
     except _UsageError as exc:
         print(str(exc), file=sys.stderr)

@@ -59,11 +59,14 @@ class ResponsibilityWeightedRLS:
         min_weight: the smallest λ_i that counts as a sample for module i.
         learn_kinematics: also learn the rows of ẋ that are velocities (θ̇ = velocity is known, so by
             default those rows keep their starting values).
+        receptive_field: optional widths ρ (nx) of a Gaussian receptive field around each operating
+            point: the weight becomes λ_i·exp(−½ Σ_j (wrap(x − x_i)_j / ρ_j)²). None (the default)
+            weights by λ_i alone, as the paper's MOSAIC does.
     """
 
     def __init__(self, modules: Sequence[Module], *, forgetting: float = 0.9995,
                  initial_covariance: float = 100.0, min_weight: float = 1e-3,
-                 learn_kinematics: bool = False):
+                 learn_kinematics: bool = False, receptive_field=None):
         self.modules = tuple(modules)
         if not self.modules:
             raise InvalidParameterError("modules", "modules must hold at least one Module.")
@@ -75,6 +78,13 @@ class ResponsibilityWeightedRLS:
         self.p = self.nx + self.nu + 1
         nq = self.nx // 2
         self.rows = np.arange(self.nx) if learn_kinematics else np.arange(nq, self.nx)
+        self.receptive_field = None
+        if receptive_field is not None:
+            rho = check_finite_array("receptive_field", receptive_field, (self.nx,))
+            if np.any(rho <= 0):
+                raise InvalidParameterError(
+                    "receptive_field", f"receptive_field widths must be > 0, got {rho.tolist()!r}.")
+            self.receptive_field = rho
         self.theta = np.stack([np.hstack([m.A, m.B, m.c[:, None]]).T for m in self.modules])
         self.P = np.stack([np.eye(self.p) * self.initial_covariance for _ in self.modules])
         self.samples = np.zeros(len(self.modules))
@@ -97,7 +107,12 @@ class ResponsibilityWeightedRLS:
             if w < self.min_weight or w <= 0.0:
                 continue
             m = self.modules[i]
-            phi = np.concatenate([wrap_angles(np.asarray(x) - m.x, m.angle_indices), u, [1.0]])
+            dx = wrap_angles(np.asarray(x) - m.x, m.angle_indices)
+            if self.receptive_field is not None:
+                w *= float(np.exp(-0.5 * np.sum((dx / self.receptive_field) ** 2)))
+                if w < self.min_weight:
+                    continue
+            phi = np.concatenate([dx, u, [1.0]])
             P, theta = self.P[i], self.theta[i]
             gamma = 1.0 - (1.0 - self.forgetting) * w
             Pphi = P @ phi
@@ -157,23 +172,21 @@ def resynthesize(modules: Sequence[Module], learned: Sequence[LinearModel]) -> l
 
 
 def perturb_modules(modules: Sequence[Module], relative_error: float, seed: int) -> list[Module]:
-    """The modules with their dynamics rows of [A_i B_i] perturbed and their K_i re-derived.
+    """The modules with each coefficient of [A_i B_i] off by up to ``relative_error``, K_i re-derived.
 
-    Each module's acceleration rows (the velocity rows θ̇ = velocity are kinematics, kept exact) get
-    Gaussian noise shaped like the entries, scaled so that ‖Ã_i − A_i‖_F/‖A_i‖_F = ``relative_error``.
-    Seeded: the same seed gives the same models.
+    Every entry is scaled by (1 + relative_error·ξ), ξ ~ U(−1, 1) independently (seeded: the same seed
+    gives the same models), so each coefficient is wrong by at most that fraction while the models keep
+    their structure: exact zeros (no damping, the kinematic rows θ̇ = velocity) stay exact.
     """
     relative_error = check_positive("perturb", relative_error, allow_zero=True)
     rng = np.random.default_rng(seed)
     learned = []
     for m in modules:
+        factor_A = 1.0 + relative_error * rng.uniform(-1.0, 1.0, m.A.shape)
+        factor_B = 1.0 + relative_error * rng.uniform(-1.0, 1.0, m.B.shape)
         nq = m.num_states // 2
-        noise_A = np.zeros_like(m.A)
-        noise_A[nq:] = rng.standard_normal(m.A[nq:].shape) * (np.abs(m.A[nq:]) + 1e-3 * np.abs(m.A).max())
-        scale = relative_error * np.linalg.norm(m.A) / max(np.linalg.norm(noise_A), 1e-300)
-        noise_B = np.zeros_like(m.B)
-        noise_B[nq:] = rng.standard_normal(m.B[nq:].shape) * np.abs(m.B[nq:]) * relative_error
-        learned.append(LinearModel(A=m.A + scale * noise_A, B=m.B + noise_B, c=m.c.copy()))
+        factor_A[:nq] = 1.0  # kinematics: θ̇ is the velocity, not a model
+        learned.append(LinearModel(A=m.A * factor_A, B=m.B * factor_B, c=m.c.copy()))
     return resynthesize(modules, learned)
 
 
@@ -216,7 +229,11 @@ class ModuleLearner(LeafSystem):
         est.update(0.5 * (x + x_prev), self._u.Eval(context), (x - x_prev) / self.dt, self._lam.Eval(context))
         discrete_state.set_value(self._state, est.pack())
 
+    def estimator(self, context) -> ResponsibilityWeightedRLS:
+        """The estimator loaded with what ``context`` (this system's own) has learned so far."""
+        self._estimator.unpack(context.get_discrete_state(self._state).value())
+        return self._estimator
+
     def models(self, context) -> list[LinearModel]:
         """The models learned so far in ``context`` (this system's own context)."""
-        self._estimator.unpack(context.get_discrete_state(self._state).value())
-        return self._estimator.models()
+        return self.estimator(context).models()

@@ -31,7 +31,7 @@ def pendulum_reward_model(x, mass: float = 1.0, length: float = 0.5) -> np.ndarr
     return np.array([[-0.5 * mass * length * np.cos(x[0]), 0.0], [0.0, 0.0]])
 
 
-def pendulum_modules(R: float = 0.002):
+def pendulum_modules(R: float = 0.01):
     """The pendulum's two modules (bottom: pumping, top: balancing) at torque cost ``R``."""
     plant = PendulumPlant()
     return build_modules(
@@ -54,4 +54,5 @@ PENDULUM = PlantSpec(
     default_initial_state=(np.pi / 6, 0.0),
     module_names=("bottom", "top"),
     modules=pendulum_modules,
+    default_R=0.01,
 )

@@ -32,6 +32,7 @@ class PlantSpec:
         default_initial_state: where a swing-up starts by default.
         module_names: a short name per module, for legends.
         modules: R ↦ the module records (see :func:`~mosaic_drake.modules.build_modules`).
+        default_R: the torque cost its swing-up uses by default.
     """
 
     name: str
@@ -44,6 +45,7 @@ class PlantSpec:
     default_initial_state: tuple[float, ...]
     module_names: tuple[str, ...]
     modules: Callable[[float], list]
+    default_R: float = 0.002
 
     @property
     def num_states(self) -> int:

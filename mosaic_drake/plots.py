@@ -38,10 +38,14 @@ def figure_png(fig: Figure) -> bytes:
 
 
 def plot_phase(ax, x, lam, *, every: int = 4, title: str = "") -> None:
-    """θ1–θ2 trajectory marked by the dominant module (Figs. 6–7, left column)."""
+    """θ1–θ2 trajectory marked by the dominant module (Figs. 6–7, left column).
+
+    For a one-joint plant (x = (θ, θ̇)) the phase portrait θ–θ̇ instead.
+    """
     dominant = dominant_modules(lam)
+    one_joint = x.shape[1] == 2
     th1 = _wrap_from(x[:, 0], -np.pi / 2)
-    th2 = _wrap_from(x[:, 1], -np.pi / 2)
+    th2 = x[:, 1] if one_joint else _wrap_from(x[:, 1], -np.pi / 2)
     for i in range(1, lam.shape[1] + 1):
         k = np.flatnonzero(dominant == i)[::every]
         if k.size:
@@ -51,11 +55,15 @@ def plot_phase(ax, x, lam, *, every: int = 4, title: str = "") -> None:
     ticks = [-np.pi / 2, 0, np.pi / 2, np.pi, 3 * np.pi / 2]
     labels = ["−π/2", "0", "π/2", "π", "3π/2"]
     ax.set_xticks(ticks, labels)
-    ax.set_yticks(ticks, labels)
     ax.set_xlim(-np.pi / 2, 3 * np.pi / 2)
-    ax.set_ylim(-np.pi / 2, 3 * np.pi / 2)
-    ax.set_xlabel("θ1 [rad]")
-    ax.set_ylabel("θ2 [rad]")
+    if one_joint:
+        ax.set_xlabel("θ [rad]")
+        ax.set_ylabel("θ̇ [rad/s]")
+    else:
+        ax.set_yticks(ticks, labels)
+        ax.set_ylim(-np.pi / 2, 3 * np.pi / 2)
+        ax.set_xlabel("θ1 [rad]")
+        ax.set_ylabel("θ2 [rad]")
     ax.set_title(title or "trajectory, marked by the dominant module")
     ax.legend(loc="upper right", fontsize=7, markerscale=1.2)
 
@@ -73,18 +81,23 @@ def plot_responsibility(ax, t, lam, *, title: str = "", prior=None) -> None:
     ax.legend(loc="center right", fontsize=7)
 
 
-def tip_height(x, params=PAPER_ACROBOT, l2: float = 1.0) -> np.ndarray:
-    """Height of link 2's tip above the shoulder [m] (−2 hanging, +2 upright)."""
-    return -params.l1 * np.cos(x[:, 0]) - l2 * np.cos(x[:, 0] + x[:, 1])
+def tip_height(x, params=PAPER_ACROBOT, pendulum_length: float = 0.5) -> np.ndarray:
+    """Height of the tip above the pivot [m]: link 2's for the acrobot (−2 hanging, +2 upright), the
+    bob's for a one-joint pendulum (x = (θ, θ̇))."""
+    if x.shape[1] == 2:
+        return -pendulum_length * np.cos(x[:, 0])
+    return -params.l1 * np.cos(x[:, 0]) - params.l2 * np.cos(x[:, 0] + x[:, 1])
 
 
 def plot_tip_and_torque(ax_tip, ax_u, t, x, u) -> None:
     """Tip height and commanded torque over time."""
-    ax_tip.plot(t, tip_height(x), color="k", lw=1.0)
-    ax_tip.axhline(2.0, color="grey", ls=":", lw=0.8)
+    height = tip_height(x)
+    top = 0.5 if x.shape[1] == 2 else 2.0
+    ax_tip.plot(t, height, color="k", lw=1.0)
+    ax_tip.axhline(top, color="grey", ls=":", lw=0.8)
     ax_tip.set_xlabel("t [s]")
     ax_tip.set_ylabel("tip height [m]")
-    ax_tip.set_title("tip height (2 m = upright)")
+    ax_tip.set_title(f"tip height ({top:g} m = upright)")
     ax_u.plot(t, u, color="tab:red", lw=0.8)
     ax_u.set_xlabel("t [s]")
     ax_u.set_ylabel("torque u [N·m]")
@@ -103,7 +116,8 @@ def figure_swingup(result, *, title: str = "", prior=None) -> Figure:
         for ax in (b, c, d):
             ax.set_xlim(0.0, end)
     outcome = f"goal at {result.time_to_goal:.2f} s" if result.success else "goal not reached"
-    fig.suptitle(title or f"MOSAIC swing-up, R = {result.config.R:g}: {outcome}; symbols {result.symbols}")
+    fig.suptitle(title or f"MOSAIC swing-up of the {result.config.plant}, R = {result.config.R:g}: {outcome}; "
+                          f"symbols {result.symbols}")
     fig.tight_layout()
     return fig
 

@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource, ZeroOrderHold
 from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
 from .controller import AddMosaicController
@@ -258,7 +258,13 @@ class SwingUpRunner:
             builder.Connect(self.plant.get_output_port(), self.learner.GetInputPort("state"))
             builder.Connect(self.controller.state_hold.get_output_port(),
                             self.learner.GetInputPort("previous_state"))
-            builder.Connect(applied, self.learner.GetInputPort("applied_torque"))
+            # The torque that acted over the tick just ended, sampled mid-tick: at a tick, Drake's
+            # RandomSource (an unrestricted update) redraws before discrete updates run, so the adder
+            # would already show the next tick's noise. (This adds a step per tick when learning.)
+            torque_hold = builder.AddNamedSystem(
+                "applied_torque_hold", ZeroOrderHold(config.dt, nu, offset_sec=config.dt / 2))
+            builder.Connect(applied, torque_hold.get_input_port())
+            builder.Connect(torque_hold.get_output_port(), self.learner.GetInputPort("applied_torque"))
             builder.Connect(mixer.GetOutputPort("responsibility"), self.learner.GetInputPort("responsibility"))
         self._logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
         self._logger.set_name("log")
@@ -337,9 +343,13 @@ class SwingUpRunner:
 
     def learned_models(self):
         """The forward models the learner holds after the last run (needs ``learner``)."""
+        return self.learned_estimator().models()
+
+    def learned_estimator(self):
+        """The learner's estimator, loaded with its state after the last run (needs ``learner``)."""
         if self.learner is None:
             raise InvalidParameterError("learner", "This runner was built without a learner.")
-        return self.learner.models(self.learner.GetMyContextFromRoot(self.simulator.get_context()))
+        return self.learner.estimator(self.learner.GetMyContextFromRoot(self.simulator.get_context()))
 
     def _result(self, context, x0, seed) -> SwingUpResult:
         config = self.config

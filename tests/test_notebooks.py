@@ -17,6 +17,7 @@ SHORT = {
     "02_observe_symbols": "duration = 5.0\nobserver_R_values = [0.001]",
     "03_imitation": "duration = 5.0\nlearner_R_values = [0.002]",
     "04_sweep": "R_values = [0.002, 0.01]\ntrials = 2\nworkers = 1",
+    "05_learning": "episodes = 2\nduration = 5.0",
 }
 
 
@@ -41,4 +42,6 @@ def test_notebook_runs(name, tmp_path):
     nb.cells.insert(index + 1, injected)
     NotebookClient(nb, timeout=600, kernel_name="python3",
                    resources={"metadata": {"path": str(tmp_path)}}).execute()
-    assert (tmp_path / "mosaic-output").is_dir()
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(c.execution_count for c in code), "every code cell ran"
+    assert not any(o.get("output_type") == "error" for c in code for o in c.outputs)

@@ -1,0 +1,127 @@
+"""The learning experiment: start from wrong models, swing up K episodes while learning them.
+
+Episode e runs one noisy swing-up (noise seed ``seed + e``) with a
+:class:`~mosaic_drake.learning.ModuleLearner` in the loop; afterwards the controllers are re-derived
+from the learned forward models (:func:`~mosaic_drake.learning.resynthesize`) and the estimator, with
+everything it has learned, carries on into the next episode. Reported per episode: each module's model
+error ‖Â_i − A_i‖/‖A_i‖ against the analytic linearization, success, time to goal.
+
+Two choices beyond the paper, both parameters: the torque noise is an *exploration* noise of
+``exploration_std`` N·m (the paper's N(0, dt) is too weak to tell A_i from B_i in closed loop, where
+u ≈ −K_i·x), and each module learns inside a Gaussian receptive field around its operating point
+(MOSAIC's λ alone hands a module samples from anywhere it was least wrong, far outside the range of its
+linear model).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .errors import InvalidParameterError, MosaicError, check_positive
+from .learning import ResponsibilityWeightedRLS, check_forgetting, model_errors, perturb_modules, resynthesize
+from .plants import plant_spec
+from .swingup import SwingUpConfig, SwingUpRunner
+
+
+@dataclass
+class LearnConfig:
+    """The learning experiment (see the module docstring)."""
+
+    plant: str = "acrobot"
+    episodes: int = 10
+    perturb: float = 0.3
+    seed: int = 0
+    R: Optional[float] = None  # None: the plant's default
+    duration: float = 30.0
+    exploration_std: float = 1.0
+    forgetting: float = 1.0
+    initial_covariance: float = 100.0
+    receptive_field: Optional[list[float]] = None  # None: 0.5 rad per angle, 3 rad/s per velocity
+
+    def validate(self) -> None:
+        spec = plant_spec(self.plant)
+        if isinstance(self.episodes, bool) or int(self.episodes) != self.episodes or self.episodes < 1:
+            raise InvalidParameterError("episodes", f"episodes must be a positive integer, got {self.episodes!r}.")
+        check_positive("perturb", self.perturb, allow_zero=True)
+        if int(self.seed) != self.seed or self.seed < 0:
+            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
+        if self.R is not None:
+            check_positive("R", self.R)
+        check_positive("duration", self.duration)
+        check_positive("exploration_std", self.exploration_std)
+        check_forgetting(self.forgetting)
+        check_positive("initial_covariance", self.initial_covariance)
+        if self.receptive_field is not None and len(self.receptive_field) != spec.num_states:
+            raise InvalidParameterError(
+                "receptive_field", f"receptive_field must have {spec.num_states} widths, "
+                f"got {len(self.receptive_field)}.")
+
+    def field_widths(self) -> np.ndarray:
+        spec = plant_spec(self.plant)
+        if self.receptive_field is not None:
+            return np.asarray(self.receptive_field, dtype=float)
+        nq = spec.num_positions
+        return np.array([0.5] * nq + [3.0] * (spec.num_states - nq))
+
+
+@dataclass
+class EpisodeReport:
+    episode: int
+    model_error: list[float]
+    success: bool
+    stays: bool
+    time_to_goal: Optional[float]
+    symbols: Optional[str]
+    samples: list[float]
+    error: Optional[str] = None
+
+
+@dataclass
+class LearningResult:
+    config: LearnConfig
+    initial_model_error: list[float]
+    episodes: list[EpisodeReport] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        return {"config": asdict(self.config), "initial_model_error": self.initial_model_error,
+                "episodes": [asdict(e) for e in self.episodes]}
+
+
+def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> LearningResult:
+    """Runs the learning experiment; ``progress(report)`` is called after each episode."""
+    config = LearnConfig() if config is None else config
+    config.validate()
+    spec = plant_spec(config.plant)
+    R = spec.default_R if config.R is None else config.R
+    truth = spec.modules(R)
+    modules = perturb_modules(truth, config.perturb, seed=config.seed)
+    estimator = ResponsibilityWeightedRLS(
+        modules, forgetting=config.forgetting, initial_covariance=config.initial_covariance,
+        receptive_field=config.field_widths())
+    result = LearningResult(config=config, initial_model_error=model_errors(modules, truth))
+    swing = SwingUpConfig(plant=config.plant, R=R, duration=config.duration,
+                          noise_std=config.exploration_std)
+    for episode in range(config.episodes):
+        saved = estimator.pack()
+        runner = SwingUpRunner(swing, modules, learner=estimator)
+        try:
+            run = runner.run(seed=config.seed + episode)
+            estimator = runner.learned_estimator()
+            modules = resynthesize(modules, estimator.models())
+            report = EpisodeReport(
+                episode=episode, model_error=model_errors(modules, truth), success=run.success,
+                stays=run.stays, time_to_goal=run.time_to_goal, symbols=run.symbols,
+                samples=estimator.samples.tolist())
+        except MosaicError as exc:  # a diverged run or an unusable learned model: keep the last models
+            estimator.unpack(saved)
+            report = EpisodeReport(
+                episode=episode, model_error=model_errors(modules, truth), success=False, stays=False,
+                time_to_goal=None, symbols=None, samples=estimator.samples.tolist(),
+                error=f"{type(exc).__name__}: {exc}")
+        result.episodes.append(report)
+        if progress is not None:
+            progress(report)
+    return result

@@ -1,0 +1,163 @@
+"""Learning the modules (issue: MOSAIC that learns its modules, on any plant)."""
+
+import json
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import pytest
+from pydrake.examples import PendulumPlant
+
+from mosaic_drake.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_modules, acrobot_reward_model
+from mosaic_drake.errors import InvalidParameterError
+from mosaic_drake.learn_experiment import LearnConfig, run_learning
+from mosaic_drake.learning import (
+    LinearModel,
+    ResponsibilityWeightedRLS,
+    model_errors,
+    perturb_modules,
+    resynthesize,
+)
+from mosaic_drake.modules import build_modules
+from mosaic_drake.pendulum import pendulum_modules
+from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+
+
+@pytest.fixture(scope="module")
+def balance_run():
+    """The analytic modules balancing the acrobot, excited by 1 N·m torque noise, for 120 s."""
+    config = SwingUpConfig(duration=120.0, noise_std=1.0, initial_state=[np.pi - 0.05, 0.03, 0.0, 0.0])
+    return SwingUpRunner(config).run()
+
+
+def test_learning_from_closed_loop_data_converges_for_the_module_in_charge(balance_run):
+    truth = acrobot_modules(0.002)
+    start = perturb_modules(truth, 0.3, seed=0)
+    estimator = ResponsibilityWeightedRLS(start, forgetting=0.999)
+    estimator.fit_run(balance_run.x, balance_run.u_applied, balance_run.lam, 0.01)
+    errors = model_errors(estimator.models(), truth)
+    print("start", model_errors(start, truth), "learned", errors, "samples", estimator.samples)
+    assert errors[3] <= 0.05, errors
+    assert errors[3] < model_errors(start, truth)[3]
+    B_error = np.linalg.norm(estimator.models()[3].B - truth[3].B) / np.linalg.norm(truth[3].B)
+    assert B_error <= 0.05, B_error
+
+
+def test_a_module_that_never_held_responsibility_does_not_move(balance_run):
+    start = perturb_modules(acrobot_modules(0.002), 0.3, seed=1)
+    estimator = ResponsibilityWeightedRLS(start)
+    before = estimator.theta.copy()
+    lam = balance_run.lam.copy()
+    lam[:, 0] = 0.0  # module 1 never holds responsibility here
+    estimator.fit_run(balance_run.x, balance_run.u_applied, lam, 0.01)
+    assert estimator.samples[0] == 0.0
+    np.testing.assert_array_equal(estimator.theta[0], before[0])
+    assert not np.array_equal(estimator.theta[3], before[3])
+
+
+def test_online_learning_is_the_offline_estimator():
+    modules = perturb_modules(pendulum_modules(), 0.3, seed=0)
+    make = lambda: ResponsibilityWeightedRLS(modules, receptive_field=[0.5, 3.0])  # noqa: E731
+    runner = SwingUpRunner(SwingUpConfig(plant="pendulum", R=0.01, duration=3.0), modules, learner=make())
+    run = runner.run(seed=4)
+    online = runner.learned_estimator()
+    offline = make().fit_run(run.x, run.u_applied, run.lam, 0.01)
+    np.testing.assert_allclose(online.theta, offline.theta, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(online.samples, offline.samples)
+
+
+def test_resynthesis_from_exact_models_gives_back_the_analytic_gains():
+    truth = acrobot_modules(0.002)
+    again = resynthesize(truth, [LinearModel(A=m.A, B=m.B, c=m.c) for m in truth])
+    for a, b in zip(truth, again):
+        np.testing.assert_allclose(a.K, b.K, rtol=1e-9)
+        assert a.flipped_joints == b.flipped_joints
+
+
+def test_perturbation_is_seeded_and_keeps_the_structure():
+    truth = acrobot_modules(0.002)
+    a, b = perturb_modules(truth, 0.3, seed=3), perturb_modules(truth, 0.3, seed=3)
+    for m, p, q in zip(truth, a, b):
+        np.testing.assert_array_equal(p.A, q.A)
+        np.testing.assert_array_equal(p.A[:2], m.A[:2])  # kinematics exact
+        assert np.all((p.A == 0) == (m.A == 0))
+        assert np.all(np.abs(p.A - m.A) <= 0.3 * np.abs(m.A) + 1e-15)
+
+
+def test_a_short_learning_run_lowers_the_model_errors_and_swings_up():
+    result = run_learning(LearnConfig(plant="pendulum", episodes=3, duration=10.0, seed=0))
+    start = np.mean(result.initial_model_error)
+    final = result.episodes[-1]
+    print("pendulum learning:", result.initial_model_error, [(e.model_error, e.success) for e in result.episodes])
+    assert np.mean(final.model_error) < 0.6 * start
+    assert final.success and final.stays
+
+
+@pytest.mark.parametrize("forgetting", [0.0, -0.5, 1.5, float("nan")])
+def test_forgetting_outside_0_1_is_refused(forgetting):
+    with pytest.raises(InvalidParameterError, match="forgetting"):
+        ResponsibilityWeightedRLS(acrobot_modules(0.002), forgetting=forgetting)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [(dict(episodes=0), "episodes"), (dict(perturb=-0.1), "perturb"), (dict(plant="cartpole"), "plant"),
+     (dict(receptive_field=[1.0]), "receptive_field"), (dict(forgetting=2.0), "forgetting")],
+)
+def test_bad_learning_config_is_refused(kwargs, name):
+    with pytest.raises(InvalidParameterError, match=name):
+        LearnConfig(**kwargs).validate()
+
+
+def test_operating_points_need_not_be_equilibria():
+    plant, context = acrobot_context()
+    x = np.array([0.4, -0.3, 0.5, 1.0])
+    (m,) = build_modules(plant, [x], [acrobot_reward_model(ACROBOT_EQUILIBRIA[3])], 0.002,
+                         plant_context=context, angle_indices=(0, 1))
+    context.SetContinuousState(x)
+    plant.get_input_port().FixValue(context, [0.0])
+    f0 = plant.EvalTimeDerivatives(context).CopyToVector()
+    np.testing.assert_allclose(m.c, f0, rtol=1e-12)  # the affine term is kept
+    np.testing.assert_allclose(m.predict(x, [0.0]), f0, rtol=1e-12)
+
+
+def test_the_pendulum_swings_up_and_balances_with_two_modules():
+    runner = SwingUpRunner(SwingUpConfig(plant="pendulum", R=0.01))
+    assert len(runner.modules) == 2 and [m.flipped_joints for m in runner.modules] == [(1,), ()]
+    for seed in range(3):
+        run = runner.run(seed=seed)
+        assert run.success and run.stays, (seed, run.symbols)
+        assert run.symbols.startswith("1") and run.symbols.endswith("2"), run.symbols
+
+
+def test_pendulum_cli_json_has_the_swingup_keys():
+    with tempfile.TemporaryDirectory() as cwd:
+        proc = subprocess.run([sys.executable, "-m", "mosaic_drake", "swingup", "--plant", "pendulum",
+                               "--json", "--duration", "5"], capture_output=True, text=True, cwd=cwd)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert set(out) == {"success", "stays", "time_to_goal", "symbols", "peak_torque", "final_state", "config"}
+    assert out["config"]["plant"] == "pendulum" and len(out["final_state"]) == 2
+
+
+def test_learn_cli_json():
+    with tempfile.TemporaryDirectory() as cwd:
+        proc = subprocess.run([sys.executable, "-m", "mosaic_drake", "learn", "--plant", "pendulum",
+                               "--episodes", "2", "--duration", "4", "--json"],
+                              capture_output=True, text=True, cwd=cwd)
+    assert proc.returncode == 0, proc.stderr
+    episodes = json.loads(proc.stdout)["episodes"]
+    assert len(episodes) == 2
+    for e in episodes:
+        assert len(e["model_error"]) == 2 and isinstance(e["success"], bool)
+        assert e["time_to_goal"] is None or e["time_to_goal"] >= 0
+
+
+def test_build_modules_refuses_a_plant_without_input(tmp_path):
+    from pydrake.systems.primitives import Integrator
+
+    with pytest.raises(InvalidParameterError, match="plant"):
+        build_modules(Integrator(0), [[0.0]], [[[1.0]]], 1.0)
+    with pytest.raises(InvalidParameterError, match="operating_points"):
+        build_modules(PendulumPlant(), [[0.0, 0.0, 0.0]], [np.eye(2)], 1.0)
