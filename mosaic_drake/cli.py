@@ -1,6 +1,7 @@
 """The ``mosaic-drake`` command line: a thin layer over the experiment functions.
 
-Every misuse exits with status 2 and one line on stderr; no traceback.
+Every misuse (bad flags, bad files, output paths that cannot be written) exits with status 2 and one
+line on stderr; no traceback.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def _add_swingup_options(p: argparse.ArgumentParser) -> None:
                    help="torque cost R (> 0); default 0.002 (acrobot), 0.01 (pendulum)")
     p.add_argument("--theta1", type=_finite_float, default=math.pi / 6,
                    help="initial θ1 [rad] (the pendulum's θ); default π/6")
-    p.add_argument("--theta2", type=_finite_float, default=0.0, help="initial θ2 [rad] (acrobot); default 0")
+    p.add_argument("--theta2", type=_finite_float, default=None, help="initial θ2 [rad] (acrobot); default 0")
     p.add_argument("--duration", type=_finite_float, default=30.0, help="simulated time [s]; default 30")
     p.add_argument("--seed", type=int, default=0, help="torque-noise seed; default 0")
     p.add_argument("--no-noise", action="store_true", help="turn the torque noise N(0, dt) off")
@@ -61,11 +62,33 @@ def _add_view_options(p: argparse.ArgumentParser, name: str) -> None:
 
 
 def _view_targets(args, name: str):
-    """(plot path, html path): explicit flags win; else --out DIR, or ./mosaic-output without --json."""
+    """(plot path, html path): explicit flags win; else --out DIR, or ./mosaic-output without --json.
+
+    Both are checked before anything runs, so a bad path fails at once, not after the simulation.
+    """
     out = args.out if args.out is not None else (None if args.json else "mosaic-output")
     plot = args.plot or (f"{out}/{name}.png" if out else None)
     html = args.html or (f"{out}/{name}.html" if out else None)
+    for flag, path in (("--plot", plot), ("--html", html)):
+        _check_writable(flag, path)
     return plot, html
+
+
+def _check_writable(flag: str, path) -> None:
+    """Raises a usage error unless ``path`` could be written as a file."""
+    if not path:
+        return
+    import os
+    from pathlib import Path
+
+    target = Path(path)
+    if target.is_dir():
+        raise _UsageError(f"mosaic-drake: {flag} {path} is a folder; give a file name.")
+    parent = target.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise _UsageError(f"mosaic-drake: {flag} {path}: cannot create files under {parent}.")
 
 
 def _open_meshcat(args, html):
@@ -159,7 +182,10 @@ def _swingup_config(args):
     from .plants import plant_spec
 
     spec = plant_spec(args.plant)
-    initial = [args.theta1, args.theta2, 0.0, 0.0] if args.plant == "acrobot" else [args.theta1, 0.0]
+    if args.plant != "acrobot" and args.theta2 is not None:
+        raise _UsageError(f"mosaic-drake swingup: --theta2 is the acrobot's; the {args.plant} has one joint.")
+    theta2 = 0.0 if args.theta2 is None else args.theta2
+    initial = [args.theta1, theta2, 0.0, 0.0] if args.plant == "acrobot" else [args.theta1, 0.0]
     config = SwingUpConfig(
         plant=args.plant,
         R=spec.default_R if args.R is None else args.R,
@@ -179,6 +205,7 @@ def _cmd_swingup(args) -> int:
     from .swingup import SwingUpRunner
 
     config = _swingup_config(args)
+    _check_writable("--save", args.save)
     plot, html = _view_targets(args, "swingup")
     if config.plant != "acrobot":
         if args.meshcat or args.html:
@@ -229,6 +256,7 @@ def _cmd_observe(args) -> int:
     from .teacher import load_teacher
 
     teacher = load_teacher(args.teacher)
+    _check_writable("--plot", args.plot)
     observation = observe(teacher, config=ObserveConfig(R=args.R, sigma=args.sigma, epsilon=args.epsilon))
     if args.plot:
         from .plots import save_figure
@@ -278,6 +306,8 @@ def _cmd_sweep(args) -> int:
         seed=args.seed,
     )
     config.validate()
+    for name in ("sweep.csv", "sweep.json", "sweep.png"):
+        _check_writable("--out", f"{args.out}/{name}")
     result = run_sweep(config, progress=not args.no_progress)
     paths = write_sweep(result, args.out)
     if args.json:
@@ -320,6 +350,7 @@ def _cmd_learn(args) -> int:
 def _cmd_diagrams(args) -> int:
     from .diagrams import write_diagrams
 
+    _check_writable("--out", f"{args.out}/swingup.dot")
     for path in write_diagrams(args.out):
         print(f"Wrote {path}")
     return 0
@@ -352,6 +383,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     except MosaicError as exc:
         print(f"mosaic-drake: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # e.g. a disk that filled up while writing
+        print(f"mosaic-drake: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

@@ -13,8 +13,9 @@
 The measured derivative is the backward difference (x_k − x_{k−1})/dt, the mean of ẋ over the tick
 just ended, under the torque that acted (u_{k−1} plus its noise); each forward model predicts it at the
 midpoint ½(x_k + x_{k−1}) with u_{k−1}, the mixer's held output. This breaks the λ ↔ u loop without an
-algebraic loop. At tick 0 the hold starts at x_0 (see :meth:`MosaicController.SetInitialState`), so the
-measured derivative is zero: the plant starts at rest, and u_{−1} = 0.
+algebraic loop. Before tick 0 no tick has ended: start the hold (see
+:meth:`MosaicController.SetInitialState`) at x_{−1} = x_0 − dt·f(x_0, 0), so that the first measured
+derivative is f(x_0, u_{−1} = 0) as DESIGN.md asks; ``SwingUpRunner`` does this.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ class HoldsPreviousState:
     """For systems with a ``state_hold`` (ZOH of x_{k−1}) and ``modules``: how to start the hold."""
 
     def SetInitialState(self, root_context: Context, x0) -> None:
-        """Starts the held previous state at x0 (call with the same x0 the plant or replay starts at)."""
+        """Sets the held previous state x_{−1} that tick 0's backward difference uses."""
         x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
         self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
 
@@ -63,6 +64,36 @@ class MosaicController(HoldsPreviousState):
     controllers: ModuleControllerPorts
     state_hold: ZeroOrderHold
     modules: tuple[Module, ...]
+
+
+def check_wiring(builder, *, outputs=None, inputs=None, names=()) -> None:
+    """Checks the builder and ports a builder function was given, before Drake would abort on them.
+
+    Raises :class:`InvalidParameterError` for a non-builder, a non-port, an input port that is
+    already connected, or a system name the builder already holds (Drake needs unique names: add
+    the second controller to a diagram of its own).
+    """
+    if not isinstance(builder, DiagramBuilder):
+        raise InvalidParameterError("builder", f"builder must be a DiagramBuilder, got {type(builder).__name__}.")
+    def in_builder(port) -> bool:
+        system = port.get_system()
+        return builder.HasSubsystemNamed(system.get_name()) and (
+            builder.GetSubsystemByName(system.get_name()) is system)
+
+    for kind, ports in ((OutputPort, outputs or {}), (InputPort, inputs or {})):
+        for name, port in ports.items():
+            if not isinstance(port, kind):
+                raise InvalidParameterError(
+                    name, f"{name} must be a Drake {kind.__name__}, got {type(port).__name__}.")
+            if not in_builder(port):
+                raise InvalidParameterError(name, f"{name} belongs to a system that is not in this builder.")
+            if kind is InputPort and builder.IsConnectedOrExported(port):
+                raise InvalidParameterError(name, f"{name} ({port.get_name()}) is already connected.")
+    for name in names:
+        if builder.HasSubsystemNamed(name):
+            raise InvalidParameterError(
+                "builder", f"builder already has a system named {name!r}; build this part in a "
+                "diagram of its own.")
 
 
 def AddMosaicController(
@@ -92,6 +123,8 @@ def AddMosaicController(
     Returns:
         The added systems; call ``SetInitialState(root_context, x0)`` before simulating.
     """
+    check_wiring(builder, outputs={"plant_state": plant_state}, inputs={"plant_torque": plant_torque},
+                 names=("responsibility_mixer", "state_hold"))
     modules = check_modules(modules)
     nx, nu = modules[0].num_states, modules[0].num_inputs
     if plant_state.size() != nx or plant_torque.size() != nu:

@@ -65,6 +65,34 @@ def check_finite_array(
     return array
 
 
+def check_int(name: str, value, *, minimum: int | None = None, maximum: int | None = None) -> int:
+    """Returns ``value`` as an int after checking it is an integer (not a bool) within the bounds."""
+    ok = not isinstance(value, bool) and isinstance(value, (int, np.integer, float, np.floating))
+    if ok and isinstance(value, (float, np.floating)):
+        ok = math.isfinite(value) and float(value).is_integer()
+    if ok:
+        value = int(value)
+        ok = (minimum is None or value >= minimum) and (maximum is None or value <= maximum)
+    if not ok:
+        bounds = []
+        if minimum is not None:
+            bounds.append(f">= {minimum}")
+        if maximum is not None:
+            bounds.append(f"<= {maximum}")
+        expected = "an integer" + (" " + " and ".join(bounds) if bounds else "")
+        raise InvalidParameterError(name, f"{name} must be {expected}, got {value!r}.")
+    return value
+
+
+#: Drake's random generators take 32-bit seeds; larger ones would alias smaller ones.
+MAX_SEED = 2**32 - 1
+
+
+def check_seed(name: str, value) -> int:
+    """A noise seed: an integer in [0, 2³² − 1]."""
+    return check_int(name, value, minimum=0, maximum=MAX_SEED)
+
+
 def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
     """Returns ``value`` as a float after checking it is finite and positive (or >= 0)."""
     try:

@@ -16,7 +16,8 @@ import numpy as np
 from .observer import Observation, ObserveConfig, observe
 from .swingup import SwingUpConfig, SwingUpResult, SwingUpRunner
 from .symbols import symbol_sequence
-from .teacher import Teacher
+from .errors import InvalidParameterError
+from .teacher import Teacher, TeacherFileError
 
 
 def learner_config(**overrides) -> SwingUpConfig:
@@ -59,8 +60,17 @@ def imitate(
     With a ``meshcat``, the learner is drawn with the teacher as a ghost beside it; ``record`` and
     ``realtime_rate`` are passed to :meth:`~mosaic_drake.swingup.SwingUpRunner.run`.
     """
+    from .observer import _as_teacher
+
+    teacher = _as_teacher(teacher)
     config = learner_config() if config is None else config
+    if not isinstance(config, SwingUpConfig):
+        raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
     config.validate()
+    if not config.success.inside(teacher.x, config.plant_spec()).any():
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: never reaches the swing-up region; a teacher must be a "
+            "successful run (DESIGN.md).")
     observe_config = ObserveConfig(R=config.R, dt=config.dt) if observe_config is None else observe_config
     observation = observe(teacher, config=observe_config)
     runner = SwingUpRunner(config, prior=observation.prior_trajectory(), meshcat=meshcat,

@@ -20,7 +20,7 @@ from typing import Optional
 
 import numpy as np
 
-from .errors import InvalidParameterError, MosaicError, check_positive
+from .errors import InvalidParameterError, MosaicError, check_finite_array, check_int, check_positive, check_seed
 from .learning import ResponsibilityWeightedRLS, check_forgetting, model_errors, perturb_modules, resynthesize
 from .plants import plant_spec
 from .swingup import SwingUpConfig, SwingUpRunner
@@ -43,21 +43,21 @@ class LearnConfig:
 
     def validate(self) -> None:
         spec = plant_spec(self.plant)
-        if isinstance(self.episodes, bool) or int(self.episodes) != self.episodes or self.episodes < 1:
-            raise InvalidParameterError("episodes", f"episodes must be a positive integer, got {self.episodes!r}.")
+        check_int("episodes", self.episodes, minimum=1)
         check_positive("perturb", self.perturb, allow_zero=True)
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
+        check_seed("seed", self.seed)
+        check_seed("seed + episodes", self.seed + self.episodes - 1)
         if self.R is not None:
             check_positive("R", self.R)
         check_positive("duration", self.duration)
         check_positive("exploration_std", self.exploration_std)
         check_forgetting(self.forgetting)
         check_positive("initial_covariance", self.initial_covariance)
-        if self.receptive_field is not None and len(self.receptive_field) != spec.num_states:
-            raise InvalidParameterError(
-                "receptive_field", f"receptive_field must have {spec.num_states} widths, "
-                f"got {len(self.receptive_field)}.")
+        if self.receptive_field is not None:
+            widths = check_finite_array("receptive_field", self.receptive_field, (spec.num_states,))
+            if np.any(widths <= 0):
+                raise InvalidParameterError(
+                    "receptive_field", f"receptive_field widths must be > 0, got {widths.tolist()!r}.")
 
     def field_widths(self) -> np.ndarray:
         spec = plant_spec(self.plant)

@@ -23,7 +23,10 @@ from .modules import Module, synthesize_controller, wrap_angles
 
 
 def check_forgetting(forgetting) -> float:
-    value = float(forgetting)
+    try:
+        value = float(forgetting)
+    except (TypeError, ValueError):
+        value = float("nan")
     if not (0.0 < value <= 1.0):
         raise InvalidParameterError(
             "forgetting", f"forgetting must lie in (0, 1] (1 = no forgetting), got {forgetting!r}."

@@ -11,14 +11,33 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
+from .errors import (
+    InvalidParameterError,
+    SimulationFailedError,
+    check_finite_array,
+    check_int,
+    check_positive,
+)
 
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
-    """Normalized exp(logits) by log-sum-exp; entries of −inf get weight 0."""
+    """Normalized exp(logits) by log-sum-exp; entries of −inf get weight 0 (at least one is finite)."""
     shifted = logits - np.max(logits)
     weights = np.exp(shifted)
     return weights / weights.sum()
+
+
+def _logits(E: np.ndarray, inv_two_sigma_sq: float, log_prior=None) -> np.ndarray:
+    """log λ̂_i − E_i/2σ² up to a constant, shifted so that the best allowed module's entry is finite.
+
+    E is shifted by its minimum over the modules the prior allows before scaling, so neither huge
+    errors nor a tiny σ overflow into −inf for every module.
+    """
+    with np.errstate(over="ignore"):  # an overflow here is a weight of exactly 0, as it should be
+        if log_prior is None:
+            return -(E - E.min()) * inv_two_sigma_sq
+        allowed = np.isfinite(log_prior)
+        return log_prior - (E - E[allowed].min()) * inv_two_sigma_sq
 
 
 def _log_prior(prior: np.ndarray, name: str = "prior") -> np.ndarray:
@@ -49,15 +68,18 @@ def responsibility(errors, sigma: float, prior=None) -> np.ndarray:
     if E.size == 0:
         raise InvalidParameterError("errors", "errors must hold at least one module's error.")
     sigma = check_positive("sigma", sigma)
-    logits = -E / (2.0 * sigma * sigma)
+    log_prior = None
     if prior is not None:
-        lam_hat = np.asarray(prior, dtype=float)
+        try:
+            lam_hat = np.asarray(prior, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidParameterError("prior", f"prior must be numeric, got {prior!r}.") from None
         if lam_hat.shape != E.shape:
             raise InvalidParameterError(
                 "prior", f"prior must have shape {E.shape}, got shape {lam_hat.shape}."
             )
-        logits = logits + _log_prior(lam_hat)
-    return _softmax(logits)
+        log_prior = _log_prior(lam_hat)
+    return _softmax(_logits(E, 1.0 / (2.0 * sigma * sigma), log_prior))
 
 
 def brief_average_decay(dt: float, epsilon: float) -> float:
@@ -113,11 +135,9 @@ class ResponsibilityMixer(LeafSystem):
         torque_limit: float | None = None,
     ):
         super().__init__()
-        for name, value in (("num_modules", num_modules), ("num_states", num_states),
-                            ("num_inputs", num_inputs)):
-            if int(value) != value or value < 1:
-                raise InvalidParameterError(name, f"{name} must be a positive integer, got {value!r}.")
-        self.n, self.nx, self.nu = int(num_modules), int(num_states), int(num_inputs)
+        self.n = check_int("num_modules", num_modules, minimum=1)
+        self.nx = check_int("num_states", num_states, minimum=1)
+        self.nu = check_int("num_inputs", num_inputs, minimum=1)
         self.dt = check_positive("dt", dt)
         self.sigma = check_positive("sigma", sigma)
         self.epsilon = check_positive("epsilon", epsilon, allow_zero=True)
@@ -166,7 +186,9 @@ class ResponsibilityMixer(LeafSystem):
                 log_prior = _log_prior(prior).tolist()
             except InvalidParameterError as exc:
                 self._fail(context, str(exc))
-            logits = [lp - x * c for lp, x in zip(log_prior, e)]
+            # Shift E by its minimum over the allowed modules first, as in _logits.
+            best_e = min(x for x, lp in zip(e, log_prior) if lp != -math.inf)
+            logits = [lp - (x - best_e) * c for lp, x in zip(log_prior, e)]
             best = max(logits)
             logits = [z - best for z in logits]
         weights = [math.exp(z) for z in logits]

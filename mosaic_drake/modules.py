@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.controllers import LinearQuadraticRegulator
-from pydrake.systems.framework import InputPortIndex, OutputPortSelection, System
+from pydrake.systems.framework import Context, InputPortIndex, OutputPortSelection, System
 from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
-from .errors import InvalidParameterError, MosaicError, check_finite_array, check_symmetric
+from .errors import InvalidParameterError, MosaicError, check_finite_array, check_int, check_symmetric
 
 
 class ControllerSynthesisError(MosaicError, ValueError):
@@ -106,7 +106,8 @@ class Module:
 
 
 def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:
-    R = check_finite_array("R", np.atleast_2d(np.asarray(R, dtype=float)), (num_inputs, num_inputs))
+    R = check_finite_array("R", R)
+    R = check_finite_array("R", np.atleast_2d(R), (num_inputs, num_inputs))
     check_symmetric("R", R)
     if np.min(np.linalg.eigvalsh(R)) <= 0.0:
         raise InvalidParameterError("R", f"R must be positive definite (R > 0), got {R.tolist()!r}.")
@@ -143,11 +144,8 @@ def synthesize_controller(
     Q = check_finite_array(f"{q_name} ({module})", Q, (nx, nx))
     check_symmetric(f"{q_name} ({module})", Q)
     R = _as_cost_matrix(R, nu)
-    nq = nx // 2 if num_positions is None else int(num_positions)
-    if not 0 <= nq <= nx or 2 * nq > nx:
-        raise InvalidParameterError(
-            "num_positions", f"num_positions must be in [0, {nx // 2}], got {num_positions!r}."
-        )
+    nq = nx // 2 if num_positions is None else check_int(
+        "num_positions", num_positions, minimum=0, maximum=nx // 2)
     flipped = tuple(j for j in range(nq) if Q[j, j] < 0.0)
     Q_lqr = Q.copy()
     for j in flipped:
@@ -160,7 +158,8 @@ def synthesize_controller(
             f"{min_eig:.3g}); LQR needs a positive semi-definite Q, got {Q_lqr.tolist()!r}.",
         )
     try:
-        K, S = LinearQuadraticRegulator(A, B, Q_lqr, R)
+        # Exactly symmetric copies: Drake asserts symmetry to an absolute 1e-10 and aborts otherwise.
+        K, S = LinearQuadraticRegulator(A, B, 0.5 * (Q_lqr + Q_lqr.T), 0.5 * (R + R.T))
     except RuntimeError as exc:
         raise ControllerSynthesisError(f"LQR failed for {module}: {exc}") from exc
     K = np.array(K)
@@ -173,6 +172,7 @@ def synthesize_controller(
 def _check_plant(plant: System, input_port_index: int) -> tuple[int, int]:
     if not isinstance(plant, System):
         raise InvalidParameterError("plant", f"plant must be a Drake System, got {type(plant).__name__}.")
+    check_int("input_port_index", input_port_index, minimum=0)
     nx = plant.num_continuous_states()
     if nx == 0:
         raise InvalidParameterError(
@@ -225,12 +225,21 @@ def build_modules(
     n = points.shape[0]
     Qs = check_finite_array("reward_models", reward_models, (n, nx, nx))
     R = _as_cost_matrix(R, nu)
-    angles = tuple(int(i) for i in angle_indices)
-    if any(not 0 <= i < nx for i in angles):
+    try:
+        angles = tuple(check_int("angle_indices", i, minimum=0, maximum=nx - 1) for i in angle_indices)
+    except (InvalidParameterError, TypeError):
         raise InvalidParameterError(
-            "angle_indices", f"angle_indices must lie in [0, {nx}), got {list(angle_indices)!r}."
-        )
+            "angle_indices", f"angle_indices must be state indices in [0, {nx}), got {angle_indices!r}."
+        ) from None
     base = plant.CreateDefaultContext() if plant_context is None else plant_context
+    if not isinstance(base, Context):
+        raise InvalidParameterError(
+            "plant_context", f"plant_context must be a Drake Context, got {type(base).__name__}.")
+    try:
+        plant.ValidateContext(base)
+    except RuntimeError:
+        raise InvalidParameterError(
+            "plant_context", f"plant_context must be a context of plant {plant.get_name()!r}.") from None
     modules = []
     for i in range(n):
         context = base.Clone()

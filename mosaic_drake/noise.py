@@ -9,7 +9,7 @@ from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Context, DiagramBuilder, InputPort
 from pydrake.systems.primitives import Adder, Gain, RandomSource
 
-from .errors import InvalidParameterError, check_positive
+from .errors import check_positive, check_seed
 
 
 @dataclass(frozen=True)
@@ -30,10 +30,9 @@ class TorqueNoise:
 
     def seed(self, root_context: Context, seed: int) -> None:
         """Redraws the noise sequence in ``root_context`` from ``seed`` (same seed, same noise)."""
-        if int(seed) != seed or seed < 0:
-            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {seed!r}.")
+        seed = check_seed("seed", seed)
         context = self.source.GetMyMutableContextFromRoot(root_context)
-        self.source.SetRandomContext(context, RandomGenerator(int(seed)))
+        self.source.SetRandomContext(context, RandomGenerator(seed))
 
 
 def AddTorqueNoise(

@@ -11,6 +11,8 @@ module i would have applied over that tick, μ_i(x_{k−1}).
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import asdict, dataclass
 from typing import Optional, Sequence
 
@@ -21,7 +23,7 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, ZeroOr
 from pydrake.trajectories import PiecewisePolynomial
 
 from .acrobot import acrobot_modules
-from .controller import HoldsPreviousState
+from .controller import HoldsPreviousState, check_wiring
 from .errors import InvalidParameterError, check_positive
 from .mixer import ResponsibilityMixer
 from .module_systems import AddForwardModels, AddModuleControllers, check_modules
@@ -49,6 +51,8 @@ def AddMosaicObserver(
     epsilon: float = 0.02,
 ) -> MosaicObserver:
     """Adds the recognition half of Fig. 2: λ_obs from an observed state signal (Eqs. 5–8)."""
+    check_wiring(builder, outputs={"observed_state": observed_state},
+                 names=("observation_mixer", "observed_state_hold"))
     modules = check_modules(modules)
     n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
     if observed_state.size() != nx:
@@ -140,6 +144,18 @@ class Observation:
         return PiecewisePolynomial.ZeroOrderHold(*self.prior_samples())
 
 
+def _as_teacher(teacher) -> Teacher:
+    """A :class:`Teacher`, loading it when given the path of a teacher file."""
+    if isinstance(teacher, Teacher):
+        return teacher
+    if isinstance(teacher, (str, os.PathLike)):
+        from .teacher import load_teacher
+
+        return load_teacher(teacher)
+    raise InvalidParameterError(
+        "teacher", f"teacher must be a Teacher or the path of a teacher file, got {type(teacher).__name__}.")
+
+
 def _teacher_lambda_at(teacher: Teacher, times: np.ndarray) -> np.ndarray:
     """The teacher's own λ at ``times`` (zero-order hold on its samples)."""
     index = np.clip(np.searchsorted(teacher.t, times + 1e-9, side="right") - 1, 0, teacher.t.size - 1)
@@ -170,7 +186,10 @@ def observe(
     teacher: Teacher, *, config: Optional[ObserveConfig] = None, modules: Optional[list[Module]] = None
 ) -> Observation:
     """Recovers λ_obs of ``teacher`` with one's own modules (default: the acrobot's at ``config.R``)."""
+    teacher = _as_teacher(teacher)
     config = ObserveConfig() if config is None else config
+    if not isinstance(config, ObserveConfig):
+        raise InvalidParameterError("config", f"config must be an ObserveConfig, got {type(config).__name__}.")
     config.validate()
     modules = acrobot_modules(config.R) if modules is None else modules
     dt = config.dt
@@ -179,7 +198,10 @@ def observe(
     diagram, observer, lam_log, err_log = build_observer_diagram(teacher, config, modules)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    observer.SetInitialState(context, teacher.x[0])
+    # x_{−1} extrapolated from the first two samples: the first measured derivative is then the
+    # forward difference (x_1 − x_0)/Δt, whether the record starts at rest or mid-motion.
+    step = (teacher.x[1] - teacher.x[0]) * (dt / (teacher.t[1] - teacher.t[0]))
+    observer.SetInitialState(context, teacher.x[0] - step)
     simulator.Initialize()
     simulator.AdvanceTo(ticks * dt)
     # As in the swing-up, the sample at t_{k+1} holds what the mixer computed at tick k.

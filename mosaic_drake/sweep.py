@@ -10,6 +10,7 @@ is recorded with its error, counted as a failure (and as not successful), and th
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -24,7 +25,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .errors import InvalidParameterError, MosaicError, check_positive
+from .errors import (
+    InvalidParameterError,
+    MosaicError,
+    check_finite_array,
+    check_int,
+    check_positive,
+    check_seed,
+)
 from .files import atomic_write
 from .observer import ObserveConfig, observe
 from .swingup import SwingUpConfig, SwingUpRunner
@@ -54,14 +62,13 @@ class SweepConfig:
             raise InvalidParameterError("R_values", "R_values must hold at least one R.")
         for R in self.R_values:
             check_positive("R_values", R)
-        for name in ("trials", "teacher_candidates"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise InvalidParameterError(name, f"{name} must be a positive integer, got {value!r}.")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
-        if int(self.workers) != self.workers or self.workers < 0:
-            raise InvalidParameterError("workers", f"workers must be >= 0 (0 = all cores), got {self.workers!r}.")
+        check_int("trials", self.trials, minimum=1)
+        check_int("teacher_candidates", self.teacher_candidates, minimum=1)
+        check_seed("seed", self.seed)
+        check_seed("seed + trials", self.seed + self.trials - 1)
+        check_int("workers", self.workers, minimum=0)
+        check_finite_array("learner_theta1", self.learner_theta1, ())
+        check_finite_array("teacher_theta1", self.teacher_theta1, ())
         check_positive("duration", self.duration)
         check_positive("teacher_R", self.teacher_R)
         check_positive("sigma_obs", self.sigma_obs)
@@ -158,7 +165,15 @@ def summarize(R: float, imitation: bool, outcomes: list[TrialOutcome]) -> CellSu
 
 # --- what a worker does ------------------------------------------------------------------------
 
-_RUNNERS: dict = {}  # per worker process: one diagram per (R, imitation, prior id)
+_RUNNERS: dict = {}  # per process: one diagram per (learner config, prior), reused across trials
+
+
+def _runner_key(config: SweepConfig, R: float, prior) -> tuple:
+    digest = None
+    if prior is not None:
+        digest = hashlib.sha256(np.ascontiguousarray(prior[0]).tobytes()
+                                + np.ascontiguousarray(prior[1]).tobytes()).hexdigest()
+    return (json.dumps(asdict(config.learner(R)), sort_keys=True), digest)
 
 
 def run_trial(runner: SwingUpRunner, seed: int) -> dict:
@@ -171,7 +186,7 @@ def run_trial(runner: SwingUpRunner, seed: int) -> dict:
 def _run_task(task) -> list[TrialOutcome]:
     config, R, imitation, prior, seeds, trial = task
     outcomes = []
-    key = (R, imitation)
+    key = _runner_key(config, R, prior if imitation else None)
     try:
         if key not in _RUNNERS:
             prior_traj = None

@@ -17,7 +17,13 @@ from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectoryS
 from pydrake.trajectories import PiecewisePolynomial, Trajectory
 
 from .controller import AddMosaicController
-from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
+from .errors import (
+    InvalidParameterError,
+    SimulationFailedError,
+    check_finite_array,
+    check_positive,
+    check_seed,
+)
 from .modules import Module, wrap_angles
 from .noise import AddTorqueNoise
 from .plants import PlantSpec, plant_spec
@@ -62,7 +68,8 @@ class SwingUpConfig:
 
     Attributes:
         plant: ``"acrobot"`` (the paper's) or ``"pendulum"`` (see :mod:`mosaic_drake.plants`).
-        R: torque cost of Eq. 19 [1/(N·m)²], > 0.
+        R: torque cost of Eq. 19 [1/(N·m)²], > 0; None: the plant's default (0.002 for the acrobot, the
+            paper's; 0.01 for the pendulum), filled in on construction.
         sigma: responsibility width σ (Eq. 4), > 0.
         epsilon: brief-average time constant ε [s] (Eq. 7); 0 = off.
         dt: controller tick [s]; λ and u update every tick and u is held in between.
@@ -79,7 +86,7 @@ class SwingUpConfig:
         min_symbol_duration: the shortest run kept in the symbol sequence [s].
     """
 
-    R: float = 0.002
+    R: Optional[float] = None
     sigma: float = 1.0
     epsilon: float = 0.0
     dt: float = 0.01
@@ -94,6 +101,10 @@ class SwingUpConfig:
     min_symbol_duration: float = 0.1
     plant: str = "acrobot"
 
+    def __post_init__(self):
+        if self.R is None and isinstance(self.plant, str):
+            self.R = plant_spec(self.plant).default_R
+
     def plant_spec(self) -> PlantSpec:
         return plant_spec(self.plant)
 
@@ -105,6 +116,9 @@ class SwingUpConfig:
 
     def validate(self) -> None:
         """Raises :class:`InvalidParameterError` naming the first bad field."""
+        spec = self.plant_spec()
+        if self.R is None:
+            self.R = spec.default_R
         check_positive("R", self.R)
         check_positive("sigma", self.sigma)
         check_positive("epsilon", self.epsilon, allow_zero=True)
@@ -115,8 +129,7 @@ class SwingUpConfig:
                 "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}."
             )
         self.initial()
-        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
-            raise InvalidParameterError("seed", f"seed must be a non-negative integer, got {self.seed!r}.")
+        check_seed("seed", self.seed)
         if self.torque_limit is not None:
             check_positive("torque_limit", self.torque_limit)
         if self.noise_std is not None:
@@ -125,6 +138,9 @@ class SwingUpConfig:
             raise InvalidParameterError(
                 "integrator", f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}."
             )
+        if not isinstance(self.success, SuccessRegion):
+            raise InvalidParameterError(
+                "success", f"success must be a SuccessRegion, got {type(self.success).__name__}.")
         self.success.validate()
         check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
 
@@ -204,6 +220,7 @@ class SwingUpRunner:
         ghost=None,
         learner=None,
     ):
+        _check_config(config)
         config.validate()
         self.config = config
         self.spec = config.plant_spec()
@@ -229,6 +246,9 @@ class SwingUpRunner:
         )
         self.prior_source = None
         if prior is not None:
+            if not isinstance(prior, Trajectory):
+                raise InvalidParameterError(
+                    "prior", f"prior must be a Drake Trajectory, got {type(prior).__name__}.")
             if prior.rows() != len(self.modules) or prior.cols() != 1:
                 raise InvalidParameterError(
                     "prior", f"prior must be a trajectory of {len(self.modules)} values, "
@@ -290,6 +310,8 @@ class SwingUpRunner:
                     publish_period=period)
         self.diagram = builder.Build()
         self.diagram.set_name("mosaic_swingup")
+        # Whole ticks only: AdvanceTo(duration) can stop a rounding error short of the last tick.
+        self._ticks = int(round(config.duration / config.dt))
         self.simulator = Simulator(self.diagram)
         ApplySimulatorConfig(
             SimulatorConfig(
@@ -314,14 +336,15 @@ class SwingUpRunner:
         config = self.config
         x0 = config.initial() if initial_state is None else check_finite_array(
             "initial_state", initial_state, (self.spec.num_states,))
-        seed = config.seed if seed is None else seed
+        seed = config.seed if seed is None else check_seed("seed", seed)
+        realtime_rate = check_positive("realtime_rate", realtime_rate, allow_zero=True)
         context = self.simulator.get_mutable_context()
         self.diagram.SetDefaultContext(context)
         context.SetTime(0.0)
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         self.spec.configure(self.plant, plant_context)
         plant_context.SetContinuousState(x0)
-        self.controller.SetInitialState(context, x0)
+        self.controller.SetInitialState(context, x0 - config.dt * self._rest_derivative(x0))
         if self.noise is not None:
             self.noise.seed(context, seed)
         self._logger.FindMutableLog(context).Clear()
@@ -332,7 +355,7 @@ class SwingUpRunner:
         if self.ghost is not None:
             self.ghost.Restyle()
         try:
-            self.simulator.AdvanceTo(config.duration)
+            self.simulator.AdvanceTo(self._ticks * config.dt)
         except RuntimeError as exc:
             raise SimulationFailedError(
                 f"The swing-up (seed {seed}) stopped at t = {context.get_time():.2f} s: {exc}"
@@ -340,6 +363,18 @@ class SwingUpRunner:
         if record and self.visualizer is not None:
             self.visualizer.PublishRecording()
         return self._result(context, x0, seed)
+
+    def _rest_derivative(self, x0) -> np.ndarray:
+        """f(x0, u = 0): the derivative under the torque u_{−1} = 0 that "acted" before tick 0.
+
+        The state hold starts at x_{−1} = x0 − dt·f(x0, 0), so the first measured derivative
+        (x0 − x_{−1})/dt is exactly the one DESIGN.md asks for at tick 0, from rest or mid-motion.
+        """
+        context = self.plant.CreateDefaultContext()
+        self.spec.configure(self.plant, context)
+        context.SetContinuousState(x0)
+        self.plant.get_input_port().FixValue(context, np.zeros(self.plant.get_input_port().size()))
+        return np.array(self.plant.EvalTimeDerivatives(context).CopyToVector())
 
     def learned_models(self):
         """The forward models the learner holds after the last run (needs ``learner``)."""
@@ -358,8 +393,8 @@ class SwingUpRunner:
         data = {k: log[:, s] for k, s in self._slices.items()}
         # A log sample at t_k holds x_k but the mixer's outputs from the tick before (Drake publishes
         # before the tick's update), so λ_k, u_k and E_k are the samples at t_{k+1}.
-        ticks = data["lam"].shape[0] - 1
-        x_all = data["x"]
+        ticks = self._ticks
+        x_all = data["x"][:ticks + 1]
         x = x_all[:ticks]
         if not np.all(np.isfinite(x_all)):
             raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
@@ -369,9 +404,9 @@ class SwingUpRunner:
         time_to_goal = round(float(np.argmax(inside) * config.dt), 9) if success else None
         stay_ticks = max(1, int(round(config.success.stay / config.dt)))
         stays = bool(inside[-stay_ticks:].all())
-        lam = data["lam"][1:]
-        u = data["u"][1:, 0]
-        u_applied = data["u_applied"][1:, 0]
+        lam = data["lam"][1:ticks + 1]
+        u = data["u"][1:ticks + 1, 0]
+        u_applied = data["u_applied"][1:ticks + 1, 0]
         if x0 is not None:
             config = SwingUpConfig(**{**asdict(config), "success": config.success})
             config.initial_state = [float(v) for v in x0]
@@ -382,9 +417,10 @@ class SwingUpRunner:
             x=x,
             lam=lam,
             u=u,
-            errors=data["errors"][1:],
+            errors=data["errors"][1:ticks + 1],
             u_applied=u_applied,
-            final_state=x_all[-1].copy(),
+            final_state=np.array(self.plant.GetMyContextFromRoot(context).get_continuous_state_vector()
+                                 .CopyToVector()),
             symbols=symbol_sequence(lam, config.dt, config.min_symbol_duration),
             success=success,
             time_to_goal=time_to_goal,
@@ -397,3 +433,8 @@ def simulate_swingup(*, config: Optional[SwingUpConfig] = None, modules=None) ->
     """Runs one swing-up trial (Sec. 3.2) and returns its result."""
     config = SwingUpConfig() if config is None else config
     return SwingUpRunner(config, modules).run()
+
+
+def _check_config(config) -> None:
+    if not isinstance(config, SwingUpConfig):
+        raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")

@@ -82,6 +82,8 @@ def _validate(name, t, x, u, lam) -> None:
         fail(f"'u' must have shape ({n},), got {u.shape}.")
     if lam is not None and (lam.ndim != 2 or lam.shape[0] != n or lam.shape[1] < 1):
         fail(f"'lam' must have shape ({n}, modules), got {lam.shape}.")
+    if lam is not None and np.any(lam < 0):
+        fail("'lam' holds negative responsibilities.")
     if np.any(np.diff(t) <= 0):
         k = int(np.argmax(np.diff(t) <= 0))
         fail(f"'t' must strictly increase, but t[{k + 1}] = {t[k + 1]} follows t[{k}] = {t[k]}.")
@@ -109,15 +111,22 @@ def load_teacher(path) -> Teacher:
                 raw = archive["config"]
                 if raw.dtype.kind not in "US" or raw.shape != ():
                     raise TeacherFileError(f"Teacher {path}: 'config' must be a JSON string.")
-                config = json.loads(str(raw))
+                text = raw.item().decode() if raw.dtype.kind == "S" else str(raw)
+                config = json.loads(text)
+                if not isinstance(config, dict):
+                    raise TeacherFileError(f"Teacher {path}: 'config' must be a JSON object.")
     except TeacherFileError:
         raise
     except json.JSONDecodeError as exc:
         raise TeacherFileError(f"Teacher {path}: 'config' is not valid JSON ({exc}).") from exc
-    except ValueError as exc:  # np.load refuses object arrays without pickle
-        raise TeacherFileError(
-            f"Teacher {path}: holds an array that needs pickle to load, which is refused: {exc}"
-        ) from exc
+    except UnicodeDecodeError as exc:
+        raise TeacherFileError(f"Teacher {path}: 'config' is not UTF-8 text ({exc}).") from exc
+    except ValueError as exc:
+        if "pickle" in str(exc):  # np.load refuses object arrays without pickle
+            raise TeacherFileError(
+                f"Teacher {path}: holds an array that needs pickle to load, which is refused: {exc}"
+            ) from exc
+        raise TeacherFileError(f"Teacher {path}: an array is corrupt ({exc}).") from exc
     except (OSError, zipfile.BadZipFile, EOFError) as exc:
         raise TeacherFileError(f"Teacher {path}: not an .npz archive ({exc}).") from exc
     return Teacher(

@@ -7,6 +7,7 @@ from mosaic_drake.errors import InvalidParameterError
 from mosaic_drake.mixer import ResponsibilityMixer
 from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
 
+from .paper_equations import paper_dynamics
 from .paper_equations import wrap_state as _wrap_state
 
 
@@ -21,8 +22,10 @@ def test_each_tick_is_the_papers_equations_on_the_logged_signals(run):
     dt, sigma = result.config.dt, result.config.sigma
     x, u, lam, E = result.x, result.u, result.lam, result.errors
     modules = runner.modules
+    # Before tick 0 the hold holds x_0 − dt·f(x_0, 0), f from Appendix 1 written out.
+    x_start = x[0] - dt * paper_dynamics(x[0], 0.0)
     for k in range(len(result.t)):
-        x_prev = x[k - 1] if k else x[0]
+        x_prev = x[k - 1] if k else x_start
         u_prev = u[k - 1] if k else 0.0
         measured = (x[k] - x_prev) / dt  # backward difference over the tick just ended
         midpoint = 0.5 * (x[k] + x_prev)

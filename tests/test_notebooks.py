@@ -15,7 +15,7 @@ NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 SHORT = {
     "01_swingup": "duration = 6.0\nR_values = [0.002]",
     "02_observe_symbols": "duration = 5.0\nobserver_R_values = [0.001]",
-    "03_imitation": "duration = 5.0\nlearner_R_values = [0.002]",
+    "03_imitation": "duration = 8.0\nlearner_R_values = [0.002]",
     "04_sweep": "R_values = [0.002, 0.01]\ntrials = 2\nworkers = 1",
     "05_learning": "episodes = 2\nduration = 5.0",
 }

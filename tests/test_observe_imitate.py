@@ -41,7 +41,7 @@ def test_observation_is_eqs_5_to_8_on_the_replayed_states(default_teacher):
     a = brief_average_decay(dt, config.epsilon)
     E = np.zeros(4)
     for k in range(400):
-        x_prev = x[k - 1] if k else x[0]
+        x_prev = x[k - 1] if k else 2 * x[0] - x[1]  # extrapolated before the first sample
         measured = (x[k] - x_prev) / dt
         midpoint = 0.5 * (x[k] + x_prev)
         own_torque = [-(m.K[0] @ _wrap_state(x_prev - m.x)) for m in modules]  # Eq. 5
