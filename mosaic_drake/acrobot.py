@@ -27,7 +27,7 @@ from pydrake.examples import AcrobotPlant
 from pydrake.symbolic import Evaluate, Jacobian, Variable, cos
 from pydrake.systems.framework import Context, DiagramBuilder
 
-from .errors import check_positive
+from .errors import check_finite_array, check_positive
 
 #: The acrobot's angle components of x = (θ1, θ2, θ̇1, θ̇2), wrapped to (-π, π] in every difference.
 ACROBOT_ANGLE_INDICES = (0, 1)
@@ -120,7 +120,7 @@ def acrobot_reward_model(
     symbolically here; the velocity rows and columns are zero. At the four equilibria this gives
     Appendix 2's Eqs. A.11–A.14.
     """
-    x = np.asarray(operating_point, dtype=float)
+    x = check_finite_array("operating_point", operating_point, (4,))
     th1, th2 = Variable("theta1"), Variable("theta2")
     reward = -0.5 * (
         params.m1 * params.lc1 * cos(th1)
