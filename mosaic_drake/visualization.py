@@ -2,7 +2,7 @@
 
 :func:`AddMosaicVisualizer` adds Drake's ``AcrobotGeometry`` and ``MeshcatVisualizer`` (2-D render
 mode) for the acrobot, and a :class:`ResponsibilityBars` system that draws λ_1 … λ_n as coloured bars
-beside it. :func:`AddTeacherGhost` adds a translucent second acrobot replaying a teacher. Both work
+beside it. :func:`AddTeacherGhost` adds a second acrobot replaying a teacher beside it. Both work
 live in a browser (``meshcat.web_url()``) and in a recording saved as one standalone HTML page
 (:func:`write_recording`).
 """
@@ -95,7 +95,7 @@ class ResponsibilityBars(LeafSystem):
 
 @dataclass(frozen=True)
 class TeacherGhost:
-    """The translucent teacher :func:`AddTeacherGhost` added."""
+    """The teacher's acrobot :func:`AddTeacherGhost` added."""
 
     meshcat: Meshcat
     visualizer: MeshcatVisualizer
@@ -177,9 +177,11 @@ def AddTeacherGhost(
     opacity: float = 0.35,
     publish_period: float = 0.04,
 ) -> TeacherGhost:
-    """Adds a translucent acrobot replaying ``teacher_state``, ``offset`` m to the side of the learner.
+    """Adds an acrobot replaying ``teacher_state``, ``offset`` m to the side of the learner.
 
-    Call the returned ghost's ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
+    It asks Meshcat to draw it at ``opacity``; the standalone HTML page (``StaticHtml``) ignores that
+    and draws it solid, so the offset is what tells the two apart there. Call the returned ghost's
+    ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
     """
     _, _, visualizer = _add_acrobot_view(
         builder, teacher_state, meshcat, params, "teacher", publish_period, delete_on_init=False)
