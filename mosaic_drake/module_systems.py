@@ -4,9 +4,10 @@
 primitives to the caller's builder, computing every module's output at once over a vector port (module
 i's block is rows i·nx … (i+1)·nx − 1), and return a record of the named ports to connect. No Python
 runs in them during a step. They are vectorized over the modules and added flat, not as one system per
-module inside a nested ``Diagram``, because Drake's cost per simulation step grows with the number of
-leaf systems: 4 modules as 2–3 leaves each ran at 194× real time, the banks at over 300× (see
-``benchmarks/bench_swingup.py``).
+module, because Drake's cost per simulation step grows with the number of leaf systems (a nested
+``Diagram`` costs about 1.7× the same leaves added flat). Measured on a 30 s swing-up with the same
+mixer: 4 modules as 2–3 flat leaves each ran at 194× real time, the banks at 229×; with the final mixer
+the banks run at about 320× (``benchmarks/bench_swingup.py``).
 
 wrap(x − x_i), with the angles in (−π, π] as DESIGN.md fixes, is computed with one ``WrapToSystem``
 for all modules. That system wraps into half-open intervals [low, high), so the chain wraps the
