@@ -155,9 +155,11 @@ def test_learn_cli_json():
 
 
 def test_build_modules_refuses_a_plant_without_input(tmp_path):
-    from pydrake.systems.primitives import Integrator
+    from pydrake.systems.primitives import LinearSystem
 
-    with pytest.raises(InvalidParameterError, match="plant"):
-        build_modules(Integrator(0), [[0.0]], [[[1.0]]], 1.0)
+    no_input = LinearSystem(A=[[0.0]], B=np.zeros((1, 0)), C=[[1.0]], D=np.zeros((1, 0)))
+    assert no_input.num_continuous_states() == 1 and no_input.num_input_ports() == 0
+    with pytest.raises(InvalidParameterError, match="input port"):
+        build_modules(no_input, [[0.0]], [[[1.0]]], 1.0)
     with pytest.raises(InvalidParameterError, match="operating_points"):
         build_modules(PendulumPlant(), [[0.0, 0.0, 0.0]], [np.eye(2)], 1.0)
