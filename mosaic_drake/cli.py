@@ -99,7 +99,11 @@ def _open_meshcat(args, html):
 
     meshcat = Meshcat()
     if args.meshcat:
-        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr if args.json else sys.stdout, flush=True)
+        from .visualization import legend_text
+
+        out = sys.stderr if args.json else sys.stdout
+        print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
+        print(legend_text(4), file=out, flush=True)
         if args.wait:
             import time
 

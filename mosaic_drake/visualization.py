@@ -195,8 +195,20 @@ font:13px sans-serif;padding:6px 10px;border-radius:4px">
 <b>{title}</b><br>responsibility λ (bars, right):<br>{rows}</div>"""
 
 
+_NAMES = {1: "hanging", 2: "link 2 up", 3: "link 1 up", 4: "upright"}
+_COLOR_NAMES = ["orange", "blue", "green", "purple", "yellow", "cyan"]
+
+
+def legend_text(num_modules: int) -> str:
+    """The legend in words, for a live view (the browser shows no HTML legend there)."""
+    rows = [f"module {i} {_COLOR_NAMES[(i - 1) % len(_COLOR_NAMES)]}"
+            + (f" ({_NAMES[i]})" if num_modules == 4 and i in _NAMES else "")
+            for i in range(1, num_modules + 1)]
+    return "λ bars, right of the acrobot, left to right: " + ", ".join(rows)
+
+
 def legend_html(num_modules: int, title: str = "MOSAIC swing-up") -> str:
-    names = {1: "hanging", 2: "link 2 up", 3: "link 1 up", 4: "upright"}
+    names = _NAMES
     rows = "<br>".join(
         f'<span style="display:inline-block;width:10px;height:10px;background:rgb'
         f'{tuple(int(255 * c) for c in module_color(i))}"></span> module {i}'

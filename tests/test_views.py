@@ -87,3 +87,10 @@ def test_watching_a_run_does_not_change_it():
     plain = SwingUpRunner(config).run()
     watched = SwingUpRunner(config, meshcat=Meshcat()).run(record=True)
     np.testing.assert_array_equal(plain.x, watched.x)
+
+
+def test_live_meshcat_prints_its_url_and_legend(tmp_path):
+    proc = cli("swingup", "--duration", "1", "--meshcat", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    json.loads(proc.stdout)
+    assert "Meshcat: http://" in proc.stderr and "module 4 purple (upright)" in proc.stderr
