@@ -183,16 +183,13 @@ def _build_parser() -> argparse.ArgumentParser:
 def _swingup_config(args):
     from .swingup import SwingUpConfig
 
-    from .plants import plant_spec
-
-    spec = plant_spec(args.plant)
     if args.plant != "acrobot" and args.theta2 is not None:
         raise _UsageError(f"mosaic-drake swingup: --theta2 is the acrobot's; the {args.plant} has one joint.")
     theta2 = 0.0 if args.theta2 is None else args.theta2
     initial = [args.theta1, theta2, 0.0, 0.0] if args.plant == "acrobot" else [args.theta1, 0.0]
     config = SwingUpConfig(
         plant=args.plant,
-        R=spec.default_R if args.R is None else args.R,
+        R=args.R,  # None: the plant's default
         sigma=args.sigma,
         epsilon=args.epsilon,
         duration=args.duration,
@@ -221,27 +218,25 @@ def _cmd_swingup(args) -> int:
     if args.json:
         print(json.dumps(result.summary()))
     else:
-        goal = (f"reached the goal at t = {result.time_to_goal:.2f} s" if result.success
-                else "never reached the goal")
         print(f"Swing-up of the {config.plant} (R = {config.R:g}, θ1 = {args.theta1:.4f} rad, "
-              f"seed {args.seed}): {goal}; "
-              f"{'stays up' if result.stays else 'does not stay up'}.")
+              f"seed {args.seed}): {_outcome(result)}.")
         print(f"Symbol sequence: {result.symbols}")
         print(f"Peak torque: {result.peak_torque:.1f} N·m")
     if args.save:
         from .teacher import Teacher, save_teacher
 
         _say(args, f"Saved the run as a teacher: {save_teacher(args.save, Teacher.from_result(result))}")
-    _write_views(args, plot, html, meshcat, lambda: _figure("swingup", result), "MOSAIC swing-up",
+    from .plots import figure_swingup
+
+    _write_views(args, plot, html, meshcat, lambda: figure_swingup(result), "MOSAIC swing-up",
                  len(runner.modules))
     return 0
 
 
-def _figure(kind, *objects):
-    from . import plots
-
-    return {"swingup": plots.figure_swingup, "observe": plots.figure_observation,
-            "imitate": plots.figure_imitation}[kind](*objects)
+def _outcome(run) -> str:
+    """"reached the goal at t = … s; stays up" and the like, for a swing-up result."""
+    goal = f"reached the goal at t = {run.time_to_goal:.2f} s" if run.success else "never reached the goal"
+    return f"{goal}; {'stays up' if run.stays else 'does not stay up'}"
 
 
 def _write_views(args, plot, html, meshcat, make_figure, title, num_modules) -> None:
@@ -263,9 +258,9 @@ def _cmd_observe(args) -> int:
     _check_writable("--plot", args.plot)
     observation = observe(teacher, config=ObserveConfig(R=args.R, sigma=args.sigma, epsilon=args.epsilon))
     if args.plot:
-        from .plots import save_figure
+        from .plots import figure_observation, save_figure
 
-        _say(args, f"Wrote the plot: {save_figure(_figure('observe', teacher, observation), args.plot)}")
+        _say(args, f"Wrote the plot: {save_figure(figure_observation(teacher, observation), args.plot)}")
     if args.json:
         print(json.dumps(observation.summary()))
         return 0
@@ -291,13 +286,13 @@ def _cmd_imitate(args) -> int:
     if args.json:
         print(json.dumps(result.summary()))
     else:
-        goal = f"reached the goal at t = {run.time_to_goal:.2f} s" if run.success else "never reached the goal"
-        print(f"Imitating {teacher.source} (R = {args.R:g}, θ1 = {args.theta1:.4f} rad): {goal}; "
-              f"{'stays up' if run.stays else 'does not stay up'}.")
+        print(f"Imitating {teacher.source} (R = {args.R:g}, θ1 = {args.theta1:.4f} rad): {_outcome(run)}.")
         print(f"Teacher's symbols:    {result.teacher_symbols}")
         print(f"Recognized symbols:   {result.recognized_symbols}")
         print(f"Learner's symbols:    {run.symbols}")
-    _write_views(args, plot, html, meshcat, lambda: _figure("imitate", result),
+    from .plots import figure_imitation
+
+    _write_views(args, plot, html, meshcat, lambda: figure_imitation(result),
                  "Imitation (left: the teacher)", run.lam.shape[1])
     return 0
 

@@ -20,8 +20,15 @@ from typing import Optional
 
 import numpy as np
 
-from .errors import InvalidParameterError, MosaicError, check_finite_array, check_int, check_positive, check_seed
-from .learning import ResponsibilityWeightedRLS, check_forgetting, model_errors, perturb_modules, resynthesize
+from .errors import MosaicError, check_int, check_positive, check_seed
+from .learning import (
+    ResponsibilityWeightedRLS,
+    check_forgetting,
+    check_widths,
+    model_errors,
+    perturb_modules,
+    resynthesize,
+)
 from .plants import plant_spec
 from .swingup import SwingUpConfig, SwingUpRunner
 
@@ -54,10 +61,7 @@ class LearnConfig:
         check_forgetting(self.forgetting)
         check_positive("initial_covariance", self.initial_covariance)
         if self.receptive_field is not None:
-            widths = check_finite_array("receptive_field", self.receptive_field, (spec.num_states,))
-            if np.any(widths <= 0):
-                raise InvalidParameterError(
-                    "receptive_field", f"receptive_field widths must be > 0, got {widths.tolist()!r}.")
+            check_widths("receptive_field", self.receptive_field, spec.num_states)
 
     def field_widths(self) -> np.ndarray:
         spec = plant_spec(self.plant)
@@ -95,15 +99,14 @@ def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> Lear
     config = LearnConfig() if config is None else config
     config.validate()
     spec = plant_spec(config.plant)
-    R = spec.default_R if config.R is None else config.R
-    truth = spec.modules(R)
+    swing = SwingUpConfig(plant=config.plant, R=config.R, duration=config.duration,
+                          noise_std=config.exploration_std)  # resolves R = None to the plant's default
+    truth = spec.modules(swing.R)
     modules = perturb_modules(truth, config.perturb, seed=config.seed)
     estimator = ResponsibilityWeightedRLS(
         modules, forgetting=config.forgetting, initial_covariance=config.initial_covariance,
         receptive_field=config.field_widths())
     result = LearningResult(config=config, initial_model_error=model_errors(modules, truth))
-    swing = SwingUpConfig(plant=config.plant, R=R, duration=config.duration,
-                          noise_std=config.exploration_std)
     for episode in range(config.episodes):
         saved = estimator.pack()
         runner = SwingUpRunner(swing, modules, learner=estimator)

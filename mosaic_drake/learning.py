@@ -34,6 +34,14 @@ def check_forgetting(forgetting) -> float:
     return value
 
 
+def check_widths(name: str, widths, size: int) -> np.ndarray:
+    """Returns ``widths`` as an array after checking there are ``size`` of them, finite and > 0."""
+    rho = check_finite_array(name, widths, (size,))
+    if np.any(rho <= 0):
+        raise InvalidParameterError(name, f"{name} widths must be > 0, got {rho.tolist()!r}.")
+    return rho
+
+
 @dataclass(frozen=True)
 class LinearModel:
     """A learned forward model ẋ ≈ c + A·wrap(x − x_i) + B·u."""
@@ -81,13 +89,8 @@ class ResponsibilityWeightedRLS:
         self.p = self.nx + self.nu + 1
         nq = self.nx // 2
         self.rows = np.arange(self.nx) if learn_kinematics else np.arange(nq, self.nx)
-        self.receptive_field = None
-        if receptive_field is not None:
-            rho = check_finite_array("receptive_field", receptive_field, (self.nx,))
-            if np.any(rho <= 0):
-                raise InvalidParameterError(
-                    "receptive_field", f"receptive_field widths must be > 0, got {rho.tolist()!r}.")
-            self.receptive_field = rho
+        self.receptive_field = None if receptive_field is None else check_widths(
+            "receptive_field", receptive_field, self.nx)
         self.theta = np.stack([np.hstack([m.A, m.B, m.c[:, None]]).T for m in self.modules])
         self.P = np.stack([np.eye(self.p) * self.initial_covariance for _ in self.modules])
         self.samples = np.zeros(len(self.modules))

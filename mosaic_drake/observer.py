@@ -141,7 +141,13 @@ class Observation:
 
     def prior_trajectory(self) -> PiecewisePolynomial:
         """λ_obs as a zero-order hold for the prior port (Eq. 4), holding its last value after its end."""
-        return PiecewisePolynomial.ZeroOrderHold(*self.prior_samples())
+        return prior_from_samples(*self.prior_samples())
+
+
+def prior_from_samples(breaks, values) -> PiecewisePolynomial:
+    """The prior trajectory from :meth:`Observation.prior_samples` (the picklable form worker
+    processes receive: Drake's trajectories do not pickle)."""
+    return PiecewisePolynomial.ZeroOrderHold(breaks, values)
 
 
 def _as_teacher(teacher) -> Teacher:
@@ -164,11 +170,8 @@ def _teacher_lambda_at(teacher: Teacher, times: np.ndarray) -> np.ndarray:
 
 def build_observer_diagram(teacher: Teacher, config: ObserveConfig, modules: Sequence[Module]):
     """The observer diagram for ``teacher``: (diagram, observer, λ logger, error logger)."""
-    t0 = float(teacher.t[0])
     builder = DiagramBuilder()
-    replay = builder.AddNamedSystem(
-        "replay_teacher", TrajectorySource(PiecewisePolynomial.FirstOrderHold(teacher.t - t0, teacher.x.T))
-    )
+    replay = builder.AddNamedSystem("replay_teacher", TrajectorySource(teacher.state_trajectory()))
     observer = AddMosaicObserver(
         builder, observed_state=replay.get_output_port(), modules=modules, dt=config.dt,
         sigma=config.sigma, epsilon=config.epsilon,

@@ -16,7 +16,6 @@ import json
 import math
 import os
 import time
-import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -34,7 +33,7 @@ from .errors import (
     check_seed,
 )
 from .files import atomic_write
-from .observer import ObserveConfig, observe
+from .observer import ObserveConfig, observe, prior_from_samples
 from .swingup import SwingUpConfig, SwingUpRunner
 from .teacher import Teacher
 
@@ -186,14 +185,10 @@ def run_trial(runner: SwingUpRunner, seed: int) -> dict:
 def _run_task(task) -> list[TrialOutcome]:
     config, R, imitation, prior, seeds, trial = task
     outcomes = []
-    key = _runner_key(config, R, prior if imitation else None)
+    key = _runner_key(config, R, prior)
     try:
         if key not in _RUNNERS:
-            prior_traj = None
-            if imitation:
-                from pydrake.trajectories import PiecewisePolynomial
-
-                prior_traj = PiecewisePolynomial.ZeroOrderHold(prior[0], prior[1])
+            prior_traj = None if prior is None else prior_from_samples(*prior)
             _RUNNERS[key] = SwingUpRunner(config.learner(R), prior=prior_traj)
         runner = _RUNNERS[key]
     except Exception as exc:  # the cell cannot even be built: every trial fails with the reason

@@ -7,14 +7,14 @@ only the context is reset).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, TrajectorySource, ZeroOrderHold
-from pydrake.trajectories import PiecewisePolynomial, Trajectory
+from pydrake.trajectories import Trajectory
 
 from .controller import AddMosaicController
 from .errors import (
@@ -199,7 +199,7 @@ class SwingUpRunner:
     """The swing-up diagram, built once; :meth:`run` simulates one trial on it.
 
     Diagram: ``AcrobotPlant`` ← torque-noise adder ← :func:`AddMosaicController` ← plant state, with
-    one ``VectorLogSink`` on [x; λ; u; E]. With ``prior`` (a trajectory of λ̂(t), e.g.
+    one ``VectorLogSink`` on [x; λ; u; E; u_applied]. With ``prior`` (a trajectory of λ̂(t), e.g.
     :meth:`~mosaic_drake.observer.Observation.prior_trajectory`), a ``TrajectorySource`` feeds it into
     the mixer's prior port (imitation, Eq. 4); Drake's ``PiecewisePolynomial`` holds its last value
     after its end. With a ``meshcat``, the acrobot and its λ bars are drawn there
@@ -303,8 +303,7 @@ class SwingUpRunner:
                 builder, acrobot_state=self.plant.get_output_port(), meshcat=meshcat,
                 responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
             if ghost is not None:
-                replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(
-                    PiecewisePolynomial.FirstOrderHold(ghost.t - ghost.t[0], ghost.x.T)))
+                replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(ghost.state_trajectory()))
                 self.ghost = AddTeacherGhost(
                     builder, teacher_state=replay.get_output_port(), meshcat=meshcat,
                     publish_period=period)
@@ -407,10 +406,7 @@ class SwingUpRunner:
         lam = data["lam"][1:ticks + 1]
         u = data["u"][1:ticks + 1, 0]
         u_applied = data["u_applied"][1:ticks + 1, 0]
-        if x0 is not None:
-            config = SwingUpConfig(**{**asdict(config), "success": config.success})
-            config.initial_state = [float(v) for v in x0]
-            config.seed = int(seed)
+        config = replace(config, initial_state=[float(v) for v in x0], seed=int(seed))
         return SwingUpResult(
             config=config,
             t=t,

@@ -54,6 +54,12 @@ class Teacher:
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0])
 
+    def state_trajectory(self):
+        """x(t) as a first-order hold on the teacher's clock shifted to start at 0, for replay."""
+        from pydrake.trajectories import PiecewisePolynomial
+
+        return PiecewisePolynomial.FirstOrderHold(self.t - self.t[0], self.x.T)
+
     @classmethod
     def from_result(cls, result) -> "Teacher":
         """A teacher from a :class:`~mosaic_drake.swingup.SwingUpResult`."""
