@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from mosaic_drake.acrobot import acrobot_modules

@@ -13,7 +13,7 @@ from mosaic_drake.errors import InvalidParameterError
 from mosaic_drake.imitation import imitate
 from mosaic_drake.mixer import responsibility
 from mosaic_drake.modules import synthesize_controller
-from mosaic_drake.sweep import SweepConfig, run_sweep
+from mosaic_drake.sweep import SweepConfig
 from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.teacher import Teacher, TeacherFileError, load_teacher
 

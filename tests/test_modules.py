@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.examples import AcrobotPlant, PendulumPlant
+from pydrake.examples import PendulumPlant
 
 from mosaic_drake.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_reward_model
 from mosaic_drake.errors import InvalidParameterError

@@ -1,6 +1,5 @@
 """Teacher files: round trip, bare trajectories, and every way a file can be hostile or corrupt."""
 
-import json
 
 import numpy as np
 import pytest
@@ -81,4 +80,3 @@ def test_a_pickled_payload_is_never_loaded(tmp_path):
     path = _write(tmp_path, t=GOOD_T, x=GOOD_X, lam=payload)
     with pytest.raises(TeacherFileError, match="pickle"):
         load_teacher(path)
-    json.dumps({"ok": True})
