@@ -20,7 +20,7 @@ from typing import Optional
 
 import numpy as np
 
-from .errors import MosaicError, check_int, check_positive, check_seed
+from .errors import MosaicError, SimulationFailedError, check_int, check_positive, check_seed
 from .learning import (
     ResponsibilityWeightedRLS,
     check_forgetting,
@@ -46,7 +46,9 @@ class LearnConfig:
     exploration_std: float = 1.0
     forgetting: float = 1.0
     initial_covariance: float = 100.0
-    receptive_field: Optional[list[float]] = None  # None: 0.5 rad per angle, 3 rad/s per velocity
+    receptive_field: Optional[list[float]] = None  # None: 0.5 rad per angle, 2 rad/s per velocity
+    torque_field: Optional[list[float]] = None  # None: 10 N·m per input
+    torque_limit: Optional[float] = 300.0  # [N·m] during the learning episodes; None: no limit
 
     def validate(self) -> None:
         spec = plant_spec(self.plant)
@@ -59,16 +61,26 @@ class LearnConfig:
         check_positive("duration", self.duration)
         check_positive("exploration_std", self.exploration_std)
         check_forgetting(self.forgetting)
+        if self.torque_limit is not None:
+            check_positive("torque_limit", self.torque_limit)
         check_positive("initial_covariance", self.initial_covariance)
         if self.receptive_field is not None:
             check_widths("receptive_field", self.receptive_field, spec.num_states)
+        if self.torque_field is not None:
+            check_widths("torque_field", self.torque_field, spec.num_inputs)
 
     def field_widths(self) -> np.ndarray:
         spec = plant_spec(self.plant)
         if self.receptive_field is not None:
             return np.asarray(self.receptive_field, dtype=float)
         nq = spec.num_positions
-        return np.array([0.5] * nq + [3.0] * (spec.num_states - nq))
+        return np.array([0.5] * nq + [2.0] * (spec.num_states - nq))
+
+    def torque_widths(self) -> np.ndarray:
+        spec = plant_spec(self.plant)
+        if self.torque_field is not None:
+            return np.asarray(self.torque_field, dtype=float)
+        return np.full(spec.num_inputs, 10.0)
 
 
 @dataclass
@@ -100,12 +112,12 @@ def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> Lear
     config.validate()
     spec = plant_spec(config.plant)
     swing = SwingUpConfig(plant=config.plant, R=config.R, duration=config.duration,
-                          noise_std=config.exploration_std)  # resolves R = None to the plant's default
+                          noise_std=config.exploration_std, torque_limit=config.torque_limit)  # resolves R = None to the plant's default
     truth = spec.modules(swing.R)
     modules = perturb_modules(truth, config.perturb, seed=config.seed)
     estimator = ResponsibilityWeightedRLS(
         modules, forgetting=config.forgetting, initial_covariance=config.initial_covariance,
-        receptive_field=config.field_widths())
+        receptive_field=config.field_widths(), torque_field=config.torque_widths())
     result = LearningResult(config=config, initial_model_error=model_errors(modules, truth))
     for episode in range(config.episodes):
         saved = estimator.pack()
@@ -118,8 +130,16 @@ def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> Lear
                 episode=episode, model_error=model_errors(modules, truth), success=run.success,
                 stays=run.stays, time_to_goal=run.time_to_goal, symbols=run.symbols,
                 samples=estimator.samples.tolist())
-        except MosaicError as exc:  # a diverged run or an unusable learned model: keep the last models
-            estimator.unpack(saved)
+        except MosaicError as exc:
+            # A diverged run still taught the learner up to the tick before it stopped (the learner's
+            # samples are finite: it stops the run on a non-finite one). An unusable learned model
+            # (LQR fails) or a run that never started: keep the last models.
+            learned = runner.learned_estimator().pack() if isinstance(exc, SimulationFailedError) else saved
+            estimator.unpack(learned if np.all(np.isfinite(learned)) else saved)
+            try:
+                modules = resynthesize(modules, estimator.models())
+            except MosaicError:
+                estimator.unpack(saved)
             report = EpisodeReport(
                 episode=episode, model_error=model_errors(modules, truth), success=False, stays=False,
                 time_to_goal=None, symbols=None, samples=estimator.samples.tolist(),

@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from .errors import InvalidParameterError, check_finite_array, check_positive
+from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
 from .modules import Module, synthesize_controller, wrap_angles
 
 
@@ -70,14 +70,23 @@ class ResponsibilityWeightedRLS:
         min_weight: the smallest λ_i that counts as a sample for module i.
         learn_kinematics: also learn the rows of ẋ that are velocities (θ̇ = velocity is known, so by
             default those rows keep their starting values).
-        receptive_field: optional widths ρ (nx) of a Gaussian receptive field around each operating
-            point: the weight becomes λ_i·exp(−½ Σ_j (wrap(x − x_i)_j / ρ_j)²). None (the default)
-            weights by λ_i alone, as the paper's MOSAIC does.
+        receptive_field: optional radii ρ (nx) of a receptive field around each operating point.
+        torque_field: optional radii ρ_u (nu) of the receptive field in the torque, around the
+            linearization's u = 0.
+
+    The receptive field (either radius given) multiplies the weight by the Epanechnikov kernel
+    max(0, 1 − r²), r² = Σ_j (wrap(x − x_i)_j / ρ_j)² + Σ_j (u_j / ρ_u,j)², the compact kernel of
+    locally weighted regression: a sample outside the field does not count at all. (A Gaussian field's
+    tails let the many samples of an oscillation a radian wide pull the slope to that of the swing,
+    and the acrobot's errors grew.) A linear model about (x_i, 0) is local in the torque too: the
+    acrobot's B(x)·u changes with θ2, and a swing's 1000 N·m a few tenths of a radian off x_i would
+    otherwise dominate the fit. Without a field (the default) the weight is λ_i alone, as in the
+    paper's MOSAIC.
     """
 
     def __init__(self, modules: Sequence[Module], *, forgetting: float = 0.9995,
                  initial_covariance: float = 100.0, min_weight: float = 1e-3,
-                 learn_kinematics: bool = False, receptive_field=None):
+                 learn_kinematics: bool = False, receptive_field=None, torque_field=None):
         self.modules = tuple(modules)
         if not self.modules:
             raise InvalidParameterError("modules", "modules must hold at least one Module.")
@@ -91,6 +100,8 @@ class ResponsibilityWeightedRLS:
         self.rows = np.arange(self.nx) if learn_kinematics else np.arange(nq, self.nx)
         self.receptive_field = None if receptive_field is None else check_widths(
             "receptive_field", receptive_field, self.nx)
+        self.torque_field = None if torque_field is None else check_widths(
+            "torque_field", torque_field, self.nu)
         self.theta = np.stack([np.hstack([m.A, m.B, m.c[:, None]]).T for m in self.modules])
         self.P = np.stack([np.eye(self.p) * self.initial_covariance for _ in self.modules])
         self.samples = np.zeros(len(self.modules))
@@ -109,13 +120,19 @@ class ResponsibilityWeightedRLS:
     # -- learning -----------------------------------------------------------------------------------
     def update(self, x, u, xdot, lam) -> None:
         """One sample: state x (nx), torque u (nu), derivative ẋ (nx), responsibilities λ (n)."""
-        for i, w in enumerate(np.asarray(lam, dtype=float)):
+        u = np.asarray(u, dtype=float)
+        lam = np.asarray(lam, dtype=float)
+        r2_torque = 0.0 if self.torque_field is None else float(np.sum((u / self.torque_field) ** 2))
+        fielded = self.receptive_field is not None or self.torque_field is not None
+        for i, w in enumerate(lam):
             if w < self.min_weight or w <= 0.0:
                 continue
             m = self.modules[i]
             dx = wrap_angles(np.asarray(x) - m.x, m.angle_indices)
-            if self.receptive_field is not None:
-                w *= float(np.exp(-0.5 * np.sum((dx / self.receptive_field) ** 2)))
+            if fielded:
+                r2 = r2_torque if self.receptive_field is None else (
+                    r2_torque + float(np.sum((dx / self.receptive_field) ** 2)))
+                w *= max(0.0, 1.0 - r2)
                 if w < self.min_weight:
                     continue
             phi = np.concatenate([dx, u, [1.0]])
@@ -232,7 +249,13 @@ class ModuleLearner(LeafSystem):
         x, x_prev = self._x.Eval(context), self._x_prev.Eval(context)
         est = self._estimator
         est.unpack(context.get_discrete_state(self._state).value())
-        est.update(0.5 * (x + x_prev), self._u.Eval(context), (x - x_prev) / self.dt, self._lam.Eval(context))
+        u, lam = self._u.Eval(context), self._lam.Eval(context)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(x_prev)) and np.all(np.isfinite(u))):
+            # Raised, not returned as EventStatus.Failed (see ResponsibilityMixer._fail).
+            raise SimulationFailedError(
+                f"ModuleLearner at t = {context.get_time():.2f} s: the sample is not finite "
+                f"(x = {x.tolist()!r}, u = {u.tolist()!r}).")
+        est.update(0.5 * (x + x_prev), u, (x - x_prev) / self.dt, lam)
         discrete_state.set_value(self._state, est.pack())
 
     def estimator(self, context) -> ResponsibilityWeightedRLS:

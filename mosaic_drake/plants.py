@@ -33,6 +33,7 @@ class PlantSpec:
         module_names: a short name per module, for legends.
         modules: R ↦ the module records (see :func:`~mosaic_drake.modules.build_modules`).
         default_R: the torque cost its swing-up uses by default.
+        num_inputs: the size of its input u (the swing-up experiments drive one torque).
     """
 
     name: str
@@ -46,6 +47,7 @@ class PlantSpec:
     module_names: tuple[str, ...]
     modules: Callable[[float], list]
     default_R: float = 0.002
+    num_inputs: int = 1
 
     @property
     def num_states(self) -> int:

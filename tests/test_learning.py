@@ -90,8 +90,61 @@ def test_a_short_learning_run_lowers_the_model_errors_and_swings_up():
     start = np.mean(result.initial_model_error)
     final = result.episodes[-1]
     print("pendulum learning:", result.initial_model_error, [(e.model_error, e.success) for e in result.episodes])
-    assert np.mean(final.model_error) < 0.6 * start
+    assert np.all(np.array(final.model_error) <= np.array(result.initial_model_error) + 1e-12)
+    assert np.mean(final.model_error) < start
+    assert final.model_error[1] < 0.1 * result.initial_model_error[1]  # the top module, in charge most
     assert final.success and final.stays
+
+
+def test_from_30_percent_wrong_models_the_acrobot_learns_to_swing_up_and_stay():
+    """The must-hold, in the experiment's default form (10 episodes of 30 s, seed 0; ~4 s each way)."""
+    learned = run_learning(LearnConfig())
+    start = np.array(learned.initial_model_error)
+    final = np.array(learned.episodes[-1].model_error)
+    print("acrobot learning:", start, [(e.model_error, e.success, e.stays) for e in learned.episodes])
+    assert np.all(final <= start + 1e-12), (start, final)  # no module got worse
+    assert final.mean() < start.mean()
+    assert final[3] < 0.5 * start[3]  # the balancing module, the one that decides "stays"
+    assert learned.episodes[-1].success and learned.episodes[-1].stays
+    # The same episodes without learning (a starting covariance of ~0 pins the models): the wrong
+    # models reach the goal now and then but never stay, so the staying is the learning's doing.
+    pinned = run_learning(LearnConfig(initial_covariance=1e-12))
+    assert np.allclose([e.model_error for e in pinned.episodes], start, rtol=1e-6)
+    assert not any(e.stays for e in pinned.episodes)
+
+
+def test_a_sample_outside_the_receptive_field_teaches_nothing():
+    truth = acrobot_modules(0.002)
+    make = lambda: ResponsibilityWeightedRLS(truth[3:], receptive_field=[0.5, 0.5, 2.0, 2.0],  # noqa: E731
+                                             torque_field=[10.0])
+    x4 = truth[3].x
+    lam = [1.0]
+    for x, u in [(x4 + [0.51, 0.0, 0.0, 0.0], [0.0]),   # r = 1.02 in the angle
+                 (x4 + [0.3, 0.0, 1.2, 1.2], [0.0]),    # r² = 0.36 + 0.36 + 0.36 > 1
+                 (x4, [10.5])]:                          # the torque alone out of the field
+        estimator = make()
+        before = estimator.theta.copy()
+        estimator.update(x, np.array(u), np.ones(4), lam)
+        np.testing.assert_array_equal(estimator.theta, before)
+        assert estimator.samples[0] == 0.0
+    inside = make()
+    inside.update(x4 + [0.2, 0.0, 0.0, 0.0], np.array([3.0]), np.ones(4), lam)
+    assert 0.0 < inside.samples[0] < 1.0  # weighted by 1 − r², r² = 0.16 + 0.09
+
+
+def test_the_online_learner_stops_the_run_on_a_non_finite_sample():
+    from mosaic_drake.errors import SimulationFailedError
+    from mosaic_drake.learning import ModuleLearner
+
+    learner = ModuleLearner(ResponsibilityWeightedRLS(pendulum_modules()), dt=0.01)
+    context = learner.CreateDefaultContext()
+    context.SetTime(0.01)
+    learner.GetInputPort("state").FixValue(context, [np.nan, 0.0])
+    learner.GetInputPort("previous_state").FixValue(context, [0.0, 0.0])
+    learner.GetInputPort("applied_torque").FixValue(context, [0.0])
+    learner.GetInputPort("responsibility").FixValue(context, [0.5, 0.5])
+    with pytest.raises(SimulationFailedError, match="not finite"):
+        learner.EvalUniquePeriodicDiscreteUpdate(context)
 
 
 @pytest.mark.parametrize("forgetting", [0.0, -0.5, 1.5, float("nan")])
@@ -103,7 +156,9 @@ def test_forgetting_outside_0_1_is_refused(forgetting):
 @pytest.mark.parametrize(
     "kwargs, name",
     [(dict(episodes=0), "episodes"), (dict(perturb=-0.1), "perturb"), (dict(plant="cartpole"), "plant"),
-     (dict(receptive_field=[1.0]), "receptive_field"), (dict(forgetting=2.0), "forgetting")],
+     (dict(receptive_field=[1.0]), "receptive_field"), (dict(forgetting=2.0), "forgetting"),
+     (dict(torque_field=[0.0]), "torque_field"), (dict(torque_field=[1.0, 2.0]), "torque_field"),
+     (dict(torque_limit=-1.0), "torque_limit")],
 )
 def test_bad_learning_config_is_refused(kwargs, name):
     with pytest.raises(InvalidParameterError, match=name):
