@@ -336,13 +336,19 @@ def _cmd_learn(args) -> int:
 
     def show(e):
         errors = ", ".join(f"{v:.3f}" for v in e.model_error)
-        outcome = f"goal at {e.time_to_goal:.2f} s" if e.success else (e.error or "goal not reached")
+        outcome = (f"goal at {e.time_to_goal:.2f} s, {'stays' if e.stays else 'does not stay'}"
+                   if e.success else (e.error or "goal not reached"))
         print(f"episode {e.episode:2d}: model error [{errors}]; {outcome}",
               file=sys.stderr if args.json else sys.stdout, flush=True)
 
     result = run_learning(config, progress=show)
     if args.json:
         print(json.dumps(result.summary()))
+    else:
+        start = ", ".join(f"{v:.3f}" for v in result.initial_model_error)
+        stayed = sum(e.stays for e in result.episodes)
+        print(f"Started from model error [{start}]; {stayed} of {len(result.episodes)} episodes "
+              "swung up and stayed.")
     return 0
 
 

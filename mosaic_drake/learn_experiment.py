@@ -6,11 +6,17 @@ from the learned forward models (:func:`~mosaic_drake.learning.resynthesize`) an
 everything it has learned, carries on into the next episode. Reported per episode: each module's model
 error ‖Â_i − A_i‖/‖A_i‖ against the analytic linearization, success, time to goal.
 
-Two choices beyond the paper, both parameters: the torque noise is an *exploration* noise of
-``exploration_std`` N·m (the paper's N(0, dt) is too weak to tell A_i from B_i in closed loop, where
-u ≈ −K_i·x), and each module learns inside a Gaussian receptive field around its operating point
-(MOSAIC's λ alone hands a module samples from anywhere it was least wrong, far outside the range of its
-linear model).
+Choices beyond the paper, all parameters of :class:`LearnConfig`:
+
+* an *exploration* noise of ``exploration_std`` N·m (the paper's N(0, dt) is too weak to tell A_i from
+  B_i in closed loop, where u ≈ −K_i·x);
+* a compact receptive field around each operating point, in the state (``receptive_field``) and the
+  torque (``torque_field``): MOSAIC's λ alone hands a module samples from anywhere it was least wrong,
+  far outside the range of its linear model (see
+  :class:`~mosaic_drake.learning.ResponsibilityWeightedRLS`);
+* a torque limit during the learning episodes (``torque_limit``, 300 N·m): wrong gains can drive the
+  unclipped acrobot to 10⁴ N·m and a non-finite state within seconds, and an episode that diverges
+  teaches little. (An episode that does diverge keeps what it learned up to the tick before.)
 """
 
 from __future__ import annotations
@@ -35,7 +41,22 @@ from .swingup import SwingUpConfig, SwingUpRunner
 
 @dataclass
 class LearnConfig:
-    """The learning experiment (see the module docstring)."""
+    """The learning experiment (see the module docstring).
+
+    Attributes:
+        plant: ``"acrobot"`` or ``"pendulum"``.
+        episodes: K, the number of swing-up episodes.
+        perturb: the starting models' relative error per coefficient (seeded by ``seed``).
+        seed: the perturbation's seed; episode e uses noise seed ``seed + e``.
+        R: torque cost; None: the plant's default.
+        duration: seconds per episode.
+        exploration_std: the torque noise [N·m] per tick.
+        forgetting: γ in (0, 1] (1 = none).
+        initial_covariance: P_0 = this × I.
+        receptive_field: radii in the state (nx); None: 0.5 rad per angle, 2 rad/s per velocity.
+        torque_field: radii in the torque (nu) [N·m]; None: 10 N·m.
+        torque_limit: |u| limit [N·m] during the episodes; None: none, as in the paper.
+    """
 
     plant: str = "acrobot"
     episodes: int = 10
@@ -46,9 +67,9 @@ class LearnConfig:
     exploration_std: float = 1.0
     forgetting: float = 1.0
     initial_covariance: float = 100.0
-    receptive_field: Optional[list[float]] = None  # None: 0.5 rad per angle, 2 rad/s per velocity
-    torque_field: Optional[list[float]] = None  # None: 10 N·m per input
-    torque_limit: Optional[float] = 300.0  # [N·m] during the learning episodes; None: no limit
+    receptive_field: Optional[list[float]] = None
+    torque_field: Optional[list[float]] = None
+    torque_limit: Optional[float] = 300.0
 
     def validate(self) -> None:
         spec = plant_spec(self.plant)
