@@ -21,18 +21,29 @@ def chromium():
     return CHROMIUM
 
 
-def screenshot(chromium, page, png, tmp_path):
-    """Loads ``page`` headless, saves a screenshot, returns Chromium's log (console messages)."""
-    proc = subprocess.run(
-        [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         f"--user-data-dir={tmp_path / 'profile'}", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-         "--window-size=1000,700", "--virtual-time-budget=4000", "--enable-logging=stderr", "--v=0",
-         f"--screenshot={png}", f"file://{page}"],
-        capture_output=True, text=True, timeout=180,
-    )
-    assert png.exists(), proc.stderr[-2000:]
-    return proc.stderr
+def screenshot(chromium, page, png, tmp_path, attempts=2):
+    """Loads ``page`` headless, saves a screenshot, returns Chromium's log (console messages).
+
+    A headless Chromium process now and then fails to exit (one full CI-like run took 180 s more than
+    usual, the old timeout); such a hang is the browser's, not the page's, so it is retried once with
+    a fresh profile after 60 s.
+    """
+    for attempt in range(attempts):
+        try:
+            proc = subprocess.run(
+                [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 f"--user-data-dir={tmp_path / f'profile{attempt}'}", "--enable-unsafe-swiftshader",
+                 "--use-angle=swiftshader", "--window-size=1000,700", "--virtual-time-budget=4000",
+                 "--enable-logging=stderr", "--v=0", f"--screenshot={png}", f"file://{page}"],
+                capture_output=True, text=True, timeout=60,
+            )
+        except subprocess.TimeoutExpired:
+            png.unlink(missing_ok=True)
+            continue
+        assert png.exists(), proc.stderr[-2000:]
+        return proc.stderr
+    pytest.fail(f"headless Chromium did not finish loading {page.name} in 60 s, {attempts} times")
 
 
 def js_errors(log: str) -> list[str]:
