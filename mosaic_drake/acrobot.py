@@ -165,6 +165,7 @@ def _acrobot_spec():
         default_initial_state=(np.pi / 6, 0.0, 0.0, 0.0),
         module_names=("hanging", "link 2 up", "link 1 up", "upright"),
         modules=acrobot_modules,
+        receptive_field=(0.5, 0.5, 2.0, 2.0),  # [rad, rad, rad/s, rad/s]
     )
 
 

@@ -55,4 +55,6 @@ PENDULUM = PlantSpec(
     module_names=("bottom", "top"),
     modules=pendulum_modules,
     default_R=0.01,
+    # [rad, rad/s]: wide enough to hold the start θ = π/6, where the pumping module 1 is in charge.
+    receptive_field=(1.0, 4.0),
 )

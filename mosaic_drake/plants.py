@@ -34,6 +34,9 @@ class PlantSpec:
         modules: R ↦ the module records (see :func:`~mosaic_drake.modules.build_modules`).
         default_R: the torque cost its swing-up uses by default.
         num_inputs: the size of its input u (the swing-up experiments drive one torque).
+        receptive_field: the learning experiment's default receptive-field radii in the state (nx):
+            how far from an operating point its linear model still holds (see
+            :class:`~mosaic_drake.learning.ResponsibilityWeightedRLS`).
     """
 
     name: str
@@ -48,6 +51,7 @@ class PlantSpec:
     modules: Callable[[float], list]
     default_R: float = 0.002
     num_inputs: int = 1
+    receptive_field: tuple[float, ...] = ()
 
     @property
     def num_states(self) -> int:
