@@ -18,13 +18,19 @@ from typing import Sequence
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from .errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
+from .errors import (
+    InvalidParameterError,
+    SimulationFailedError,
+    check_finite_array,
+    check_positive,
+    check_seed,
+)
 from .modules import Module, synthesize_controller, wrap_angles
 
 
 def check_forgetting(forgetting) -> float:
     try:
-        value = float(forgetting)
+        value = float("nan") if isinstance(forgetting, (bool, np.bool_)) else float(forgetting)
     except (TypeError, ValueError):
         value = float("nan")
     if not (0.0 < value <= 1.0):
@@ -32,6 +38,25 @@ def check_forgetting(forgetting) -> float:
             "forgetting", f"forgetting must lie in (0, 1] (1 = no forgetting), got {forgetting!r}."
         )
     return value
+
+
+def check_modules(modules) -> tuple:
+    """The modules as a tuple, after checking there is at least one and each is a :class:`Module`."""
+    try:
+        modules = tuple(modules)
+    except TypeError:
+        raise InvalidParameterError("modules", f"modules must be a list of Module, got {modules!r}.") from None
+    if not modules or not all(isinstance(m, Module) for m in modules):
+        raise InvalidParameterError("modules", "modules must be a non-empty list of Module records.")
+    return modules
+
+
+def _rows(name: str, value, n: int, width: int) -> np.ndarray:
+    """``value`` as an (n, width) array; a flat array of n entries is accepted when width is 1."""
+    array = check_finite_array(name, value)
+    if array.ndim == 1 and width == 1:
+        array = array[:, None]
+    return check_finite_array(name, array, (n, width))
 
 
 def check_widths(name: str, widths, size: int) -> np.ndarray:
@@ -67,7 +92,7 @@ class ResponsibilityWeightedRLS:
         modules: the starting models (and their operating points and angle indices).
         forgetting: γ in (0, 1]; 1 = ordinary RLS.
         initial_covariance: P_0 = this × I: how little the starting model is trusted.
-        min_weight: the smallest λ_i that counts as a sample for module i.
+        min_weight: the smallest weight (λ_i times the receptive field) that counts as a sample, in [0, 1).
         learn_kinematics: also learn the rows of ẋ that are velocities (θ̇ = velocity is known, so by
             default those rows keep their starting values).
         receptive_field: optional radii ρ (nx) of a receptive field around each operating point.
@@ -87,12 +112,16 @@ class ResponsibilityWeightedRLS:
     def __init__(self, modules: Sequence[Module], *, forgetting: float = 0.9995,
                  initial_covariance: float = 100.0, min_weight: float = 1e-3,
                  learn_kinematics: bool = False, receptive_field=None, torque_field=None):
-        self.modules = tuple(modules)
-        if not self.modules:
-            raise InvalidParameterError("modules", "modules must hold at least one Module.")
+        self.modules = check_modules(modules)
         self.forgetting = check_forgetting(forgetting)
         self.initial_covariance = check_positive("initial_covariance", initial_covariance)
         self.min_weight = check_positive("min_weight", min_weight, allow_zero=True)
+        if self.min_weight >= 1.0:
+            raise InvalidParameterError(
+                "min_weight", f"min_weight must be < 1 (a weight is at most 1), got {min_weight!r}.")
+        if not isinstance(learn_kinematics, (bool, np.bool_)):
+            raise InvalidParameterError(
+                "learn_kinematics", f"learn_kinematics must be True or False, got {learn_kinematics!r}.")
         m0 = self.modules[0]
         self.nx, self.nu = m0.num_states, m0.num_inputs
         self.p = self.nx + self.nu + 1
@@ -112,23 +141,33 @@ class ResponsibilityWeightedRLS:
 
     def unpack(self, vector) -> None:
         n, p, nx = len(self.modules), self.p, self.nx
-        v = np.asarray(vector, dtype=float)
+        v = check_finite_array("vector", vector, (n * p * nx + n * p * p + n,))
         self.theta = v[: n * p * nx].reshape(n, p, nx).copy()
         self.P = v[n * p * nx: n * p * nx + n * p * p].reshape(n, p, p).copy()
         self.samples = v[n * p * nx + n * p * p:].copy()
 
     # -- learning -----------------------------------------------------------------------------------
     def update(self, x, u, xdot, lam) -> None:
-        """One sample: state x (nx), torque u (nu), derivative ẋ (nx), responsibilities λ (n)."""
-        u = np.asarray(u, dtype=float)
-        lam = np.asarray(lam, dtype=float)
+        """One sample: state x (nx), torque u (nu), derivative ẋ (nx), responsibilities λ (n) in [0, 1]."""
+        self._update(check_finite_array("x", x, (self.nx,)), check_finite_array("u", u, (self.nu,)),
+                     check_finite_array("xdot", xdot, (self.nx,)), self.check_responsibility(lam))
+
+    def check_responsibility(self, lam, shape=None) -> np.ndarray:
+        """λ as an array after checking its shape (default (n,)) and that every entry lies in [0, 1]."""
+        lam = check_finite_array("lam", lam, (len(self.modules),) if shape is None else shape)
+        if np.any((lam < 0.0) | (lam > 1.0)):
+            raise InvalidParameterError("lam", "lam (the responsibilities) must lie in [0, 1].")
+        return lam
+
+    def _update(self, x, u, xdot, lam) -> None:
+        """:meth:`update` without the checks (the callers have made them)."""
         r2_torque = 0.0 if self.torque_field is None else float(np.sum((u / self.torque_field) ** 2))
         fielded = self.receptive_field is not None or self.torque_field is not None
         for i, w in enumerate(lam):
             if w < self.min_weight or w <= 0.0:
                 continue
             m = self.modules[i]
-            dx = wrap_angles(np.asarray(x) - m.x, m.angle_indices)
+            dx = wrap_angles(x - m.x, m.angle_indices)
             if fielded:
                 r2 = r2_torque if self.receptive_field is None else (
                     r2_torque + float(np.sum((dx / self.receptive_field) ** 2)))
@@ -140,7 +179,7 @@ class ResponsibilityWeightedRLS:
             gamma = 1.0 - (1.0 - self.forgetting) * w
             Pphi = P @ phi
             k = Pphi / (gamma / w + phi @ Pphi)
-            error = np.asarray(xdot)[self.rows] - phi @ theta[:, self.rows]
+            error = xdot[self.rows] - phi @ theta[:, self.rows]
             theta[:, self.rows] += np.outer(k, error)
             self.P[i] = (P - np.outer(k, Pphi)) / gamma
             self.samples[i] += w
@@ -149,11 +188,11 @@ class ResponsibilityWeightedRLS:
         """Runs :meth:`update` over a batch (rows are samples, in time order); returns self."""
         x = check_finite_array("x", x, (None, self.nx))
         n = x.shape[0]
-        u = check_finite_array("u", np.asarray(u, dtype=float).reshape(n, self.nu), (n, self.nu))
+        u = _rows("u", u, n, self.nu)
         xdot = check_finite_array("xdot", xdot, (n, self.nx))
-        lam = check_finite_array("lam", lam, (n, len(self.modules)))
+        lam = self.check_responsibility(lam, (n, len(self.modules)))
         for k in range(n):
-            self.update(x[k], u[k], xdot[k], lam[k])
+            self._update(x[k], u[k], xdot[k], lam[k])
         return self
 
     def fit_run(self, x, u_applied, lam, dt: float) -> "ResponsibilityWeightedRLS":
@@ -164,8 +203,8 @@ class ResponsibilityWeightedRLS:
         """
         x = check_finite_array("x", x, (None, self.nx))
         dt = check_positive("dt", dt)
-        u = np.asarray(u_applied, dtype=float).reshape(len(x), self.nu)
-        lam = np.asarray(lam, dtype=float)
+        u = _rows("u_applied", u_applied, len(x), self.nu)
+        lam = self.check_responsibility(lam, (len(x), len(self.modules)))
         return self.fit(0.5 * (x[1:] + x[:-1]), u[:-1], (x[1:] - x[:-1]) / dt, lam[:-1])
 
     def models(self) -> list[LinearModel]:
@@ -202,7 +241,12 @@ def perturb_modules(modules: Sequence[Module], relative_error: float, seed: int)
     their structure: exact zeros (no damping, the kinematic rows θ̇ = velocity) stay exact.
     """
     relative_error = check_positive("perturb", relative_error, allow_zero=True)
-    rng = np.random.default_rng(seed)
+    if relative_error >= 1.0:
+        raise InvalidParameterError(
+            "perturb", f"perturb must be < 1 (a relative error of 1 or more can zero or flip a "
+            f"coefficient), got {relative_error!r}.")
+    modules = check_modules(modules)
+    rng = np.random.default_rng(check_seed("seed", seed))
     learned = []
     for m in modules:
         factor_A = 1.0 + relative_error * rng.uniform(-1.0, 1.0, m.A.shape)
@@ -232,6 +276,9 @@ class ModuleLearner(LeafSystem):
 
     def __init__(self, estimator: ResponsibilityWeightedRLS, *, dt: float = 0.01):
         super().__init__()
+        if not isinstance(estimator, ResponsibilityWeightedRLS):
+            raise InvalidParameterError(
+                "estimator", f"estimator must be a ResponsibilityWeightedRLS, got {type(estimator).__name__}.")
         self._estimator = estimator
         self.dt = check_positive("dt", dt)
         nx, nu, n = estimator.nx, estimator.nu, len(estimator.modules)
@@ -250,12 +297,13 @@ class ModuleLearner(LeafSystem):
         est = self._estimator
         est.unpack(context.get_discrete_state(self._state).value())
         u, lam = self._u.Eval(context), self._lam.Eval(context)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(x_prev)) and np.all(np.isfinite(u))):
+        finite = all(np.all(np.isfinite(v)) for v in (x, x_prev, u, lam))
+        if not finite or np.any((lam < 0.0) | (lam > 1.0)):
             # Raised, not returned as EventStatus.Failed (see ResponsibilityMixer._fail).
             raise SimulationFailedError(
-                f"ModuleLearner at t = {context.get_time():.2f} s: the sample is not finite "
-                f"(x = {x.tolist()!r}, u = {u.tolist()!r}).")
-        est.update(0.5 * (x + x_prev), u, (x - x_prev) / self.dt, lam)
+                f"ModuleLearner at t = {context.get_time():.2f} s: the sample is not finite or λ is "
+                f"outside [0, 1] (x = {x.tolist()!r}, u = {u.tolist()!r}, λ = {lam.tolist()!r}).")
+        est._update(0.5 * (x + x_prev), u, (x - x_prev) / self.dt, lam)
         discrete_state.set_value(self._state, est.pack())
 
     def estimator(self, context) -> ResponsibilityWeightedRLS:
