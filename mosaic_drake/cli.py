@@ -150,7 +150,11 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="relative error of each starting coefficient; default 0.3")
     lrn.add_argument("--seed", type=int, default=0, help="perturbation seed; episode e uses noise seed SEED + e")
     lrn.add_argument("--duration", type=_finite_float, default=30.0, help="seconds per episode; default 30")
-    lrn.add_argument("--json", action="store_true", help='print {"episodes": [...]} as JSON')
+    lrn.add_argument("--torque-limit", type=_finite_float, default=300.0,
+                     help="|u| limit [N·m] during the episodes; default 300")
+    lrn.add_argument("--no-torque-limit", action="store_true", help="no torque limit, as in the paper")
+    lrn.add_argument("--json", action="store_true",
+                     help='print {"config": ..., "initial_model_error": [...], "episodes": [...]} as JSON')
 
     dia = sub.add_parser("diagrams", help="redraw the package's diagram pictures (needs Graphviz)")
     dia.add_argument("--out", default="diagrams", help="where NAME.dot and NAME.svg go; default diagrams/")
@@ -331,7 +335,8 @@ def _cmd_learn(args) -> int:
     from .learn_experiment import LearnConfig, run_learning
 
     config = LearnConfig(plant=args.plant, episodes=args.episodes, perturb=args.perturb, seed=args.seed,
-                         duration=args.duration)
+                         duration=args.duration,
+                         torque_limit=None if args.no_torque_limit else args.torque_limit)
     config.validate()
 
     def show(e):

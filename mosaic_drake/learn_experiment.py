@@ -4,7 +4,7 @@ Episode e runs one noisy swing-up (noise seed ``seed + e``) with a
 :class:`~mosaic_drake.learning.ModuleLearner` in the loop; afterwards the controllers are re-derived
 from the learned forward models (:func:`~mosaic_drake.learning.resynthesize`) and the estimator, with
 everything it has learned, carries on into the next episode. Reported per episode: each module's model
-error ‖Â_i − A_i‖/‖A_i‖ against the analytic linearization, success, time to goal.
+error ‖Â_i − A_i‖/‖A_i‖ against the analytic linearization, success, whether it stays, time to goal.
 
 Choices beyond the paper, all parameters of :class:`LearnConfig`:
 
@@ -21,12 +21,19 @@ Choices beyond the paper, all parameters of :class:`LearnConfig`:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
 import numpy as np
 
-from .errors import MosaicError, SimulationFailedError, check_int, check_positive, check_seed
+from .errors import (
+    InvalidParameterError,
+    MosaicError,
+    SimulationFailedError,
+    check_int,
+    check_positive,
+    check_seed,
+)
 from .learning import (
     ResponsibilityWeightedRLS,
     check_forgetting,
@@ -53,7 +60,8 @@ class LearnConfig:
         exploration_std: the torque noise [N·m] per tick.
         forgetting: γ in (0, 1] (1 = none).
         initial_covariance: P_0 = this × I.
-        receptive_field: radii in the state (nx); None: 0.5 rad per angle, 2 rad/s per velocity.
+        receptive_field: radii in the state (nx); None: the plant's (acrobot: 0.5 rad per angle and
+            2 rad/s per velocity; pendulum: 1 rad and 4 rad/s).
         torque_field: radii in the torque (nu) [N·m]; None: 10 N·m.
         torque_limit: |u| limit [N·m] during the episodes; None: none, as in the paper.
     """
@@ -72,30 +80,35 @@ class LearnConfig:
     torque_limit: Optional[float] = 300.0
 
     def validate(self) -> None:
+        """Raises :class:`InvalidParameterError` naming the first bad field; normalizes the rest
+        (integers to int, radii to lists of float, so the config round-trips through JSON)."""
         spec = plant_spec(self.plant)
-        check_int("episodes", self.episodes, minimum=1)
-        check_positive("perturb", self.perturb, allow_zero=True)
-        check_seed("seed", self.seed)
+        self.episodes = check_int("episodes", self.episodes, minimum=1)
+        self.perturb = check_positive("perturb", self.perturb, allow_zero=True)
+        if self.perturb >= 1.0:
+            raise InvalidParameterError(
+                "perturb", f"perturb must be < 1 (a relative error of 1 or more can zero or flip a "
+                f"coefficient), got {self.perturb!r}.")
+        self.seed = check_seed("seed", self.seed)
         check_seed("seed + episodes", self.seed + self.episodes - 1)
         if self.R is not None:
-            check_positive("R", self.R)
-        check_positive("duration", self.duration)
-        check_positive("exploration_std", self.exploration_std)
-        check_forgetting(self.forgetting)
+            self.R = check_positive("R", self.R)
+        self.duration = check_positive("duration", self.duration)
+        self.exploration_std = check_positive("exploration_std", self.exploration_std)
+        self.forgetting = check_forgetting(self.forgetting)
         if self.torque_limit is not None:
-            check_positive("torque_limit", self.torque_limit)
-        check_positive("initial_covariance", self.initial_covariance)
+            self.torque_limit = check_positive("torque_limit", self.torque_limit)
+        self.initial_covariance = check_positive("initial_covariance", self.initial_covariance)
         if self.receptive_field is not None:
-            check_widths("receptive_field", self.receptive_field, spec.num_states)
+            self.receptive_field = check_widths(
+                "receptive_field", self.receptive_field, spec.num_states).tolist()
         if self.torque_field is not None:
-            check_widths("torque_field", self.torque_field, spec.num_inputs)
+            self.torque_field = check_widths("torque_field", self.torque_field, spec.num_inputs).tolist()
 
     def field_widths(self) -> np.ndarray:
-        spec = plant_spec(self.plant)
         if self.receptive_field is not None:
             return np.asarray(self.receptive_field, dtype=float)
-        nq = spec.num_positions
-        return np.array([0.5] * nq + [2.0] * (spec.num_states - nq))
+        return np.asarray(plant_spec(self.plant).receptive_field, dtype=float)
 
     def torque_widths(self) -> np.ndarray:
         spec = plant_spec(self.plant)
@@ -130,6 +143,10 @@ class LearningResult:
 def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> LearningResult:
     """Runs the learning experiment; ``progress(report)`` is called after each episode."""
     config = LearnConfig() if config is None else config
+    if not isinstance(config, LearnConfig):
+        raise InvalidParameterError("config", f"config must be a LearnConfig, got {type(config).__name__}.")
+    if progress is not None and not callable(progress):
+        raise InvalidParameterError("progress", f"progress must be callable, got {progress!r}.")
     config.validate()
     spec = plant_spec(config.plant)
     swing = SwingUpConfig(plant=config.plant, R=config.R, duration=config.duration,
@@ -139,32 +156,28 @@ def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> Lear
     estimator = ResponsibilityWeightedRLS(
         modules, forgetting=config.forgetting, initial_covariance=config.initial_covariance,
         receptive_field=config.field_widths(), torque_field=config.torque_widths())
-    result = LearningResult(config=config, initial_model_error=model_errors(modules, truth))
+    result = LearningResult(config=replace(config, R=swing.R),  # the R it ran with
+                            initial_model_error=model_errors(modules, truth))
     for episode in range(config.episodes):
         saved = estimator.pack()
         runner = SwingUpRunner(swing, modules, learner=estimator)
+        run, problem = None, None
         try:
             run = runner.run(seed=config.seed + episode)
-            estimator = runner.learned_estimator()
+        except SimulationFailedError as exc:
+            problem = exc  # a diverged run: the learner keeps what it took in up to the tick before
+        try:
+            estimator = runner.learned_estimator()  # checks that what it holds is finite
             modules = resynthesize(modules, estimator.models())
-            report = EpisodeReport(
-                episode=episode, model_error=model_errors(modules, truth), success=run.success,
-                stays=run.stays, time_to_goal=run.time_to_goal, symbols=run.symbols,
-                samples=estimator.samples.tolist())
-        except MosaicError as exc:
-            # A diverged run still taught the learner up to the tick before it stopped (the learner's
-            # samples are finite: it stops the run on a non-finite one). An unusable learned model
-            # (LQR fails) or a run that never started: keep the last models.
-            learned = runner.learned_estimator().pack() if isinstance(exc, SimulationFailedError) else saved
-            estimator.unpack(learned if np.all(np.isfinite(learned)) else saved)
-            try:
-                modules = resynthesize(modules, estimator.models())
-            except MosaicError:
-                estimator.unpack(saved)
-            report = EpisodeReport(
-                episode=episode, model_error=model_errors(modules, truth), success=False, stays=False,
-                time_to_goal=None, symbols=None, samples=estimator.samples.tolist(),
-                error=f"{type(exc).__name__}: {exc}")
+        except MosaicError as exc:  # an unusable learned model: back to the last models
+            estimator.unpack(saved)
+            problem = problem or exc
+        report = EpisodeReport(
+            episode=episode, model_error=model_errors(modules, truth),
+            success=bool(run and run.success), stays=bool(run and run.stays),
+            time_to_goal=run.time_to_goal if run else None, symbols=run.symbols if run else None,
+            samples=estimator.samples.tolist(),
+            error=None if problem is None else f"{type(problem).__name__}: {problem}")
         result.episodes.append(report)
         if progress is not None:
             progress(report)

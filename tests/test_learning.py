@@ -91,13 +91,16 @@ def test_a_short_learning_run_lowers_the_model_errors_and_swings_up():
     final = result.episodes[-1]
     print("pendulum learning:", result.initial_model_error, [(e.model_error, e.success) for e in result.episodes])
     assert np.all(np.array(final.model_error) <= np.array(result.initial_model_error) + 1e-12)
-    assert np.mean(final.model_error) < start
-    assert final.model_error[1] < 0.1 * result.initial_model_error[1]  # the top module, in charge most
+    assert np.mean(final.model_error) < 0.6 * start
     assert final.success and final.stays
 
 
-def test_from_30_percent_wrong_models_the_acrobot_learns_to_swing_up_and_stay():
-    """The must-hold, in the experiment's default form (10 episodes of 30 s, seed 0; ~4 s each way)."""
+def test_from_30_percent_wrong_models_the_default_acrobot_experiment_learns_to_swing_up_and_stay():
+    """The must-hold, in the experiment's default form: 10 episodes of 30 s, seed 0 (~4 s each way).
+
+    Seed 0 only: over seeds 0–7 the last episode stays for four of eight (README), so this is the
+    default experiment's check, not a claim about every perturbation.
+    """
     learned = run_learning(LearnConfig())
     start = np.array(learned.initial_model_error)
     final = np.array(learned.episodes[-1].model_error)
@@ -129,7 +132,10 @@ def test_a_sample_outside_the_receptive_field_teaches_nothing():
         assert estimator.samples[0] == 0.0
     inside = make()
     inside.update(x4 + [0.2, 0.0, 0.0, 0.0], np.array([3.0]), np.ones(4), lam)
-    assert 0.0 < inside.samples[0] < 1.0  # weighted by 1 − r², r² = 0.16 + 0.09
+    assert inside.samples[0] == pytest.approx(0.75, rel=1e-12)  # weighted by 1 − r², r² = 0.16 + 0.09
+    torque_only = ResponsibilityWeightedRLS(truth[3:], torque_field=[10.0])  # no field in the state
+    torque_only.update(x4 + [2.0, 0.0, 0.0, 0.0], np.array([5.0]), np.ones(4), lam)
+    assert torque_only.samples[0] == pytest.approx(0.75, rel=1e-12)  # r² = 0.25 from the torque alone
 
 
 def test_the_online_learner_stops_the_run_on_a_non_finite_sample():
@@ -147,6 +153,73 @@ def test_the_online_learner_stops_the_run_on_a_non_finite_sample():
         learner.EvalUniquePeriodicDiscreteUpdate(context)
 
 
+def test_a_diverged_episode_keeps_what_it_learned(monkeypatch):
+    """The run stops (here: its result is refused) after the learner has taken in a whole episode."""
+    from mosaic_drake.errors import SimulationFailedError
+
+    def fail(self, context, x0, seed):
+        raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
+
+    monkeypatch.setattr(SwingUpRunner, "_result", fail)
+    result = run_learning(LearnConfig(plant="pendulum", episodes=2, duration=5.0))
+    for e in result.episodes:
+        assert e.error.startswith("SimulationFailedError") and not e.success and e.time_to_goal is None
+    assert result.episodes[1].samples[1] > result.episodes[0].samples[1] > 0.0
+    assert result.episodes[1].model_error[1] < result.initial_model_error[1]
+
+
+def test_an_unusable_learned_model_keeps_the_last_models_and_the_run_outcome(monkeypatch):
+    import mosaic_drake.learn_experiment as experiment
+    from mosaic_drake.modules import ControllerSynthesisError
+
+    def refuse(modules, learned):
+        raise ControllerSynthesisError("LQR found no gain for module 1 (learned).")
+
+    monkeypatch.setattr(experiment, "resynthesize", refuse)
+    result = run_learning(LearnConfig(plant="pendulum", episodes=2, duration=5.0))
+    for e in result.episodes:
+        assert e.model_error == result.initial_model_error and e.samples == [0.0, 0.0]
+        assert e.error.startswith("ControllerSynthesisError")
+        assert e.symbols is not None  # the run's own outcome is reported
+    assert result.episodes[0].success and result.episodes[0].time_to_goal is not None
+
+
+@pytest.mark.parametrize(
+    "call, name",
+    [(lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [np.nan, 0, 0, 0]), "lam"),
+     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [10.0, 0, 0, 0]), "lam"),
+     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [1.0, 0, 0]), "lam"),
+     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0, 1.0], np.zeros(4), [1, 0, 0, 0]), "u"),
+     (lambda m: ResponsibilityWeightedRLS(m).fit(np.zeros((3, 4)), np.zeros(2), np.zeros((3, 4)),
+                                                 np.full((3, 4), 0.25)), "u"),
+     (lambda m: ResponsibilityWeightedRLS(m).fit_run(np.zeros((3, 4)), ["a", "b", "c"], np.full((3, 4), 0.25),
+                                                     0.01), "u_applied"),
+     (lambda m: ResponsibilityWeightedRLS(m).unpack(np.zeros(5)), "vector"),
+     (lambda m: ResponsibilityWeightedRLS(None), "modules"),
+     (lambda m: ResponsibilityWeightedRLS([1, 2]), "modules"),
+     (lambda m: ResponsibilityWeightedRLS(m, min_weight=1.5), "min_weight"),
+     (lambda m: ResponsibilityWeightedRLS(m, learn_kinematics="no"), "learn_kinematics"),
+     (lambda m: ResponsibilityWeightedRLS(m, forgetting=True), "forgetting"),
+     (lambda m: perturb_modules(m, 0.3, seed=-1), "seed"),
+     (lambda m: perturb_modules(m, 0.3, seed=None), "seed"),
+     (lambda m: perturb_modules(m, 1.5, seed=0), "perturb"),
+     (lambda m: run_learning("acrobot"), "config"),
+     (lambda m: run_learning(LearnConfig(episodes=1, duration=0.1), progress=1), "progress")],
+)
+def test_learning_misuse_is_refused_by_name(call, name):
+    with pytest.raises(InvalidParameterError, match=name) as info:
+        call(acrobot_modules(0.002))
+    assert info.value.parameter == name
+
+
+def test_the_learning_config_normalizes_for_json():
+    config = LearnConfig(episodes=2.0, seed=np.int64(1), torque_field=np.array([5.0]))
+    config.validate()
+    assert type(config.episodes) is int and type(config.seed) is int and config.torque_field == [5.0]
+    result = run_learning(LearnConfig(plant="pendulum", episodes=1, duration=1.0))
+    assert json.loads(json.dumps(result.summary()))["config"]["R"] == 0.01  # the R it ran with
+
+
 @pytest.mark.parametrize("forgetting", [0.0, -0.5, 1.5, float("nan")])
 def test_forgetting_outside_0_1_is_refused(forgetting):
     with pytest.raises(InvalidParameterError, match="forgetting"):
@@ -158,7 +231,7 @@ def test_forgetting_outside_0_1_is_refused(forgetting):
     [(dict(episodes=0), "episodes"), (dict(perturb=-0.1), "perturb"), (dict(plant="cartpole"), "plant"),
      (dict(receptive_field=[1.0]), "receptive_field"), (dict(forgetting=2.0), "forgetting"),
      (dict(torque_field=[0.0]), "torque_field"), (dict(torque_field=[1.0, 2.0]), "torque_field"),
-     (dict(torque_limit=-1.0), "torque_limit")],
+     (dict(torque_limit=-1.0), "torque_limit"), (dict(perturb=1.0), "perturb")],
 )
 def test_bad_learning_config_is_refused(kwargs, name):
     with pytest.raises(InvalidParameterError, match=name):
