@@ -3,6 +3,7 @@ and draws the acrobot on its canvas. Skips (saying why) without Chromium, except
 
 import os
 import shutil
+import signal
 import subprocess
 
 import numpy as np
@@ -29,20 +30,24 @@ def screenshot(chromium, page, png, tmp_path, attempts=2):
     a fresh profile after 60 s.
     """
     for attempt in range(attempts):
+        # Its own process group, so that a hang is ended with all of Chromium's child processes.
+        proc = subprocess.Popen(
+            [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / f'profile{attempt}'}", "--enable-unsafe-swiftshader",
+             "--use-angle=swiftshader", "--window-size=1000,700", "--virtual-time-budget=4000",
+             "--enable-logging=stderr", "--v=0", f"--screenshot={png}", f"file://{page}"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        )
         try:
-            proc = subprocess.run(
-                [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tmp_path / f'profile{attempt}'}", "--enable-unsafe-swiftshader",
-                 "--use-angle=swiftshader", "--window-size=1000,700", "--virtual-time-budget=4000",
-                 "--enable-logging=stderr", "--v=0", f"--screenshot={png}", f"file://{page}"],
-                capture_output=True, text=True, timeout=60,
-            )
+            _, stderr = proc.communicate(timeout=60)
         except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
             png.unlink(missing_ok=True)
             continue
-        assert png.exists(), proc.stderr[-2000:]
-        return proc.stderr
+        assert png.exists(), stderr[-2000:]
+        return stderr
     pytest.fail(f"headless Chromium did not finish loading {page.name} in 60 s, {attempts} times")
 
 
