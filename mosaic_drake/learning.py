@@ -140,8 +140,12 @@ class ResponsibilityWeightedRLS:
         return np.concatenate([self.theta.ravel(), self.P.ravel(), self.samples])
 
     def unpack(self, vector) -> None:
+        """Loads a state :meth:`pack` made (checked: its size, finite)."""
         n, p, nx = len(self.modules), self.p, self.nx
-        v = check_finite_array("vector", vector, (n * p * nx + n * p * p + n,))
+        self._unpack(check_finite_array("vector", vector, (n * p * nx + n * p * p + n,)))
+
+    def _unpack(self, v: np.ndarray) -> None:
+        n, p, nx = len(self.modules), self.p, self.nx
         self.theta = v[: n * p * nx].reshape(n, p, nx).copy()
         self.P = v[n * p * nx: n * p * nx + n * p * p].reshape(n, p, p).copy()
         self.samples = v[n * p * nx + n * p * p:].copy()
@@ -295,10 +299,10 @@ class ModuleLearner(LeafSystem):
             return  # tick 0: no tick has ended yet
         x, x_prev = self._x.Eval(context), self._x_prev.Eval(context)
         est = self._estimator
-        est.unpack(context.get_discrete_state(self._state).value())
+        est._unpack(context.get_discrete_state(self._state).value())  # finite: every sample was checked
         u, lam = self._u.Eval(context), self._lam.Eval(context)
-        finite = all(np.all(np.isfinite(v)) for v in (x, x_prev, u, lam))
-        if not finite or np.any((lam < 0.0) | (lam > 1.0)):
+        sample = np.concatenate([x, x_prev, u, lam])
+        if not np.isfinite(sample).all() or lam.min() < 0.0 or lam.max() > 1.0:
             # Raised, not returned as EventStatus.Failed (see ResponsibilityMixer._fail).
             raise SimulationFailedError(
                 f"ModuleLearner at t = {context.get_time():.2f} s: the sample is not finite or λ is "
