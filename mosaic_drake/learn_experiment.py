@@ -37,6 +37,7 @@ from .errors import (
 from .learning import (
     ResponsibilityWeightedRLS,
     check_forgetting,
+    check_perturb,
     check_widths,
     model_errors,
     perturb_modules,
@@ -84,11 +85,7 @@ class LearnConfig:
         (integers to int, radii to lists of float, so the config round-trips through JSON)."""
         spec = plant_spec(self.plant)
         self.episodes = check_int("episodes", self.episodes, minimum=1)
-        self.perturb = check_positive("perturb", self.perturb, allow_zero=True)
-        if self.perturb >= 1.0:
-            raise InvalidParameterError(
-                "perturb", f"perturb must be < 1 (a relative error of 1 or more can zero or flip a "
-                f"coefficient), got {self.perturb!r}.")
+        self.perturb = check_perturb(self.perturb)
         self.seed = check_seed("seed", self.seed)
         check_seed("seed + episodes", self.seed + self.episodes - 1)
         if self.R is not None:
@@ -111,10 +108,9 @@ class LearnConfig:
         return np.asarray(plant_spec(self.plant).receptive_field, dtype=float)
 
     def torque_widths(self) -> np.ndarray:
-        spec = plant_spec(self.plant)
         if self.torque_field is not None:
             return np.asarray(self.torque_field, dtype=float)
-        return np.full(spec.num_inputs, 10.0)
+        return np.full(plant_spec(self.plant).num_inputs, 10.0)
 
 
 @dataclass
@@ -149,8 +145,9 @@ def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> Lear
         raise InvalidParameterError("progress", f"progress must be callable, got {progress!r}.")
     config.validate()
     spec = plant_spec(config.plant)
+    # SwingUpConfig resolves R = None to the plant's default.
     swing = SwingUpConfig(plant=config.plant, R=config.R, duration=config.duration,
-                          noise_std=config.exploration_std, torque_limit=config.torque_limit)  # resolves R = None to the plant's default
+                          noise_std=config.exploration_std, torque_limit=config.torque_limit)
     truth = spec.modules(swing.R)
     modules = perturb_modules(truth, config.perturb, seed=config.seed)
     estimator = ResponsibilityWeightedRLS(

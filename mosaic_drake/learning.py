@@ -40,6 +40,16 @@ def check_forgetting(forgetting) -> float:
     return value
 
 
+def check_perturb(relative_error) -> float:
+    """A relative model error in [0, 1): at 1 or more a coefficient can be zeroed or flip its sign."""
+    value = check_positive("perturb", relative_error, allow_zero=True)
+    if value >= 1.0:
+        raise InvalidParameterError(
+            "perturb", f"perturb must be < 1 (a relative error of 1 or more can zero or flip a "
+            f"coefficient), got {relative_error!r}.")
+    return value
+
+
 def check_modules(modules) -> tuple:
     """The modules as a tuple, after checking there is at least one and each is a :class:`Module`."""
     try:
@@ -244,11 +254,7 @@ def perturb_modules(modules: Sequence[Module], relative_error: float, seed: int)
     gives the same models), so each coefficient is wrong by at most that fraction while the models keep
     their structure: exact zeros (no damping, the kinematic rows θ̇ = velocity) stay exact.
     """
-    relative_error = check_positive("perturb", relative_error, allow_zero=True)
-    if relative_error >= 1.0:
-        raise InvalidParameterError(
-            "perturb", f"perturb must be < 1 (a relative error of 1 or more can zero or flip a "
-            f"coefficient), got {relative_error!r}.")
+    relative_error = check_perturb(relative_error)
     modules = check_modules(modules)
     rng = np.random.default_rng(check_seed("seed", seed))
     learned = []
