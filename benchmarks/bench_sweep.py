@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from mosaic_drake.sweep import SweepConfig, run_sweep
+from mosaic_drake.experiments.sweep import SweepConfig, run_sweep
 
 
 def main():

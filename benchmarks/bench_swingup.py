@@ -6,8 +6,6 @@ real-time factor, and the ratio to a diagram of the same plant closed by one C++
 is timed separately. Usage: ``python benchmarks/bench_swingup.py [--repeats 5] [--integrator NAME]``.
 """
 
-from __future__ import annotations
-
 import argparse
 import time
 
@@ -16,8 +14,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import AffineSystem
 
-from mosaic_drake.acrobot import AddAcrobot, acrobot_modules, set_acrobot_parameters
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake import AddAcrobot, SwingUpConfig, SwingUpRunner, acrobot_modules, set_acrobot_parameters
+from mosaic_drake.experiments.config import default_simulator
 
 
 def best_of(repeats, fn):
@@ -54,7 +52,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--integrator", default=SwingUpConfig().integrator)
     args = parser.parse_args()
-    config = SwingUpConfig(integrator=args.integrator)
+    config = SwingUpConfig(simulator=default_simulator(scheme=args.integrator))
 
     start = time.perf_counter()
     runner = SwingUpRunner(config)

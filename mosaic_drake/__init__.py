@@ -3,9 +3,38 @@
 Samejima, Katagiri, Doya & Kawato (2006), "Symbolization and imitation learning of motion sequence
 using competitive modules": modules pairing a linear forward model with an LQR controller, mixed by a
 responsibility signal whose dominant module over time is the movement's symbol sequence.
+
+The layers, each importing only those before it:
+
+* ``core``: module records, wrap, the sign-trick LQR, the responsibility math, symbols, the learner's
+  estimator, errors and input checks;
+* ``plants``: one file per plant (the acrobot, the pendulum, the cart-pole), found by name;
+* ``systems``: the Drake systems (``module_i``, the mixer, noise, the online learner) and the ``Add…``
+  builders;
+* ``io``: teacher files and atomic writes; ``viz``: Meshcat, figures, diagram pictures;
+* ``experiments``: configs and the ``Make…Diagram`` functions of swing-up, observe, imitate, sweep, learn;
+* ``cli``: the ``mosaic-drake`` command.
 """
 
-from .acrobot import (
+from .core.errors import InvalidParameterError, MosaicError, SimulationFailedError
+from .core.modules import (
+    ControllerSynthesisError,
+    Module,
+    build_modules,
+    check_modules,
+    synthesize_controller,
+    wrap_angles,
+)
+from .core.responsibility import responsibility
+from .core.symbols import SymbolRun, dominant_modules, symbol_runs, symbol_sequence
+from .experiments.config import ObserveConfig, SuccessRegion, SweepConfig, SwingUpConfig, load_config
+from .experiments.imitate import imitate, learner_config
+from .experiments.observe import MakeObserverDiagram, Observation, observe
+from .experiments.sweep import run_sweep
+from .experiments.swingup import MakeSwingUpDiagram, SwingUpResult, SwingUpRunner, simulate_swingup
+from .io.teacher import Teacher, load_teacher, save_teacher
+from .plants import PLANTS, PlantSpec, plant_spec
+from .plants.acrobot import (
     ACROBOT_ANGLE_INDICES,
     ACROBOT_EQUILIBRIA,
     PAPER_ACROBOT,
@@ -16,15 +45,11 @@ from .acrobot import (
     acrobot_reward_model,
     set_acrobot_parameters,
 )
-from .controller import AddMosaicController, MosaicController
-from .errors import InvalidParameterError, MosaicError, SimulationFailedError
-from .mixer import ResponsibilityMixer, responsibility
-from .module_systems import AddForwardModels, AddModuleControllers
-from .modules import ControllerSynthesisError, Module, build_modules, synthesize_controller, wrap_angles
-from .noise import AddTorqueNoise
-from .swingup import SuccessRegion, SwingUpConfig, SwingUpResult, SwingUpRunner, simulate_swingup
-from .symbols import SymbolRun, dominant_modules, symbol_runs, symbol_sequence
+from .systems.controller import AddMosaicController, AddMosaicObserver, MosaicController, MosaicObserver
+from .systems.mixer import ResponsibilityMixer
+from .systems.module import AddMosaicModule, MakeMosaicModule, MosaicModule
+from .systems.noise import AddTorqueNoise
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [name for name in dir() if not name.startswith("_")]

@@ -12,7 +12,7 @@ import math
 import sys
 from typing import Optional, Sequence
 
-from .errors import MosaicError
+from .core.errors import MosaicError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,20 +34,48 @@ def _finite_float(text: str) -> float:
     return value
 
 
+def _plant_option(p: argparse.ArgumentParser) -> None:
+    from .plants import PLANTS
+
+    p.add_argument("--plant", choices=list(PLANTS), default=None,
+                   help="the plant (default acrobot, the paper's; or a --config file's)")
+
+
+def _config_option(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--config", metavar="FILE.yaml", default=None,
+                   help=f"a YAML scenario with the {what}'s own field names; flags given override it")
+
+
+def _float_vector(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected finite numbers, got {text!r}")
+    return values
+
+
 def _add_swingup_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--plant", choices=["acrobot", "pendulum"], default="acrobot",
-                   help="the paper's acrobot (default) or Drake's pendulum (two modules)")
+    _plant_option(p)
+    _config_option(p, "SwingUpConfig")
     p.add_argument("--R", type=_finite_float, default=None,
-                   help="torque cost R (> 0); default 0.002 (acrobot), 0.01 (pendulum)")
-    p.add_argument("--theta1", type=_finite_float, default=math.pi / 6,
-                   help="initial θ1 [rad] (the pendulum's θ); default π/6")
-    p.add_argument("--theta2", type=_finite_float, default=None, help="initial θ2 [rad] (acrobot); default 0")
-    p.add_argument("--duration", type=_finite_float, default=30.0, help="simulated time [s]; default 30")
-    p.add_argument("--seed", type=int, default=0, help="torque-noise seed; default 0")
+                   help="torque cost R (> 0); default the plant's: 0.002 (acrobot, the paper's Fig. 5), "
+                        "0.01 (pendulum), 5e-05 (cartpole)")
+    p.add_argument("--theta1", type=_finite_float, default=None,
+                   help="initial angle of the plant's first joint [rad]; default the plant's start "
+                        "(acrobot: θ1 = π/6)")
+    p.add_argument("--theta2", type=_finite_float, default=None,
+                   help="initial θ2 [rad] (acrobot only); default 0")
+    p.add_argument("--initial-state", type=_float_vector, default=None, metavar="X1,X2,...",
+                   help="the whole initial state in the plant's order; default the plant's start")
+    p.add_argument("--duration", type=_finite_float, default=None, help="simulated time [s]; default 30")
+    p.add_argument("--seed", type=int, default=None, help="torque-noise seed; default 0")
     p.add_argument("--no-noise", action="store_true", help="turn the torque noise N(0, dt) off")
-    p.add_argument("--torque-limit", type=_finite_float, default=None, help="clip |u| to this [N·m]")
-    p.add_argument("--sigma", type=_finite_float, default=1.0, help="responsibility width σ; default 1")
-    p.add_argument("--epsilon", type=_finite_float, default=0.0,
+    p.add_argument("--torque-limit", type=_finite_float, default=None,
+                   help="clip |u| to this [N·m]; default none (the paper's)")
+    p.add_argument("--sigma", type=_finite_float, default=None, help="responsibility width σ; default 1")
+    p.add_argument("--epsilon", type=_finite_float, default=None,
                    help="brief-average time constant ε [s]; default 0 (off)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
@@ -99,7 +127,7 @@ def _open_meshcat(args, html):
 
     meshcat = Meshcat()
     if args.meshcat:
-        from .visualization import legend_text
+        from .viz.meshcat import legend_text
 
         out = sys.stderr if args.json else sys.stdout
         print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
@@ -137,20 +165,25 @@ def _build_parser() -> argparse.ArgumentParser:
 
     obs = sub.add_parser("observe", help="recognize a teacher's movement with one's own modules")
     obs.add_argument("teacher", metavar="FILE.npz", help="a teacher file (t, x, optional u, lam)")
-    obs.add_argument("--R", type=_finite_float, default=0.002, help="the observer's torque cost R")
-    obs.add_argument("--sigma", type=_finite_float, default=2.0, help="σ_obs; default 2")
-    obs.add_argument("--epsilon", type=_finite_float, default=0.02, help="ε [s]; default 0.02")
+    _plant_option(obs)
+    _config_option(obs, "ObserveConfig")
+    obs.add_argument("--R", type=_finite_float, default=None,
+                     help="the observer's torque cost R; default the plant's (acrobot 0.002)")
+    obs.add_argument("--sigma", type=_finite_float, default=None, help="σ_obs; default 2")
+    obs.add_argument("--epsilon", type=_finite_float, default=None, help="ε [s]; default 0.02")
     obs.add_argument("--json", action="store_true", help="print JSON")
     obs.add_argument("--plot", metavar="FILE.png", help="write the observation's figure")
 
     lrn = sub.add_parser("learn", help="learn the modules from wrong ones over swing-up episodes")
-    lrn.add_argument("--plant", choices=["acrobot", "pendulum"], default="acrobot", help="default acrobot")
-    lrn.add_argument("--episodes", type=int, default=10, help="swing-up episodes; default 10")
-    lrn.add_argument("--perturb", type=_finite_float, default=0.3,
+    _plant_option(lrn)
+    _config_option(lrn, "LearnConfig")
+    lrn.add_argument("--episodes", type=int, default=None, help="swing-up episodes; default 10")
+    lrn.add_argument("--perturb", type=_finite_float, default=None,
                      help="relative error of each starting coefficient; default 0.3")
-    lrn.add_argument("--seed", type=int, default=0, help="perturbation seed; episode e uses noise seed SEED + e")
-    lrn.add_argument("--duration", type=_finite_float, default=30.0, help="seconds per episode; default 30")
-    lrn.add_argument("--torque-limit", type=_finite_float, default=300.0,
+    lrn.add_argument("--seed", type=int, default=None,
+                     help="perturbation seed; episode e uses noise seed SEED + e; default 0")
+    lrn.add_argument("--duration", type=_finite_float, default=None, help="seconds per episode; default 30")
+    lrn.add_argument("--torque-limit", type=_finite_float, default=None,
                      help="|u| limit [N·m] during the episodes; default 300")
     lrn.add_argument("--no-torque-limit", action="store_true", help="no torque limit, as in the paper")
     lrn.add_argument("--json", action="store_true",
@@ -161,60 +194,92 @@ def _build_parser() -> argparse.ArgumentParser:
 
     imi = sub.add_parser("imitate", help="swing up with a teacher's recognized λ as the prior")
     imi.add_argument("--teacher", metavar="FILE.npz", required=True, help="a teacher file")
-    imi.add_argument("--R", type=_finite_float, default=0.002, help="the learner's torque cost R")
-    imi.add_argument("--theta1", type=_finite_float, default=math.pi / 12,
-                     help="initial θ1 [rad]; default π/12")
-    imi.add_argument("--seed", type=int, default=0, help="torque-noise seed; default 0")
-    imi.add_argument("--duration", type=_finite_float, default=30.0, help="simulated time [s]")
-    imi.add_argument("--json", action="store_true", help="print JSON")
+    _add_swingup_options(imi)
     _add_view_options(imi, "imitate")
 
     sw = sub.add_parser("sweep", help="the Fig. 8 sweep over R, with and without imitation")
+    _plant_option(sw)
+    _config_option(sw, "SweepConfig")
     sw.add_argument("--R-values", type=_float_list, default=None,
                     help="comma-separated R values; default the paper's seven")
-    sw.add_argument("--trials", type=int, default=50, help="noisy trials per cell; default 50")
-    sw.add_argument("--workers", type=int, default=0, help="worker processes; default all cores")
-    sw.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
-    sw.add_argument("--out", default="mosaic-output/sweep", help="where sweep.csv/json/png go")
+    sw.add_argument("--trials", type=int, default=None, help="noisy trials per cell; default 50")
+    sw.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
+    sw.add_argument("--seed", type=int, default=None, help="trial j uses seed SEED + j; default 0")
+    sw.add_argument("--out", default="mosaic-output/sweep",
+                    help="where sweep.csv/json/png go; default mosaic-output/sweep")
     sw.add_argument("--json", action="store_true", help="print {\"cells\": [...]} as JSON")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
-    modules = sub.add_parser("modules", help="the four acrobot modules (A, B, Q, K)")
-    modules.add_argument("--R", type=_finite_float, default=0.002, help="torque cost R (> 0)")
+    modules = sub.add_parser("modules", help="a plant's modules (x_i, A, B, Q, K)")
+    _plant_option(modules)
+    modules.add_argument("--R", type=_finite_float, default=None,
+                         help="torque cost R (> 0); default the plant's (acrobot 0.002)")
     modules.add_argument("--json", action="store_true", help="print JSON")
     return parser
 
 
-def _swingup_config(args):
-    from .swingup import SwingUpConfig
+def _config(schema, args, overrides: dict):
+    """``schema`` from ``--config FILE`` (when given) with the flags that were given laid over it."""
+    from pydrake.common.yaml import yaml_load
 
-    if args.plant != "acrobot" and args.theta2 is not None:
-        raise _UsageError(f"mosaic-drake swingup: --theta2 is the acrobot's; the {args.plant} has one joint.")
-    theta2 = 0.0 if args.theta2 is None else args.theta2
-    initial = [args.theta1, theta2, 0.0, 0.0] if args.plant == "acrobot" else [args.theta1, 0.0]
-    config = SwingUpConfig(
-        plant=args.plant,
-        R=args.R,  # None: the plant's default
-        sigma=args.sigma,
-        epsilon=args.epsilon,
-        duration=args.duration,
-        initial_state=initial,
-        noise=not args.no_noise,
-        seed=args.seed,
-        torque_limit=args.torque_limit,
-    )
-    config.validate()
-    return config
+    from .experiments.config import load_config
+
+    given = {}
+    if getattr(args, "config", None):
+        loaded = load_config(schema, filename=args.config)
+        try:
+            keys = yaml_load(filename=args.config) or {}
+        except Exception:
+            keys = {}
+        given = {k: getattr(loaded, k) for k in keys}
+    given.update({k: v for k, v in overrides.items() if v is not None})
+    return schema(**given)
+
+
+def _initial_state(args, plant_name: str):
+    """--initial-state, or --theta1/--theta2 laid over the plant's default start; None if none given."""
+    from .plants import plant_spec
+
+    spec = plant_spec(plant_name)
+    if args.initial_state is not None:
+        if args.theta1 is not None or args.theta2 is not None:
+            raise _UsageError("mosaic-drake: give --initial-state or --theta1/--theta2, not both.")
+        return args.initial_state
+    if args.theta2 is not None and len(spec.angle_indices) < 2:
+        raise _UsageError(f"mosaic-drake: --theta2 is the acrobot's; the {spec.name} has one joint angle.")
+    if args.theta1 is None and args.theta2 is None:
+        return None
+    x0 = list(spec.default_initial_state)
+    for value, index in zip((args.theta1, args.theta2), spec.angle_indices):
+        if value is not None:
+            x0[index] = value
+    return x0
+
+
+def _swingup_config(args, learner: bool = False):
+    from .experiments.config import SwingUpConfig
+
+    plant = args.plant
+    if plant is None and args.config:
+        plant = _config(SwingUpConfig, args, {}).plant
+    plant = plant or "acrobot"
+    initial = _initial_state(args, plant)
+    if initial is None and learner and plant == "acrobot" and not args.config:
+        initial = [math.pi / 12, 0.0, 0.0, 0.0]  # the paper's learner (Sec. 3.3.1)
+    return _config(SwingUpConfig, args, dict(
+        plant=args.plant, R=args.R, sigma=args.sigma, epsilon=args.epsilon, duration=args.duration,
+        initial_state=initial, noise=False if args.no_noise else None, seed=args.seed,
+        torque_limit=args.torque_limit))
 
 
 def _cmd_swingup(args) -> int:
-    from .swingup import SwingUpRunner
+    from .experiments.swingup import SwingUpRunner
 
     config = _swingup_config(args)
     _check_writable("--save", args.save)
     plot, html = _view_targets(args, "swingup")
-    if config.plant != "acrobot":
+    if not config.plant_spec().drawn:
         if args.meshcat or args.html:
-            raise _UsageError("mosaic-drake swingup: --meshcat and --html draw the acrobot only.")
+            raise _UsageError(f"mosaic-drake swingup: --meshcat and --html cannot draw the {config.plant}.")
         html = None
     meshcat = _open_meshcat(args, html)
     runner = SwingUpRunner(config, meshcat=meshcat)
@@ -222,15 +287,15 @@ def _cmd_swingup(args) -> int:
     if args.json:
         print(json.dumps(result.summary()))
     else:
-        print(f"Swing-up of the {config.plant} (R = {config.R:g}, θ1 = {args.theta1:.4f} rad, "
-              f"seed {args.seed}): {_outcome(result)}.")
+        print(f"Swing-up of the {config.plant} (R = {config.R:g}, x0 = "
+              f"{[round(v, 4) for v in result.config.initial_state]}, seed {config.seed}): {_outcome(result)}.")
         print(f"Symbol sequence: {result.symbols}")
         print(f"Peak torque: {result.peak_torque:.1f} N·m")
     if args.save:
-        from .teacher import Teacher, save_teacher
+        from .io.teacher import Teacher, save_teacher
 
         _say(args, f"Saved the run as a teacher: {save_teacher(args.save, Teacher.from_result(result))}")
-    from .plots import figure_swingup
+    from .viz.plots import figure_swingup
 
     _write_views(args, plot, html, meshcat, lambda: figure_swingup(result), "MOSAIC swing-up",
                  len(runner.modules))
@@ -245,30 +310,34 @@ def _outcome(run) -> str:
 
 def _write_views(args, plot, html, meshcat, make_figure, title, num_modules) -> None:
     if plot:
-        from .plots import save_figure
+        from .viz.plots import save_figure
 
         _say(args, f"Wrote the plot: {save_figure(make_figure(), plot)}")
     if html:
-        from .visualization import legend_html, write_recording
+        from .viz.meshcat import legend_html, write_recording
 
         _say(args, f"Wrote the Meshcat recording: {write_recording(meshcat, html, legend=legend_html(num_modules, title))}")
 
 
 def _cmd_observe(args) -> int:
-    from .observer import ObserveConfig, observe
-    from .teacher import load_teacher
+    from .experiments.config import ObserveConfig
+    from .experiments.observe import observe
+    from .io.teacher import load_teacher
 
+    config = _config(ObserveConfig, args, dict(plant=args.plant, R=args.R, sigma=args.sigma,
+                                               epsilon=args.epsilon))
     teacher = load_teacher(args.teacher)
     _check_writable("--plot", args.plot)
-    observation = observe(teacher, config=ObserveConfig(R=args.R, sigma=args.sigma, epsilon=args.epsilon))
+    observation = observe(teacher, config=config)
     if args.plot:
-        from .plots import figure_observation, save_figure
+        from .viz.plots import figure_observation, save_figure
 
         _say(args, f"Wrote the plot: {save_figure(figure_observation(teacher, observation), args.plot)}")
     if args.json:
         print(json.dumps(observation.summary()))
         return 0
-    print(f"Observed {teacher.source} ({observation.duration:.2f} s) with the R = {args.R:g} modules.")
+    print(f"Observed {teacher.source} ({observation.duration:.2f} s) with the {config.plant}'s "
+          f"R = {config.R:g} modules.")
     print(f"Recognized symbol sequence: {observation.symbols}")
     if observation.agreement is not None:
         print(f"Agreement with the teacher's own λ: {100 * observation.agreement:.1f} % of ticks")
@@ -276,13 +345,16 @@ def _cmd_observe(args) -> int:
 
 
 def _cmd_imitate(args) -> int:
-    from .imitation import imitate, learner_config
-    from .teacher import load_teacher
+    from .experiments.imitate import imitate
+    from .io.teacher import load_teacher
 
+    config = _swingup_config(args, learner=True)
     teacher = load_teacher(args.teacher)
-    config = learner_config(R=args.R, seed=args.seed, duration=args.duration,
-                            initial_state=[args.theta1, 0.0, 0.0, 0.0])
     plot, html = _view_targets(args, "imitate")
+    if not config.plant_spec().drawn:
+        if args.meshcat or args.html:
+            raise _UsageError(f"mosaic-drake imitate: --meshcat and --html cannot draw the {config.plant}.")
+        html = None
     meshcat = _open_meshcat(args, html)
     result = imitate(teacher, config=config, meshcat=meshcat, record=bool(html),
                      realtime_rate=1.0 if args.meshcat else 0.0)
@@ -290,11 +362,12 @@ def _cmd_imitate(args) -> int:
     if args.json:
         print(json.dumps(result.summary()))
     else:
-        print(f"Imitating {teacher.source} (R = {args.R:g}, θ1 = {args.theta1:.4f} rad): {_outcome(run)}.")
+        print(f"Imitating {teacher.source} (R = {config.R:g}, x0 = "
+              f"{[round(v, 4) for v in run.config.initial_state]}): {_outcome(run)}.")
         print(f"Teacher's symbols:    {result.teacher_symbols}")
         print(f"Recognized symbols:   {result.recognized_symbols}")
         print(f"Learner's symbols:    {run.symbols}")
-    from .plots import figure_imitation
+    from .viz.plots import figure_imitation
 
     _write_views(args, plot, html, meshcat, lambda: figure_imitation(result),
                  "Imitation (left: the teacher)", run.lam.shape[1])
@@ -302,13 +375,11 @@ def _cmd_imitate(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import PAPER_R_VALUES, SweepConfig, run_sweep, write_sweep
+    from .experiments.config import SweepConfig
+    from .experiments.sweep import run_sweep, write_sweep
 
-    config = SweepConfig(
-        R_values=args.R_values or list(PAPER_R_VALUES), trials=args.trials, workers=args.workers,
-        seed=args.seed,
-    )
-    config.validate()
+    config = _config(SweepConfig, args, dict(
+        plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed))
     for name in ("sweep.csv", "sweep.json", "sweep.png"):
         _check_writable("--out", f"{args.out}/{name}")
     result = run_sweep(config, progress=not args.no_progress)
@@ -317,9 +388,9 @@ def _cmd_sweep(args) -> int:
         from dataclasses import asdict
 
         print(json.dumps({"cells": [asdict(c) for c in result.cells],
-                          "teacher_seed": result.teacher_seed}))
+                          "teacher_seed": result.teacher_seed, "config": config.to_dict()}))
         return 0
-    print(f"Teacher: R = {config.teacher_R:g}, seed {result.teacher_seed}, symbols {result.teacher_symbols}")
+    print(f"Teacher: R = {config.teacher().R:g}, seed {result.teacher_seed}, symbols {result.teacher_symbols}")
     print(f"{'R':>8} {'imitation':>9} {'success':>9} {'95% CI':>13} {'mean t':>7} {'stays':>6} "
           f"{'peak u':>7} {'failed':>6}")
     for c in result.cells:
@@ -332,12 +403,17 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_learn(args) -> int:
-    from .learn_experiment import LearnConfig, run_learning
+    from .experiments.learn import LearnConfig, run_learning
 
-    config = LearnConfig(plant=args.plant, episodes=args.episodes, perturb=args.perturb, seed=args.seed,
-                         duration=args.duration,
-                         torque_limit=None if args.no_torque_limit else args.torque_limit)
-    config.validate()
+    if args.no_torque_limit and args.torque_limit is not None:
+        raise _UsageError("mosaic-drake learn: give --torque-limit or --no-torque-limit, not both.")
+    config = _config(LearnConfig, args, dict(
+        plant=args.plant, episodes=args.episodes, perturb=args.perturb, seed=args.seed,
+        duration=args.duration, torque_limit=args.torque_limit))
+    if args.no_torque_limit:
+        from dataclasses import replace
+
+        config = replace(config, torque_limit=None)
 
     def show(e):
         errors = ", ".join(f"{v:.3f}" for v in e.model_error)
@@ -358,7 +434,7 @@ def _cmd_learn(args) -> int:
 
 
 def _cmd_diagrams(args) -> int:
-    from .diagrams import write_diagrams
+    from .experiments.diagrams import write_diagrams
 
     _check_writable("--out", f"{args.out}/swingup.dot")
     for path in write_diagrams(args.out):
@@ -367,9 +443,10 @@ def _cmd_diagrams(args) -> int:
 
 
 def _cmd_modules(args) -> int:
-    from .acrobot import acrobot_modules
+    from .plants import plant_spec
 
-    modules = acrobot_modules(args.R)
+    spec = plant_spec(args.plant or "acrobot")
+    modules = spec.modules(spec.default_R if args.R is None else args.R)
     if args.json:
         print(json.dumps({"modules": [m.to_dict() for m in modules]}))
         return 0

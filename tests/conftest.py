@@ -1,6 +1,6 @@
 import pytest
 
-from mosaic_drake.acrobot import acrobot_modules
+from mosaic_drake.plants.acrobot import acrobot_modules
 
 
 @pytest.fixture(scope="session")

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from mosaic_drake.acrobot import (
+from mosaic_drake.plants.acrobot import (
     ACROBOT_EQUILIBRIA,
     AcrobotParameters,
     acrobot_context,
     acrobot_reward_model,
 )
-from mosaic_drake.errors import InvalidParameterError
+from mosaic_drake.core.errors import InvalidParameterError
 
 from .paper_equations import paper_dynamics
 

@@ -66,8 +66,8 @@ def test_the_harness_sees_a_javascript_error(chromium, tmp_path):
 def test_the_recording_loads_without_errors_and_draws_the_acrobot(chromium, tmp_path):
     from pydrake.geometry import Meshcat
 
-    from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
-    from mosaic_drake.visualization import legend_html, write_recording
+    from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+    from mosaic_drake.viz.meshcat import legend_html, write_recording
 
     meshcat = Meshcat()
     SwingUpRunner(SwingUpConfig(duration=3.0), meshcat=meshcat).run(record=True)

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import SimulatorConfig
 
-from mosaic_drake.errors import InvalidParameterError
-from mosaic_drake.mixer import ResponsibilityMixer
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.systems.mixer import ResponsibilityMixer
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
 from .paper_equations import paper_dynamics
 from .paper_equations import wrap_state as _wrap_state
@@ -46,10 +47,18 @@ def test_lambda_rows_are_probability_vectors(run):
     np.testing.assert_allclose(result.lam.sum(axis=1), 1.0, rtol=1e-12)
 
 
-def test_diagram_has_no_algebraic_loop_and_the_mixer_no_feedthrough(run):
+def test_each_module_is_one_named_subsystem_with_its_own_gain(run):
     runner, _ = run
-    # Build() would have raised on an algebraic loop; the loop is broken by the held torque.
-    assert not runner.controller.mixer.HasAnyDirectFeedthrough()
+    diagram = runner.diagram
+    for m in runner.modules:
+        system = diagram.GetSubsystemByName(f"module_{m.index}")
+        # Its controller rows are Drake's LQR gain of that module: feed it [x; x_prev; u_prev] at a
+        # state δ from x_i (no wrap needed) and read u_i = −K_i·δ off its prediction port.
+        context = system.CreateDefaultContext()
+        delta = np.array([0.1, -0.2, 0.3, -0.1])
+        system.get_input_port(0).FixValue(context, np.concatenate([m.x + delta, m.x + delta, [0.0]]))
+        u_i = system.get_output_port(0).Eval(context)[-1]
+        assert u_i == pytest.approx(-(m.K[0] @ delta), rel=1e-12)
 
 
 def test_torque_limit_clips_the_commanded_torque():
@@ -61,8 +70,8 @@ def test_torque_limit_clips_the_commanded_torque():
 def test_non_finite_input_stops_the_mixer_with_a_clear_message():
     mixer = ResponsibilityMixer(2, 2, 1)
     context = mixer.CreateDefaultContext()
-    mixer.GetInputPort("prediction_residuals").FixValue(context, [0.0, np.nan, 0.0, 0.0])
-    mixer.GetInputPort("module_torques").FixValue(context, [1.0, 2.0])
+    # [r_1; u_1; r_2; u_2]
+    mixer.GetInputPort("module_predictions").FixValue(context, [0.0, np.nan, 1.0, 0.0, 0.0, 2.0])
     with pytest.raises(RuntimeError, match="not finite"):
         mixer.EvalUniquePeriodicDiscreteUpdate(context)
 
@@ -70,9 +79,12 @@ def test_non_finite_input_stops_the_mixer_with_a_clear_message():
 @pytest.mark.parametrize(
     "field, value",
     [("initial_state", [np.nan, 0, 0, 0]), ("initial_state", [0, 0]), ("R", 0.0), ("sigma", -1.0),
-     ("dt", 0.0), ("duration", -1.0), ("seed", -1), ("integrator", "rk4"), ("torque_limit", 0.0)],
+     ("dt", 0.0), ("duration", -1.0), ("seed", -1), ("torque_limit", 0.0),
+     ("simulator", SimulatorConfig(integration_scheme="rk4", max_step_size=0.01, use_error_control=False)),
+     ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.01)),
+     ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.03,
+                                   use_error_control=False))],
 )
 def test_bad_config_names_the_field(field, value):
-    config = SwingUpConfig(**{field: value})
     with pytest.raises(InvalidParameterError, match=field):
-        SwingUpRunner(config)
+        SwingUpConfig(**{field: value})

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from mosaic_drake.diagrams import dot_digest, normalized_dot, package_diagrams, render_svg, svg_digest
+from mosaic_drake.experiments.diagrams import package_diagrams
+from mosaic_drake.viz.diagrams import dot_digest, normalized_dot, render_svg, svg_digest
 
 DIAGRAMS = Path(__file__).resolve().parent.parent / "diagrams"
 
@@ -24,7 +25,7 @@ def test_committed_pictures_match_the_code(dots):
 
 
 def test_ids_do_not_depend_on_what_was_built_before(dots):
-    from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+    from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
     SwingUpRunner(SwingUpConfig())  # shifts Drake's system ids
     assert normalized_dot(package_diagrams()["swingup"]) == dots["swingup"]

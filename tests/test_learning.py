@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 from pydrake.examples import PendulumPlant
 
-from mosaic_drake.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_modules, acrobot_reward_model
-from mosaic_drake.errors import InvalidParameterError
-from mosaic_drake.learn_experiment import LearnConfig, run_learning
-from mosaic_drake.learning import (
+from mosaic_drake.plants.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_modules, acrobot_reward_model
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.experiments.learn import LearnConfig, run_learning
+from mosaic_drake.core.learning import (
     LinearModel,
     ResponsibilityWeightedRLS,
     model_errors,
     perturb_modules,
     resynthesize,
 )
-from mosaic_drake.modules import build_modules
-from mosaic_drake.pendulum import pendulum_modules
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.core.modules import build_modules
+from mosaic_drake.plants.pendulum import pendulum_modules
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
 
 @pytest.fixture(scope="module")
@@ -139,8 +139,8 @@ def test_a_sample_outside_the_receptive_field_teaches_nothing():
 
 
 def test_the_online_learner_stops_the_run_on_a_non_finite_sample():
-    from mosaic_drake.errors import SimulationFailedError
-    from mosaic_drake.learning import ModuleLearner
+    from mosaic_drake.core.errors import SimulationFailedError
+    from mosaic_drake.systems.learner import ModuleLearner
 
     learner = ModuleLearner(ResponsibilityWeightedRLS(pendulum_modules()), dt=0.01)
     context = learner.CreateDefaultContext()
@@ -155,7 +155,7 @@ def test_the_online_learner_stops_the_run_on_a_non_finite_sample():
 
 def test_a_diverged_episode_keeps_what_it_learned(monkeypatch):
     """The run stops (here: its result is refused) after the learner has taken in a whole episode."""
-    from mosaic_drake.errors import SimulationFailedError
+    from mosaic_drake.core.errors import SimulationFailedError
 
     def fail(self, context, x0, seed):
         raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
@@ -169,8 +169,8 @@ def test_a_diverged_episode_keeps_what_it_learned(monkeypatch):
 
 
 def test_an_unusable_learned_model_keeps_the_last_models_and_the_run_outcome(monkeypatch):
-    import mosaic_drake.learn_experiment as experiment
-    from mosaic_drake.modules import ControllerSynthesisError
+    import mosaic_drake.experiments.learn as experiment
+    from mosaic_drake.core.modules import ControllerSynthesisError
 
     def refuse(modules, learned):
         raise ControllerSynthesisError("LQR found no gain for module 1 (learned).")
@@ -214,7 +214,6 @@ def test_learning_misuse_is_refused_by_name(call, name):
 
 def test_the_learning_config_normalizes_for_json():
     config = LearnConfig(episodes=2.0, seed=np.int64(1), torque_field=np.array([5.0]))
-    config.validate()
     assert type(config.episodes) is int and type(config.seed) is int and config.torque_field == [5.0]
     result = run_learning(LearnConfig(plant="pendulum", episodes=1, duration=1.0))
     assert json.loads(json.dumps(result.summary()))["config"]["R"] == 0.01  # the R it ran with
@@ -228,14 +227,14 @@ def test_forgetting_outside_0_1_is_refused(forgetting):
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [(dict(episodes=0), "episodes"), (dict(perturb=-0.1), "perturb"), (dict(plant="cartpole"), "plant"),
+    [(dict(episodes=0), "episodes"), (dict(perturb=-0.1), "perturb"), (dict(plant="unicycle"), "plant"),
      (dict(receptive_field=[1.0]), "receptive_field"), (dict(forgetting=2.0), "forgetting"),
      (dict(torque_field=[0.0]), "torque_field"), (dict(torque_field=[1.0, 2.0]), "torque_field"),
      (dict(torque_limit=-1.0), "torque_limit"), (dict(perturb=1.0), "perturb")],
 )
 def test_bad_learning_config_is_refused(kwargs, name):
     with pytest.raises(InvalidParameterError, match=name):
-        LearnConfig(**kwargs).validate()
+        LearnConfig(**kwargs)
 
 
 def test_operating_points_need_not_be_equilibria():

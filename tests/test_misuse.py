@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import DiagramBuilder
 
-from mosaic_drake.acrobot import AddAcrobot, acrobot_modules
-from mosaic_drake.controller import AddMosaicController
-from mosaic_drake.errors import InvalidParameterError
-from mosaic_drake.imitation import imitate
-from mosaic_drake.mixer import responsibility
-from mosaic_drake.modules import synthesize_controller
-from mosaic_drake.sweep import SweepConfig
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.teacher import Teacher, TeacherFileError, load_teacher
+from mosaic_drake.plants.acrobot import AddAcrobot, acrobot_modules
+from mosaic_drake.systems.controller import AddMosaicController
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.experiments.imitate import imitate
+from mosaic_drake.core.responsibility import responsibility
+from mosaic_drake.core.modules import synthesize_controller
+from mosaic_drake.experiments.sweep import SweepConfig
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.io.teacher import Teacher, TeacherFileError, load_teacher
 
 
 @pytest.mark.parametrize(
@@ -30,7 +30,7 @@ def test_responsibility_never_gives_nan(errors, sigma, prior, expected):
 @pytest.mark.parametrize("seed", [2**32, -1, 1.5, float("nan"), "a", None, True])
 def test_seeds_drake_cannot_take_are_refused(seed):
     with pytest.raises(InvalidParameterError, match="seed"):
-        SwingUpConfig(seed=seed).validate()
+        SwingUpConfig(seed=seed)
 
 
 @pytest.mark.parametrize("duration", [0.7, 2.3])
@@ -49,7 +49,7 @@ def report_duration(runner, seed):
 
 
 def test_a_second_sweep_in_the_same_process_gets_its_own_diagram():
-    from mosaic_drake.sweep import _run_task
+    from mosaic_drake.experiments.sweep import _run_task
 
     outcomes = [
         _run_task((SweepConfig(R_values=[0.01], duration=d), 0.01, False, None, [0], report_duration))[0]

@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from mosaic_drake.errors import InvalidParameterError
-from mosaic_drake.mixer import ResponsibilityMixer, brief_average_decay, responsibility
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.core.responsibility import brief_average_decay, responsibility
+from mosaic_drake.systems.mixer import ResponsibilityMixer
 
 finite_errors = arrays(
     np.float64,
@@ -99,8 +100,8 @@ def test_mixer_update_matches_eqs_4_and_18_with_a_prior():
     measured = rng.normal(size=nx)
     torques = rng.normal(size=n) * 40
     prior = np.array([0.0, 0.5, 0.2, 0.3])
-    mixer.GetInputPort("prediction_residuals").FixValue(context, predicted - np.tile(measured, n))
-    mixer.GetInputPort("module_torques").FixValue(context, torques)
+    residuals = (predicted - np.tile(measured, n)).reshape(n, nx)
+    mixer.GetInputPort("module_predictions").FixValue(context, np.hstack([residuals, torques[:, None]]).ravel())
     mixer.GetInputPort("prior").FixValue(context, prior)
     state = mixer.EvalUniquePeriodicDiscreteUpdate(context)
     E = ((predicted.reshape(n, nx) - measured) ** 2).sum(axis=1)

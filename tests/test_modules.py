@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from pydrake.examples import PendulumPlant
 
-from mosaic_drake.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_reward_model
-from mosaic_drake.errors import InvalidParameterError
-from mosaic_drake.modules import ControllerSynthesisError, build_modules, synthesize_controller
+from mosaic_drake.plants.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_reward_model
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.core.modules import ControllerSynthesisError, build_modules, synthesize_controller
 
 from .paper_equations import paper_dynamics
 

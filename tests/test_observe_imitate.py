@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from mosaic_drake.acrobot import acrobot_modules
-from mosaic_drake.imitation import imitate, learner_config
-from mosaic_drake.mixer import brief_average_decay
-from mosaic_drake.observer import ObserveConfig, observe
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.teacher import Teacher
+from mosaic_drake.plants.acrobot import acrobot_modules
+from mosaic_drake.experiments.imitate import imitate, learner_config
+from mosaic_drake.core.responsibility import brief_average_decay
+from mosaic_drake.experiments.observe import ObserveConfig, observe
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.io.teacher import Teacher
 
 from .paper_equations import wrap_state as _wrap_state
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from mosaic_drake.sweep import SweepConfig, run_sweep, run_trial, wilson_interval, write_sweep
+from mosaic_drake.experiments.sweep import SweepConfig, run_sweep, run_trial, wilson_interval, write_sweep
 
 
 def _cell(result, R, imitation):

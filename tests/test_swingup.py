@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.symbols import symbol_sequence
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.core.symbols import symbol_sequence
 
 from .paper_equations import wrap
 

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mosaic_drake.errors import InvalidParameterError
-from mosaic_drake.symbols import symbol_runs, symbol_sequence
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.core.symbols import symbol_runs, symbol_sequence
 
 
 def one_hot(sequence, n=4):

@@ -4,8 +4,8 @@
 import numpy as np
 import pytest
 
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.teacher import Teacher, TeacherFileError, load_teacher, save_teacher
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.io.teacher import Teacher, TeacherFileError, load_teacher, save_teacher
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +46,7 @@ GOOD_X = np.zeros((5, 4))
     [
         (dict(t=np.array([0.0, 1.0], dtype=object), x=GOOD_X[:2]), "pickle"),
         (dict(t=GOOD_T), "missing"),
-        (dict(t=GOOD_T, x=np.zeros((5, 3))), "shape"),
+        (dict(t=GOOD_T, x=np.zeros(5)), "shape"),
         (dict(t=GOOD_T, x=np.zeros((4, 4))), "shape"),
         (dict(t=GOOD_T[::-1], x=GOOD_X), "strictly increase"),
         (dict(t=np.array([0.0, 0.1, 0.1, 0.2, 0.3]), x=GOOD_X), "strictly increase"),
@@ -80,3 +80,11 @@ def test_a_pickled_payload_is_never_loaded(tmp_path):
     path = _write(tmp_path, t=GOOD_T, x=GOOD_X, lam=payload)
     with pytest.raises(TeacherFileError, match="pickle"):
         load_teacher(path)
+
+
+def test_a_teacher_of_another_plant_is_refused_naming_the_states(tmp_path):
+    from mosaic_drake import ObserveConfig, observe
+
+    path = save_teacher(tmp_path / "three.npz", Teacher(t=np.arange(5) * 0.01, x=np.zeros((5, 3))))
+    with pytest.raises(TeacherFileError, match="3 states.*acrobot has 4"):
+        observe(path, config=ObserveConfig())

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 from PIL import Image
 
-from mosaic_drake.plots import figure_swingup
-from mosaic_drake.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.viz.plots import figure_swingup
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
 
 def cli(*args, cwd=None):
@@ -60,8 +60,8 @@ def test_observe_and_imitate_plots(tmp_path):
 def test_imitation_view_has_the_teacher_ghost_and_the_bars():
     from pydrake.geometry import Meshcat
 
-    from mosaic_drake.imitation import imitate, learner_config
-    from mosaic_drake.teacher import Teacher
+    from mosaic_drake.experiments.imitate import imitate, learner_config
+    from mosaic_drake.io.teacher import Teacher
 
     teacher = Teacher.from_result(SwingUpRunner(SwingUpConfig(R=0.001, duration=3.0)).run())
     meshcat = Meshcat()

@@ -105,6 +105,24 @@ class Module:
         }
 
 
+def check_modules(modules) -> tuple[Module, ...]:
+    """Returns ``modules`` as a tuple after checking they are Module records of one size."""
+    try:
+        modules = tuple(modules)
+    except TypeError:
+        raise InvalidParameterError("modules", f"modules must be a list of Module records, got {modules!r}.") from None
+    if not modules or not all(isinstance(m, Module) for m in modules):
+        raise InvalidParameterError(
+            "modules", "modules must be a non-empty list of Module records (see build_modules)."
+        )
+    shapes = {(m.num_states, m.num_inputs) for m in modules}
+    if len(shapes) != 1:
+        raise InvalidParameterError(
+            "modules", f"modules must share one state and input size, got {sorted(shapes)}."
+        )
+    return modules
+
+
 def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:
     R = check_finite_array("R", R)
     R = check_finite_array("R", np.atleast_2d(R), (num_inputs, num_inputs))

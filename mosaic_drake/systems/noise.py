@@ -9,7 +9,7 @@ from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Context, DiagramBuilder, InputPort
 from pydrake.systems.primitives import Adder, Gain, RandomSource
 
-from .errors import check_positive, check_seed
+from ..core.errors import check_positive, check_seed
 
 
 @dataclass(frozen=True)

@@ -1,24 +1,19 @@
-"""Figures in the paper's style, drawn with matplotlib's Agg backend (no display needed).
+"""Figures in the paper's style, drawn with matplotlib's ``Figure`` API (no display, no pyplot state).
 
 Each ``figure_*`` function returns a matplotlib ``Figure``; :func:`save_figure` writes one as PNG
 atomically. The markers of the dominant module are the paper's: × module 1, □ 2, + 3, ○ 4.
 """
 
-from __future__ import annotations
-
 import io
 from pathlib import Path
 
-import matplotlib
 import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-from matplotlib.figure import Figure  # noqa: E402
-
-from .acrobot import PAPER_ACROBOT  # noqa: E402
-from .files import atomic_write  # noqa: E402
-from .symbols import dominant_modules  # noqa: E402
-from .visualization import MODULE_MARKERS, module_color  # noqa: E402
+from ..core.symbols import dominant_modules
+from ..io.files import atomic_write
+from ..plants import PlantSpec, plant_spec
+from .style import MODULE_MARKERS, module_color
 
 
 def _wrap_from(a, low):
@@ -37,15 +32,17 @@ def figure_png(fig: Figure) -> bytes:
     return buffer.getvalue()
 
 
-def plot_phase(ax, x, lam, *, every: int = 4, title: str = "") -> None:
+def plot_phase(ax, x, lam, *, plant: PlantSpec | str = "acrobot", every: int = 4, title: str = "") -> None:
     """θ1–θ2 trajectory marked by the dominant module (Figs. 6–7, left column).
 
-    For a one-joint plant (x = (θ, θ̇)) the phase portrait θ–θ̇ instead.
+    For a plant with one angle (the pendulum, the cart-pole) the phase portrait θ–θ̇ of that angle.
     """
+    plant = plant_spec(plant)
     dominant = dominant_modules(lam)
-    one_joint = x.shape[1] == 2
-    th1 = _wrap_from(x[:, 0], -np.pi / 2)
-    th2 = x[:, 1] if one_joint else _wrap_from(x[:, 1], -np.pi / 2)
+    one_joint = len(plant.angle_indices) < 2
+    a = plant.angle_indices[0]
+    th1 = _wrap_from(x[:, a], -np.pi / 2)
+    th2 = x[:, a + plant.num_positions] if one_joint else _wrap_from(x[:, plant.angle_indices[1]], -np.pi / 2)
     for i in range(1, lam.shape[1] + 1):
         k = np.flatnonzero(dominant == i)[::every]
         if k.size:
@@ -57,8 +54,8 @@ def plot_phase(ax, x, lam, *, every: int = 4, title: str = "") -> None:
     ax.set_xticks(ticks, labels)
     ax.set_xlim(-np.pi / 2, 3 * np.pi / 2)
     if one_joint:
-        ax.set_xlabel("θ [rad]")
-        ax.set_ylabel("θ̇ [rad/s]")
+        ax.set_xlabel(f"{plant.state_names[a]} [rad]")
+        ax.set_ylabel(f"{plant.state_names[a + plant.num_positions]} [rad/s]")
     else:
         ax.set_yticks(ticks, labels)
         ax.set_ylim(-np.pi / 2, 3 * np.pi / 2)
@@ -81,23 +78,14 @@ def plot_responsibility(ax, t, lam, *, title: str = "", prior=None) -> None:
     ax.legend(loc="center right", fontsize=7)
 
 
-def tip_height(x, params=PAPER_ACROBOT, pendulum_length: float = 0.5) -> np.ndarray:
-    """Height of the tip above the pivot [m]: link 2's for the acrobot (−2 hanging, +2 upright), the
-    bob's for a one-joint pendulum (x = (θ, θ̇))."""
-    if x.shape[1] == 2:
-        return -pendulum_length * np.cos(x[:, 0])
-    return -params.l1 * np.cos(x[:, 0]) - params.l2 * np.cos(x[:, 0] + x[:, 1])
-
-
-def plot_tip_and_torque(ax_tip, ax_u, t, x, u) -> None:
-    """Tip height and commanded torque over time."""
-    height = tip_height(x)
-    top = 0.5 if x.shape[1] == 2 else 2.0
-    ax_tip.plot(t, height, color="k", lw=1.0)
-    ax_tip.axhline(top, color="grey", ls=":", lw=0.8)
+def plot_tip_and_torque(ax_tip, ax_u, t, x, u, plant: PlantSpec) -> None:
+    """Tip height (where the plant declares one) and commanded torque over time."""
+    if plant.height is not None:
+        ax_tip.plot(t, plant.height(x), color="k", lw=1.0)
+        ax_tip.axhline(plant.top, color="grey", ls=":", lw=0.8)
+        ax_tip.set_ylabel("tip height [m]")
+        ax_tip.set_title(f"tip height ({plant.top:g} m = upright)")
     ax_tip.set_xlabel("t [s]")
-    ax_tip.set_ylabel("tip height [m]")
-    ax_tip.set_title(f"tip height ({top:g} m = upright)")
     ax_u.plot(t, u, color="tab:red", lw=0.8)
     ax_u.set_xlabel("t [s]")
     ax_u.set_ylabel("torque u [N·m]")
@@ -108,9 +96,10 @@ def figure_swingup(result, *, title: str = "", prior=None) -> Figure:
     """A swing-up: Fig. 6-style panel above, tip height and torque below."""
     fig = Figure(figsize=(11, 8))
     (a, b), (c, d) = fig.subplots(2, 2)
-    plot_phase(a, result.x, result.lam)
+    plant = plant_spec(result.config.plant)
+    plot_phase(a, result.x, result.lam, plant=plant)
     plot_responsibility(b, result.t, result.lam, prior=prior)
-    plot_tip_and_torque(c, d, result.t, result.x, result.u)
+    plot_tip_and_torque(c, d, result.t, result.x, result.u, plant)
     if result.success:  # show the swing-up, not the long balance after it
         end = min(result.t[-1], result.time_to_goal + 5.0)
         for ax in (b, c, d):
@@ -127,7 +116,8 @@ def figure_observation(teacher, observation) -> Figure:
     fig = Figure(figsize=(11, 4.2))
     a, b = fig.subplots(1, 2)
     n = len(observation.t)
-    plot_phase(a, teacher.x[:n], observation.lam, title="teacher's trajectory, marked by λ_obs")
+    plot_phase(a, teacher.x[:n], observation.lam, plant=observation.config.plant,
+               title="teacher's trajectory, marked by λ_obs")
     plot_responsibility(b, observation.t, observation.lam, title="λ_obs (dashed: the teacher's own λ)",
                         prior=teacher.lam)
     fig.suptitle(f"Observed with R = {observation.config.R:g}: symbols {observation.symbols}"

@@ -3,7 +3,7 @@
 Each module's forward model ẋ ≈ c_i + A_i·wrap(x − x_i) + B_i·u is learned from samples (x, u, ẋ) in
 proportion to its responsibility λ_i, by recursive least squares with exponential forgetting
 (:class:`ResponsibilityWeightedRLS`). The same estimator runs offline over a recorded run
-(:meth:`ResponsibilityWeightedRLS.fit`) and online inside a diagram (:class:`ModuleLearner`), where the
+(:meth:`ResponsibilityWeightedRLS.fit`) and online inside a diagram (:class:`~mosaic_drake.systems.learner.ModuleLearner`), where the
 samples are the controller's own: ẋ is the backward difference over the tick just ended, x its
 midpoint, u the torque that acted over it (noise included: it is what excites the model), and the
 weight the responsibility the module held over that tick. Controllers are re-derived from the learned
@@ -16,16 +16,9 @@ from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
 
-from .errors import (
-    InvalidParameterError,
-    SimulationFailedError,
-    check_finite_array,
-    check_positive,
-    check_seed,
-)
-from .modules import Module, synthesize_controller, wrap_angles
+from .errors import InvalidParameterError, check_finite_array, check_positive, check_seed
+from .modules import Module, check_modules, synthesize_controller, wrap_angles
 
 
 def check_forgetting(forgetting) -> float:
@@ -48,17 +41,6 @@ def check_perturb(relative_error) -> float:
             "perturb", f"perturb must be < 1 (a relative error of 1 or more can zero or flip a "
             f"coefficient), got {relative_error!r}.")
     return value
-
-
-def check_modules(modules) -> tuple:
-    """The modules as a tuple, after checking there is at least one and each is a :class:`Module`."""
-    try:
-        modules = tuple(modules)
-    except TypeError:
-        raise InvalidParameterError("modules", f"modules must be a list of Module, got {modules!r}.") from None
-    if not modules or not all(isinstance(m, Module) for m in modules):
-        raise InvalidParameterError("modules", "modules must be a non-empty list of Module records.")
-    return modules
 
 
 def _rows(name: str, value, n: int, width: int) -> np.ndarray:
@@ -265,62 +247,3 @@ def perturb_modules(modules: Sequence[Module], relative_error: float, seed: int)
         factor_A[:nq] = 1.0  # kinematics: θ̇ is the velocity, not a model
         learned.append(LinearModel(A=m.A * factor_A, B=m.B * factor_B, c=m.c.copy()))
     return resynthesize(modules, learned)
-
-
-class ModuleLearner(LeafSystem):
-    """Learns the modules' forward models online, once per tick (the same estimator as offline).
-
-    Input ports:
-        state: x_k (nx).
-        previous_state: x_{k−1} (nx), e.g. the controller's state hold.
-        applied_torque: the torque that acted over the tick just ended, u_{k−1} plus noise (nu).
-        responsibility: λ the mixer held over that tick (n).
-
-    Output ports:
-        parameters: the estimator's packed state (see :meth:`ResponsibilityWeightedRLS.pack`); decode
-            it with :meth:`models`.
-
-    The estimator's state lives in the context (one discrete state vector), so each context learns
-    on its own and a reset context starts again from the initial models.
-    """
-
-    def __init__(self, estimator: ResponsibilityWeightedRLS, *, dt: float = 0.01):
-        super().__init__()
-        if not isinstance(estimator, ResponsibilityWeightedRLS):
-            raise InvalidParameterError(
-                "estimator", f"estimator must be a ResponsibilityWeightedRLS, got {type(estimator).__name__}.")
-        self._estimator = estimator
-        self.dt = check_positive("dt", dt)
-        nx, nu, n = estimator.nx, estimator.nu, len(estimator.modules)
-        self._x = self.DeclareVectorInputPort("state", nx)
-        self._x_prev = self.DeclareVectorInputPort("previous_state", nx)
-        self._u = self.DeclareVectorInputPort("applied_torque", nu)
-        self._lam = self.DeclareVectorInputPort("responsibility", n)
-        self._state = self.DeclareDiscreteState(BasicVector(estimator.pack()))
-        self.DeclareStateOutputPort("parameters", self._state)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, self._update)
-
-    def _update(self, context, discrete_state):
-        if context.get_time() < 0.5 * self.dt:
-            return  # tick 0: no tick has ended yet
-        x, x_prev = self._x.Eval(context), self._x_prev.Eval(context)
-        est = self._estimator
-        est._unpack(context.get_discrete_state(self._state).value())  # finite: every sample was checked
-        u, lam = self._u.Eval(context), self._lam.Eval(context)
-        sample = np.concatenate([x, x_prev, u, lam])
-        if not np.isfinite(sample).all() or lam.min() < 0.0 or lam.max() > 1.0:
-            # Raised, not returned as EventStatus.Failed (see ResponsibilityMixer._fail).
-            raise SimulationFailedError(
-                f"ModuleLearner at t = {context.get_time():.2f} s: the sample is not finite or λ is "
-                f"outside [0, 1] (x = {x.tolist()!r}, u = {u.tolist()!r}, λ = {lam.tolist()!r}).")
-        est._update(0.5 * (x + x_prev), u, (x - x_prev) / self.dt, lam)
-        discrete_state.set_value(self._state, est.pack())
-
-    def estimator(self, context) -> ResponsibilityWeightedRLS:
-        """The estimator loaded with what ``context`` (this system's own) has learned so far."""
-        self._estimator.unpack(context.get_discrete_state(self._state).value())
-        return self._estimator
-
-    def models(self, context) -> list[LinearModel]:
-        """The models learned so far in ``context`` (this system's own context)."""
-        return self.estimator(context).models()

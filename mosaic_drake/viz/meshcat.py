@@ -1,62 +1,40 @@
-"""Watching MOSAIC in Meshcat: the acrobot, its responsibility bars, and a teacher's ghost.
+"""Watching MOSAIC in Meshcat: the plant, its responsibility bars, and a teacher's ghost.
 
-:func:`AddMosaicVisualizer` adds Drake's ``AcrobotGeometry`` and ``MeshcatVisualizer`` (2-D render
-mode) for the acrobot, and a :class:`ResponsibilityBars` system that draws λ_1 … λ_n as coloured bars
-beside it. :func:`AddTeacherGhost` adds a second acrobot replaying a teacher beside it. Both work
+:func:`AddMosaicVisualizer` draws the plant as its :class:`~mosaic_drake.plants.base.PlantSpec` says
+(the acrobot: Drake's ``AcrobotGeometry`` and ``MeshcatVisualizer``, 2-D render mode), and adds a
+:class:`ResponsibilityBars` system that draws λ_1 … λ_n as coloured bars beside it.
+:func:`AddTeacherGhost` adds a second copy replaying a teacher beside it. Both work
 live in a browser (``meshcat.web_url()``) and in a recording saved as one standalone HTML page
 (:func:`write_recording`).
 """
-
-from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydrake.examples import AcrobotGeometry, AcrobotParams
-from pydrake.geometry import Box, Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Rgba, SceneGraph
+from pydrake.geometry import Box, Meshcat, MeshcatVisualizer, Rgba
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 
-from .acrobot import PAPER_ACROBOT, AcrobotParameters, write_acrobot_params
-from .errors import check_positive
-from .files import atomic_write
-
-#: One colour per module (1: hanging, 2: link 2 up, 3: link 1 up, 4: upright); more modules cycle.
-MODULE_COLORS = [
-    (0.85, 0.33, 0.10),
-    (0.00, 0.45, 0.74),
-    (0.47, 0.67, 0.19),
-    (0.49, 0.18, 0.56),
-    (0.93, 0.69, 0.13),
-    (0.30, 0.75, 0.93),
-]
-#: The paper's markers for modules 1–4 (Figs. 6–7).
-MODULE_MARKERS = ["x", "s", "+", "o", "^", "v"]
+from ..core.errors import InvalidParameterError, check_positive
+from ..io.files import atomic_write
+from ..plants import PlantSpec
+from .style import module_color
 
 _BAR_WIDTH = 0.25  # m
 _BAR_HEIGHT = 1.5  # m at λ = 1
 _BARS_ORIGIN = np.array([2.4, 0.0, -1.9])  # m, the left bar's base, beside the acrobot
-_VIEW = dict(xmin=-4.6, xmax=4.0, ymin=-3.0, ymax=3.0)  # m, the 2-D view (aspect about 1.43)
-
-
-def module_color(i: int) -> tuple[float, float, float]:
-    """The RGB colour of 1-based module ``i``."""
-    return MODULE_COLORS[(i - 1) % len(MODULE_COLORS)]
-
-
-def _acrobot_params(params: AcrobotParameters) -> AcrobotParams:
-    p = AcrobotParams()
-    write_acrobot_params(params, p)
-    return p
 
 
 class ResponsibilityBars(LeafSystem):
     """Draws λ as n coloured bars in Meshcat, live and into a recording.
 
-    Input ports:
-        responsibility: λ (n).
+    .. pydrake_system::
+
+        name: ResponsibilityBars
+        input_ports:
+        - responsibility
 
     A periodic publish (every ``period`` s) scales bar i to height λ_i·1.5 m; while the Meshcat is
     recording, each update is also stored in the animation at the context's time.
@@ -114,8 +92,6 @@ class MosaicVisualizer:
     """The systems :func:`AddMosaicVisualizer` added."""
 
     meshcat: Meshcat
-    scene_graph: SceneGraph
-    geometry: AcrobotGeometry
     visualizer: MeshcatVisualizer
     bars: Optional[ResponsibilityBars]
 
@@ -126,36 +102,31 @@ class MosaicVisualizer:
         self.visualizer.PublishRecording()
 
 
-def _add_acrobot_view(builder, state_port, meshcat, params, prefix, period, delete_on_init=True):
-    scene_graph = builder.AddNamedSystem(f"{prefix}_scene_graph", SceneGraph())
-    geometry = AcrobotGeometry.AddToBuilder(builder, state_port, _acrobot_params(params), scene_graph)
-    viz_params = MeshcatVisualizerParams()
-    viz_params.prefix = prefix
-    viz_params.publish_period = period
-    viz_params.delete_on_initialization_event = delete_on_init
-    visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, viz_params)
-    return scene_graph, geometry, visualizer
+def _check_drawn(plant: PlantSpec) -> None:
+    if not isinstance(plant, PlantSpec) or not plant.drawn:
+        raise InvalidParameterError("plant", f"plant must be a drawable PlantSpec, got {plant!r}.")
 
 
 def AddMosaicVisualizer(
     builder: DiagramBuilder,
     *,
-    acrobot_state: OutputPort,
+    plant: PlantSpec,
+    plant_state: OutputPort,
     meshcat: Meshcat,
     responsibility: Optional[OutputPort] = None,
-    params: AcrobotParameters = PAPER_ACROBOT,
     publish_period: float = 0.04,
 ) -> MosaicVisualizer:
-    """Adds the acrobot (2-D render mode) and, given ``responsibility``, its λ bars to Meshcat.
+    """Draws the plant following ``plant_state`` (2-D render mode) and, given ``responsibility``, its λ bars.
 
     Choose ``publish_period`` as the controller tick times a power of two (the default 0.04 s is
     4 × 0.01 s): then every publish time is exactly a tick time, the simulator takes no extra step, and
     a watched run is bit-for-bit the run without the visualizer (0.05 s = 5 × 0.01 s is not: its
     publish times miss the ticks by a rounding error, and the chaotic swing-up then diverges).
     """
-    meshcat.Set2dRenderMode(**_VIEW)
-    scene_graph, geometry, visualizer = _add_acrobot_view(
-        builder, acrobot_state, meshcat, params, "acrobot", publish_period)
+    _check_drawn(plant)
+    xmin, xmax, ymin, ymax = plant.view_bounds
+    meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
+    visualizer = plant.add_view(builder, plant_state, meshcat, plant.name, publish_period, True)
     bars = None
     if responsibility is not None:
         bars = builder.AddNamedSystem(
@@ -163,28 +134,27 @@ def AddMosaicVisualizer(
             ResponsibilityBars(meshcat, responsibility.size(), period=publish_period),
         )
         builder.Connect(responsibility, bars.get_input_port())
-    return MosaicVisualizer(meshcat=meshcat, scene_graph=scene_graph, geometry=geometry,
-                            visualizer=visualizer, bars=bars)
+    return MosaicVisualizer(meshcat=meshcat, visualizer=visualizer, bars=bars)
 
 
 def AddTeacherGhost(
     builder: DiagramBuilder,
     *,
+    plant: PlantSpec,
     teacher_state: OutputPort,
     meshcat: Meshcat,
-    params: AcrobotParameters = PAPER_ACROBOT,
     offset: float = -2.4,
     opacity: float = 0.35,
     publish_period: float = 0.04,
 ) -> TeacherGhost:
-    """Adds an acrobot replaying ``teacher_state``, ``offset`` m to the side of the learner.
+    """Adds a copy of the plant replaying ``teacher_state``, ``offset`` m to the side of the learner.
 
     It asks Meshcat to draw it at ``opacity``; the standalone HTML page (``StaticHtml``) ignores that
     and draws it solid, so the offset is what tells the two apart there. Call the returned ghost's
     ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
     """
-    _, _, visualizer = _add_acrobot_view(
-        builder, teacher_state, meshcat, params, "teacher", publish_period, delete_on_init=False)
+    _check_drawn(plant)
+    visualizer = plant.add_view(builder, teacher_state, meshcat, "teacher", publish_period, False)
     ghost = TeacherGhost(meshcat=meshcat, visualizer=visualizer, offset=offset, opacity=opacity)
     ghost.Restyle()
     return ghost

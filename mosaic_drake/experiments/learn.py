@@ -1,8 +1,8 @@
 """The learning experiment: start from wrong models, swing up K episodes while learning them.
 
 Episode e runs one noisy swing-up (noise seed ``seed + e``) with a
-:class:`~mosaic_drake.learning.ModuleLearner` in the loop; afterwards the controllers are re-derived
-from the learned forward models (:func:`~mosaic_drake.learning.resynthesize`) and the estimator, with
+:class:`~mosaic_drake.systems.learner.ModuleLearner` in the loop; afterwards the controllers are re-derived
+from the learned forward models (:func:`~mosaic_drake.core.learning.resynthesize`) and the estimator, with
 everything it has learned, carries on into the next episode. Reported per episode: each module's model
 error ‖Â_i − A_i‖/‖A_i‖ against the analytic linearization, success, whether it stays, time to goal.
 
@@ -13,20 +13,18 @@ Choices beyond the paper, all parameters of :class:`LearnConfig`:
 * a compact receptive field around each operating point, in the state (``receptive_field``) and the
   torque (``torque_field``): MOSAIC's λ alone hands a module samples from anywhere it was least wrong,
   far outside the range of its linear model (see
-  :class:`~mosaic_drake.learning.ResponsibilityWeightedRLS`);
+  :class:`~mosaic_drake.core.learning.ResponsibilityWeightedRLS`);
 * a torque limit during the learning episodes (``torque_limit``, 300 N·m): wrong gains can drive the
   unclipped acrobot to 10⁴ N·m and a non-finite state within seconds, and an episode that diverges
   teaches little. (An episode that does diverge keeps what it learned up to the tick before.)
 """
-
-from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
 import numpy as np
 
-from .errors import (
+from ..core.errors import (
     InvalidParameterError,
     MosaicError,
     SimulationFailedError,
@@ -34,7 +32,7 @@ from .errors import (
     check_positive,
     check_seed,
 )
-from .learning import (
+from ..core.learning import (
     ResponsibilityWeightedRLS,
     check_forgetting,
     check_perturb,
@@ -43,12 +41,13 @@ from .learning import (
     perturb_modules,
     resynthesize,
 )
-from .plants import plant_spec
-from .swingup import SwingUpConfig, SwingUpRunner
+from ..plants import plant_spec
+from .config import Config, SwingUpConfig
+from .swingup import SwingUpRunner
 
 
-@dataclass
-class LearnConfig:
+@dataclass(frozen=True)
+class LearnConfig(Config):
     """The learning experiment (see the module docstring).
 
     Attributes:
@@ -80,27 +79,30 @@ class LearnConfig:
     torque_field: Optional[list[float]] = None
     torque_limit: Optional[float] = 300.0
 
-    def validate(self) -> None:
+    def __post_init__(self):
         """Raises :class:`InvalidParameterError` naming the first bad field; normalizes the rest
         (integers to int, radii to lists of float, so the config round-trips through JSON)."""
         spec = plant_spec(self.plant)
-        self.episodes = check_int("episodes", self.episodes, minimum=1)
-        self.perturb = check_perturb(self.perturb)
-        self.seed = check_seed("seed", self.seed)
+
+        def set_(name, value):
+            object.__setattr__(self, name, value)
+
+        set_("episodes", check_int("episodes", self.episodes, minimum=1))
+        set_("perturb", check_perturb(self.perturb))
+        set_("seed", check_seed("seed", self.seed))
         check_seed("seed + episodes", self.seed + self.episodes - 1)
         if self.R is not None:
-            self.R = check_positive("R", self.R)
-        self.duration = check_positive("duration", self.duration)
-        self.exploration_std = check_positive("exploration_std", self.exploration_std)
-        self.forgetting = check_forgetting(self.forgetting)
+            set_("R", check_positive("R", self.R))
+        set_("duration", check_positive("duration", self.duration))
+        set_("exploration_std", check_positive("exploration_std", self.exploration_std))
+        set_("forgetting", check_forgetting(self.forgetting))
         if self.torque_limit is not None:
-            self.torque_limit = check_positive("torque_limit", self.torque_limit)
-        self.initial_covariance = check_positive("initial_covariance", self.initial_covariance)
+            set_("torque_limit", check_positive("torque_limit", self.torque_limit))
+        set_("initial_covariance", check_positive("initial_covariance", self.initial_covariance))
         if self.receptive_field is not None:
-            self.receptive_field = check_widths(
-                "receptive_field", self.receptive_field, spec.num_states).tolist()
+            set_("receptive_field", check_widths("receptive_field", self.receptive_field, spec.num_states).tolist())
         if self.torque_field is not None:
-            self.torque_field = check_widths("torque_field", self.torque_field, spec.num_inputs).tolist()
+            set_("torque_field", check_widths("torque_field", self.torque_field, spec.num_inputs).tolist())
 
     def field_widths(self) -> np.ndarray:
         if self.receptive_field is not None:
@@ -132,7 +134,7 @@ class LearningResult:
     episodes: list[EpisodeReport] = field(default_factory=list)
 
     def summary(self) -> dict:
-        return {"config": asdict(self.config), "initial_model_error": self.initial_model_error,
+        return {"config": self.config.to_dict(), "initial_model_error": self.initial_model_error,
                 "episodes": [asdict(e) for e in self.episodes]}
 
 
@@ -143,7 +145,6 @@ def run_learning(config: Optional[LearnConfig] = None, *, progress=None) -> Lear
         raise InvalidParameterError("config", f"config must be a LearnConfig, got {type(config).__name__}.")
     if progress is not None and not callable(progress):
         raise InvalidParameterError("progress", f"progress must be callable, got {progress!r}.")
-    config.validate()
     spec = plant_spec(config.plant)
     # SwingUpConfig resolves R = None to the plant's default.
     swing = SwingUpConfig(plant=config.plant, R=config.R, duration=config.duration,

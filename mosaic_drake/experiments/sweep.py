@@ -7,75 +7,29 @@ run in parallel worker processes, each reusing one diagram per (R, imitation) ce
 is recorded with its error, counted as a failure (and as not successful), and the sweep goes on.
 """
 
-from __future__ import annotations
-
 import csv
 import hashlib
 import io
 import json
 import math
+import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
+from tqdm import tqdm
 
-from .errors import (
-    InvalidParameterError,
-    MosaicError,
-    check_finite_array,
-    check_int,
-    check_positive,
-    check_seed,
-)
-from .files import atomic_write
-from .observer import ObserveConfig, observe, prior_from_samples
-from .swingup import SwingUpConfig, SwingUpRunner
-from .teacher import Teacher
-
-PAPER_R_VALUES = [0.0001, 0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01]
-
-
-@dataclass
-class SweepConfig:
-    """The Fig. 8 grid. Trial j of every cell uses noise seed ``seed + j``."""
-
-    R_values: list[float] = field(default_factory=lambda: list(PAPER_R_VALUES))
-    trials: int = 50
-    seed: int = 0
-    workers: int = 0  # 0: one per core
-    learner_theta1: float = math.pi / 12
-    teacher_R: float = 0.001
-    teacher_theta1: float = math.pi / 6
-    teacher_candidates: int = 10
-    duration: float = 30.0
-    sigma_obs: float = 2.0
-    epsilon_obs: float = 0.02
-
-    def validate(self) -> None:
-        if not self.R_values:
-            raise InvalidParameterError("R_values", "R_values must hold at least one R.")
-        for R in self.R_values:
-            check_positive("R_values", R)
-        check_int("trials", self.trials, minimum=1)
-        check_int("teacher_candidates", self.teacher_candidates, minimum=1)
-        check_seed("seed", self.seed)
-        check_seed("seed + trials", self.seed + self.trials - 1)
-        check_int("workers", self.workers, minimum=0)
-        check_finite_array("learner_theta1", self.learner_theta1, ())
-        check_finite_array("teacher_theta1", self.teacher_theta1, ())
-        check_positive("duration", self.duration)
-        check_positive("teacher_R", self.teacher_R)
-        check_positive("sigma_obs", self.sigma_obs)
-        check_positive("epsilon_obs", self.epsilon_obs, allow_zero=True)
-
-    def learner(self, R: float) -> SwingUpConfig:
-        return SwingUpConfig(R=R, duration=self.duration, initial_state=[self.learner_theta1, 0.0, 0.0, 0.0])
-
+from ..core.errors import MosaicError
+from ..io.files import atomic_write
+from ..io.teacher import Teacher
+from ..viz.plots import figure_fig8, figure_png
+from .config import PAPER_R_VALUES, SweepConfig, config_json
+from .observe import observe, prior_from_samples
+from .swingup import SwingUpRunner
 
 @dataclass
 class TrialOutcome:
@@ -123,8 +77,8 @@ class SweepResult:
 
     def to_dict(self) -> dict:
         return {
-            "config": asdict(self.config),
-            "teacher": {"R": self.config.teacher_R, "seed": self.teacher_seed,
+            "config": self.config.to_dict(),
+            "teacher": {"R": self.config.teacher().R, "seed": self.teacher_seed,
                         "symbols": self.teacher_symbols, "time_to_goal": self.teacher_time_to_goal},
             "recognized_symbols": {str(k): v for k, v in self.recognized_symbols.items()},
             "cells": [asdict(c) for c in self.cells],
@@ -172,7 +126,7 @@ def _runner_key(config: SweepConfig, R: float, prior) -> tuple:
     if prior is not None:
         digest = hashlib.sha256(np.ascontiguousarray(prior[0]).tobytes()
                                 + np.ascontiguousarray(prior[1]).tobytes()).hexdigest()
-    return (json.dumps(asdict(config.learner(R)), sort_keys=True), digest)
+    return (config_json(config.learner(R)), digest)
 
 
 def run_trial(runner: SwingUpRunner, seed: int) -> dict:
@@ -206,16 +160,15 @@ def _run_task(task) -> list[TrialOutcome]:
 # --- the sweep ---------------------------------------------------------------------------------
 
 def choose_teacher(config: SweepConfig):
-    """The first of the seeded candidates (R = teacher_R, θ1 = teacher_theta1) that succeeds and stays."""
-    runner = SwingUpRunner(SwingUpConfig(
-        R=config.teacher_R, duration=config.duration,
-        initial_state=[config.teacher_theta1, 0.0, 0.0, 0.0]))
+    """The first of the seeded candidates (:meth:`SweepConfig.teacher`) that succeeds and stays."""
+    teacher_config = config.teacher()
+    runner = SwingUpRunner(teacher_config)
     for seed in range(config.teacher_candidates):
         result = runner.run(seed=seed)
         if result.success and result.stays:
             return seed, result
     raise MosaicError(
-        f"None of the {config.teacher_candidates} teacher candidates (R = {config.teacher_R}, "
+        f"None of the {config.teacher_candidates} teacher candidates (R = {teacher_config.R}, "
         f"seeds 0-{config.teacher_candidates - 1}) swung up and stayed up; raise teacher_candidates."
     )
 
@@ -229,15 +182,13 @@ def run_sweep(
 ) -> SweepResult:
     """Runs the Fig. 8 sweep; ``trial`` (a picklable function of (runner, seed)) runs one trial."""
     config = SweepConfig() if config is None else config
-    config.validate()
     start = time.perf_counter()
     teacher_seed, teacher_run = choose_teacher(config)
     teacher = Teacher.from_result(teacher_run)
 
     priors, recognized = {}, {}
     for R in config.R_values:
-        observation = observe(teacher, config=ObserveConfig(
-            R=R, sigma=config.sigma_obs, epsilon=config.epsilon_obs))
+        observation = observe(teacher, config=config.observer(R))
         priors[R] = observation.prior_samples()
         recognized[R] = observation.symbols
 
@@ -283,14 +234,10 @@ def run_sweep(
 def _pool_context():
     """Fork where the platform has it (workers start in milliseconds and need no ``__main__`` guard
     in the caller's script); spawn elsewhere."""
-    import multiprocessing
-
-    return get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+    return multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
 
 
 def _progress(total: int, enabled: bool):
-    from tqdm import tqdm
-
     tqdm.monitor_interval = 0  # no monitor thread: the worker pool forks after this
     return tqdm(total=total, desc="sweep trials", unit="trial", disable=not enabled, leave=False)
 
@@ -309,8 +256,6 @@ def cells_csv(cells: list[CellSummary]) -> str:
 
 def write_sweep(result: SweepResult, out_dir) -> dict:
     """Writes ``sweep.csv``, ``sweep.json`` and ``sweep.png`` (Fig. 8) to ``out_dir``, each atomically."""
-    from .plots import figure_fig8, figure_png
-
     out_dir = Path(out_dir)
     paths = {"csv": out_dir / "sweep.csv", "json": out_dir / "sweep.json", "png": out_dir / "sweep.png"}
     atomic_write(paths["csv"], cells_csv(result.cells))

@@ -1,11 +1,9 @@
 """Imitation through the responsibility signal (Sec. 2.2.2, Fig. 7).
 
-The learner observes the teacher with its own modules (:func:`~mosaic_drake.observer.observe`) and
-swings up with λ_obs(t) fed into its mixer's prior port (Eq. 4) at the same t; after the teacher's
+The learner observes the teacher with its own modules (:func:`~mosaic_drake.experiments.observe.observe`)
+and swings up with λ_obs(t) fed into its mixer's prior port (Eq. 4) at the same t; after the teacher's
 record ends, the prior holds its last value.
 """
-
-from __future__ import annotations
 
 import math
 from dataclasses import dataclass
@@ -13,16 +11,19 @@ from typing import Optional
 
 import numpy as np
 
-from .observer import Observation, ObserveConfig, observe
-from .swingup import SwingUpConfig, SwingUpResult, SwingUpRunner
-from .symbols import symbol_sequence
-from .errors import InvalidParameterError
-from .teacher import Teacher, TeacherFileError
+from ..core.errors import InvalidParameterError
+from ..core.symbols import symbol_sequence
+from ..io.teacher import TeacherFileError, as_teacher
+from .config import ObserveConfig, SwingUpConfig
+from .observe import Observation, observe
+from .swingup import SwingUpResult, SwingUpRunner
 
 
 def learner_config(**overrides) -> SwingUpConfig:
-    """The paper's learner (Sec. 3.3.1): R = 0.002, starting from θ1 = π/12."""
+    """The paper's learner (Sec. 3.3.1): R = 0.002, starting from θ1 = π/12 (acrobot)."""
     values = {"initial_state": [math.pi / 12, 0.0, 0.0, 0.0]}
+    if overrides.get("plant", "acrobot") != "acrobot":
+        values = {}
     values.update(overrides)
     return SwingUpConfig(**values)
 
@@ -47,7 +48,7 @@ class ImitationResult:
 
 
 def imitate(
-    teacher: Teacher,
+    teacher,
     *,
     config: Optional[SwingUpConfig] = None,
     observe_config: Optional[ObserveConfig] = None,
@@ -58,20 +59,19 @@ def imitate(
     """Observes ``teacher`` with the learner's modules, then swings up with λ_obs as the prior.
 
     With a ``meshcat``, the learner is drawn with the teacher as a ghost beside it; ``record`` and
-    ``realtime_rate`` are passed to :meth:`~mosaic_drake.swingup.SwingUpRunner.run`.
+    ``realtime_rate`` are passed to :meth:`~mosaic_drake.experiments.swingup.SwingUpRunner.run`.
     """
-    from .observer import _as_teacher
-
-    teacher = _as_teacher(teacher)
     config = learner_config() if config is None else config
     if not isinstance(config, SwingUpConfig):
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
-    config.validate()
-    if not config.success.inside(teacher.x, config.plant_spec()).any():
+    spec = config.plant_spec()
+    teacher = as_teacher(teacher, spec)
+    if not config.success.inside(teacher.x, spec).any():
         raise TeacherFileError(
             f"Teacher {teacher.source}: never reaches the swing-up region; a teacher must be a "
             "successful run (DESIGN.md).")
-    observe_config = ObserveConfig(R=config.R, dt=config.dt) if observe_config is None else observe_config
+    if observe_config is None:
+        observe_config = ObserveConfig(plant=config.plant, R=config.R, dt=config.dt)
     observation = observe(teacher, config=observe_config)
     runner = SwingUpRunner(config, prior=observation.prior_trajectory(), meshcat=meshcat,
                            ghost=teacher if meshcat is not None else None)

@@ -23,11 +23,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.examples import AcrobotPlant
+from pydrake.examples import AcrobotGeometry, AcrobotParams, AcrobotPlant
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
 from pydrake.symbolic import Evaluate, Jacobian, Variable, cos
 from pydrake.systems.framework import Context, DiagramBuilder
 
-from .errors import check_finite_array, check_positive
+from ..core.errors import check_finite_array, check_positive
+from ..core.modules import build_modules
+from .base import PlantSpec
 
 #: The acrobot's angle components of x = (θ1, θ2, θ̇1, θ̇2), wrapped to (-π, π] in every difference.
 ACROBOT_ANGLE_INDICES = (0, 1)
@@ -138,8 +141,6 @@ def acrobot_reward_model(
 
 def acrobot_modules(R: float = 0.002, params: AcrobotParameters = PAPER_ACROBOT):
     """The paper's four acrobot modules (Sec. 3.2.1) at torque cost ``R``."""
-    from .modules import build_modules
-
     plant, context = acrobot_context(params)
     return build_modules(
         plant,
@@ -151,23 +152,77 @@ def acrobot_modules(R: float = 0.002, params: AcrobotParameters = PAPER_ACROBOT)
     )
 
 
-def _acrobot_spec():
-    from .plants import PlantSpec
+def acrobot_derivative(X: np.ndarray, U: np.ndarray, params: AcrobotParameters = PAPER_ACROBOT) -> np.ndarray:
+    """ẋ of Appendix 1's Eqs. A.1–A.10 for states X (N, 4) and torques U (N, 1), row by row.
 
-    return PlantSpec(
-        name="acrobot",
-        add=AddAcrobot,
-        configure=lambda plant, context: set_acrobot_parameters(plant, context, PAPER_ACROBOT),
-        operating_points=ACROBOT_EQUILIBRIA,
-        reward_models=np.array([acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]),
-        angle_indices=ACROBOT_ANGLE_INDICES,
-        goal=ACROBOT_EQUILIBRIA[3],
-        default_initial_state=(np.pi / 6, 0.0, 0.0, 0.0),
-        module_names=("hanging", "link 2 up", "link 1 up", "upright"),
-        modules=acrobot_modules,
-        receptive_field=(0.5, 0.5, 2.0, 2.0),  # [rad, rad, rad/s, rad/s]
-    )
+    Elementwise numpy only (the 2×2 mass matrix is inverted in closed form), so each row's result does
+    not depend on the other rows: the batched engine's derivative. Tested against ``AcrobotPlant``.
+    """
+    p = params
+    th1, th2, w1, w2 = X[:, 0], X[:, 1], X[:, 2], X[:, 3]
+    tau = U[:, 0]
+    c2, s2 = np.cos(th2), np.sin(th2)
+    s1, s12 = np.sin(th1), np.sin(th1 + th2)
+    I1 = p.Ic1 + p.m1 * p.lc1 * p.lc1
+    I2 = p.Ic2 + p.m2 * p.lc2 * p.lc2
+    m2l1lc2 = p.m2 * p.l1 * p.lc2
+    d11 = I1 + I2 + p.m2 * p.l1 * p.l1 + 2.0 * m2l1lc2 * c2
+    d12 = I2 + m2l1lc2 * c2
+    d22 = I2
+    h1 = -2.0 * m2l1lc2 * s2 * w2 * w1 - m2l1lc2 * s2 * w2 * w2
+    h2 = m2l1lc2 * s2 * w1 * w1
+    phi1 = (p.m1 * p.lc1 + p.m2 * p.l1) * p.gravity * s1 + p.m2 * p.gravity * p.lc2 * s12
+    phi2 = p.m2 * p.gravity * p.lc2 * s12
+    # M·q̈ = τ_B − C·q̇ − τ_g − damping, with Drake's sign conventions (AcrobotPlant::DoCalcTimeDerivatives)
+    r1 = -h1 - phi1 - p.b1 * w1
+    r2 = tau - h2 - phi2 - p.b2 * w2
+    det = d11 * d22 - d12 * d12
+    a1 = (d22 * r1 - d12 * r2) / det
+    a2 = (d11 * r2 - d12 * r1) / det
+    return np.stack([w1, w2, a1, a2], axis=1)
 
 
-#: The paper's acrobot as a :class:`~mosaic_drake.plants.PlantSpec`.
-ACROBOT = _acrobot_spec()
+def tip_height(x: np.ndarray, params: AcrobotParameters = PAPER_ACROBOT) -> np.ndarray:
+    """Height of link 2's tip above the shoulder [m]: −2 hanging, +2 upright."""
+    x = np.asarray(x)
+    return -params.l1 * np.cos(x[:, 0]) - params.l2 * np.cos(x[:, 0] + x[:, 1])
+
+
+def _acrobot_params(params: AcrobotParameters) -> AcrobotParams:
+    p = AcrobotParams()
+    write_acrobot_params(params, p)
+    return p
+
+
+def add_acrobot_view(builder, state_port, meshcat, prefix, period, delete_on_init=True,
+                     params: AcrobotParameters = PAPER_ACROBOT) -> MeshcatVisualizer:
+    """Draws an acrobot following ``state_port`` in Meshcat (Drake's ``AcrobotGeometry``)."""
+    scene_graph = builder.AddNamedSystem(f"{prefix}_scene_graph", SceneGraph())
+    AcrobotGeometry.AddToBuilder(builder, state_port, _acrobot_params(params), scene_graph)
+    viz_params = MeshcatVisualizerParams()
+    viz_params.prefix = prefix
+    viz_params.publish_period = period
+    viz_params.delete_on_initialization_event = delete_on_init
+    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, viz_params)
+
+
+#: The paper's acrobot as a :class:`~mosaic_drake.plants.base.PlantSpec`.
+PLANT = PlantSpec(
+    name="acrobot",
+    add=AddAcrobot,
+    configure=lambda plant, context: set_acrobot_parameters(plant, context, PAPER_ACROBOT),
+    state_names=("theta1", "theta2", "theta1dot", "theta2dot"),
+    angle_indices=ACROBOT_ANGLE_INDICES,
+    operating_points=ACROBOT_EQUILIBRIA,
+    reward_models=np.array([acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]),
+    goal=ACROBOT_EQUILIBRIA[3],
+    default_initial_state=(np.pi / 6, 0.0, 0.0, 0.0),
+    module_names=("hanging", "link 2 up", "link 1 up", "upright"),
+    default_R=0.002,
+    receptive_field=(0.5, 0.5, 2.0, 2.0),  # [rad, rad, rad/s, rad/s]
+    add_view=add_acrobot_view,
+    height=tip_height,
+    top=PAPER_ACROBOT.l1 + PAPER_ACROBOT.l2,
+    derivative=acrobot_derivative,
+)
+ACROBOT = PLANT

@@ -6,7 +6,7 @@ A teacher is an ``.npz`` archive with the arrays
 array       shape        meaning
 ==========  ===========  =====================================================
 ``t``       (n,)         sample times [s], strictly increasing
-``x``       (n, 4)       states (θ1, θ2, θ̇1, θ̇2) [rad, rad/s]
+``x``       (n, nx)      states in the plant's order (the acrobot's θ1, θ2, θ̇1, θ̇2 [rad, rad/s])
 ``u``       (n,)         optional: the torque applied from each sample on [N·m]
 ``lam``     (n, m)       optional: the teacher's own responsibilities
 ``config``  ()           optional: a JSON string, e.g. the swing-up config
@@ -21,14 +21,16 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from pydrake.trajectories import PiecewisePolynomial
 
-from .errors import MosaicError
+from ..core.errors import InvalidParameterError, MosaicError
 from .files import atomic_write
 
 
@@ -38,7 +40,7 @@ class TeacherFileError(MosaicError, ValueError):
 
 @dataclass(frozen=True)
 class Teacher:
-    """A recorded movement: times ``t`` (n,), states ``x`` (n, 4), optional ``u`` (n,), ``lam`` (n, m)."""
+    """A recorded movement: times ``t`` (n,), states ``x`` (n, nx), optional ``u`` (n,), ``lam`` (n, m)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -56,13 +58,11 @@ class Teacher:
 
     def state_trajectory(self):
         """x(t) as a first-order hold on the teacher's clock shifted to start at 0, for replay."""
-        from pydrake.trajectories import PiecewisePolynomial
-
         return PiecewisePolynomial.FirstOrderHold(self.t - self.t[0], self.x.T)
 
     @classmethod
     def from_result(cls, result) -> "Teacher":
-        """A teacher from a :class:`~mosaic_drake.swingup.SwingUpResult`."""
+        """A teacher from a :class:`~mosaic_drake.experiments.swingup.SwingUpResult`."""
         u = result.u if result.u_applied is None else result.u_applied
         return cls(t=result.t, x=result.x, u=u, lam=result.lam,
                    config=result.config.to_dict(), source="<swing-up result>")
@@ -82,8 +82,8 @@ def _validate(name, t, x, u, lam) -> None:
     if t.ndim != 1 or t.size < 2:
         fail(f"'t' must have shape (n,) with n >= 2, got {t.shape}.")
     n = t.size
-    if x.shape != (n, 4):
-        fail(f"'x' must have shape ({n}, 4) to match 't', got {x.shape}.")
+    if x.ndim != 2 or x.shape[0] != n or x.shape[1] < 1:
+        fail(f"'x' must have shape ({n}, states) to match 't', got {x.shape}.")
     if u is not None and u.shape != (n,):
         fail(f"'u' must have shape ({n},), got {u.shape}.")
     if lam is not None and (lam.ndim != 2 or lam.shape[0] != n or lam.shape[1] < 1):
@@ -160,3 +160,18 @@ def save_teacher(path, teacher: Teacher) -> Path:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return atomic_write(path, buffer.getvalue())
+
+
+def as_teacher(teacher, plant=None) -> Teacher:
+    """A :class:`Teacher`, loading it when given the path of a teacher file; with ``plant`` (a
+    :class:`~mosaic_drake.plants.base.PlantSpec`), checked to hold that plant's states."""
+    if isinstance(teacher, (str, os.PathLike)):
+        teacher = load_teacher(teacher)
+    if not isinstance(teacher, Teacher):
+        raise InvalidParameterError(
+            "teacher", f"teacher must be a Teacher or the path of a teacher file, got {type(teacher).__name__}.")
+    if plant is not None and teacher.x.shape[1] != plant.num_states:
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample; the {plant.name} has "
+            f"{plant.num_states} ({', '.join(plant.state_names)}).")
+    return teacher

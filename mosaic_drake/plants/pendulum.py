@@ -13,10 +13,12 @@ import numpy as np
 from pydrake.examples import PendulumPlant
 from pydrake.systems.framework import DiagramBuilder
 
-from .modules import build_modules
-from .plants import PlantSpec
+from ..core.modules import build_modules
+from .base import PlantSpec
 
 PENDULUM_OPERATING_POINTS = np.array([[0.0, 0.0], [np.pi, 0.0]])
+#: Drake's ``PendulumParams`` defaults [kg, m, N·m·s/rad, m/s²].
+MASS, LENGTH, DAMPING, GRAVITY = 1.0, 0.5, 0.1, 9.81
 
 
 def AddPendulum(builder: DiagramBuilder, *, name: str = "pendulum") -> PendulumPlant:
@@ -26,7 +28,7 @@ def AddPendulum(builder: DiagramBuilder, *, name: str = "pendulum") -> PendulumP
     return plant
 
 
-def pendulum_reward_model(x, mass: float = 1.0, length: float = 0.5) -> np.ndarray:
+def pendulum_reward_model(x, mass: float = MASS, length: float = LENGTH) -> np.ndarray:
     """Q = −∇²r at x for r(θ) = −½·m·l·cos θ: [[−½·m·l·cos θ, 0], [0, 0]]."""
     return np.array([[-0.5 * mass * length * np.cos(x[0]), 0.0], [0.0, 0.0]])
 
@@ -43,18 +45,35 @@ def pendulum_modules(R: float = 0.01):
     )
 
 
-PENDULUM = PlantSpec(
+def pendulum_derivative(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """ẋ of Drake's ``PendulumPlant`` (default parameters) for X (N, 2), U (N, 1), row by row:
+    m·l²·θ̈ = τ − b·θ̇ − m·g·l·sin θ."""
+    m, l, b, g = MASS, LENGTH, DAMPING, GRAVITY
+    theta, omega = X[:, 0], X[:, 1]
+    return np.stack([omega, (U[:, 0] - b * omega - m * g * l * np.sin(theta)) / (m * l * l)], axis=1)
+
+
+def pendulum_height(x: np.ndarray) -> np.ndarray:
+    """Height of the bob above the pivot [m]."""
+    return -LENGTH * np.cos(np.asarray(x)[:, 0])
+
+
+PLANT = PlantSpec(
     name="pendulum",
     add=AddPendulum,
     configure=lambda plant, context: None,  # Drake's defaults
+    state_names=("theta", "thetadot"),
+    angle_indices=(0,),
     operating_points=PENDULUM_OPERATING_POINTS,
     reward_models=np.array([pendulum_reward_model(x) for x in PENDULUM_OPERATING_POINTS]),
-    angle_indices=(0,),
     goal=PENDULUM_OPERATING_POINTS[1],
     default_initial_state=(np.pi / 6, 0.0),
     module_names=("bottom", "top"),
-    modules=pendulum_modules,
     default_R=0.01,
+    height=pendulum_height,
+    top=LENGTH,
+    derivative=pendulum_derivative,
     # [rad, rad/s]: wide enough to hold the start θ = π/6, where the pumping module 1 is in charge.
     receptive_field=(1.0, 4.0),
 )
+PENDULUM = PLANT

@@ -1,0 +1,87 @@
+"""The responsibility signal (Eqs. 1–4, 7, 8) as plain numpy: the math the mixer systems apply.
+
+Everything stays in the log domain until the last step: λ_i ∝ exp(log λ̂_i − E_i/2σ²) is a log-sum-exp
+softmax, so errors of 10⁶ neither underflow to 0/0 nor give NaN, and a prior λ̂ from an observer (whose
+entries underflow to exactly 0.0 in double precision once two errors differ by more than ~6,000 in Eq. 8)
+can be carried as log λ̂ without turning into a hard mask.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InvalidParameterError, check_finite_array, check_positive
+
+
+def _softmax(logits: np.ndarray) -> np.ndarray:
+    """Normalized exp(logits) by log-sum-exp; entries of −inf get weight 0 (at least one is finite)."""
+    shifted = logits - np.max(logits)
+    weights = np.exp(shifted)
+    return weights / weights.sum()
+
+
+def _logits(E: np.ndarray, inv_two_sigma_sq: float, log_prior=None) -> np.ndarray:
+    """log λ̂_i − E_i/2σ² up to a constant, shifted so that the best allowed module's entry is finite.
+
+    E is shifted by its minimum over the modules the prior allows before scaling, so neither huge
+    errors nor a tiny σ overflow into −inf for every module.
+    """
+    with np.errstate(over="ignore"):  # an overflow here is a weight of exactly 0, as it should be
+        if log_prior is None:
+            return -(E - E.min()) * inv_two_sigma_sq
+        allowed = np.isfinite(log_prior)
+        return log_prior - (E - E[allowed].min()) * inv_two_sigma_sq
+
+
+def _log_prior(prior: np.ndarray, name: str = "prior") -> np.ndarray:
+    if np.any(~np.isfinite(prior)) or np.any(prior < 0.0) or not np.any(prior > 0.0):
+        raise InvalidParameterError(
+            name,
+            f"{name} must be finite, non-negative and not all zero, got {np.asarray(prior).tolist()!r}.",
+        )
+    with np.errstate(divide="ignore"):
+        return np.log(prior)
+
+
+def responsibility(errors, sigma: float, prior=None) -> np.ndarray:
+    """λ_i = λ̂_i·exp(−E_i/2σ²) / Σ_j λ̂_j·exp(−E_j/2σ²) (Eq. 4; Eq. 1 without a prior; Eq. 8).
+
+    Computed as a log-sum-exp softmax, so errors of 10⁶ or more neither underflow to 0/0 nor give NaN.
+    A prior entry of zero gives that module zero responsibility.
+
+    Args:
+        errors: the (averaged) squared prediction errors E_i, shape (n,), finite.
+        sigma: the shared-range parameter σ > 0.
+        prior: optional λ̂, shape (n,), non-negative and not all zero (need not sum to 1).
+
+    Raises:
+        InvalidParameterError: non-finite or wrongly shaped errors, σ <= 0, or a bad prior.
+    """
+    E = check_finite_array("errors", errors, (None,))
+    if E.size == 0:
+        raise InvalidParameterError("errors", "errors must hold at least one module's error.")
+    sigma = check_positive("sigma", sigma)
+    log_prior = None
+    if prior is not None:
+        try:
+            lam_hat = np.asarray(prior, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidParameterError("prior", f"prior must be numeric, got {prior!r}.") from None
+        if lam_hat.shape != E.shape:
+            raise InvalidParameterError(
+                "prior", f"prior must have shape {E.shape}, got shape {lam_hat.shape}."
+            )
+        log_prior = _log_prior(lam_hat)
+    return _softmax(_logits(E, 1.0 / (2.0 * sigma * sigma), log_prior))
+
+
+def brief_average_decay(dt: float, epsilon: float) -> float:
+    """The factor a of Eq. 7's exact discretization over one tick: E_k = a·E_{k−1} + (1 − a)·e_k.
+
+    ε·Ė = −E + e with e held over the tick gives a = exp(−dt/ε); ε = 0 means no averaging (a = 0).
+    """
+    dt = check_positive("dt", dt)
+    epsilon = check_positive("epsilon", epsilon, allow_zero=True)
+    return 0.0 if epsilon == 0.0 else math.exp(-dt / epsilon)

@@ -1,0 +1,43 @@
+"""The package's own diagram pictures: ``mosaic-drake diagrams [--out diagrams/]``.
+
+For the swing-up, the observer and the imitation diagrams it writes ``NAME.dot`` (see
+:func:`~mosaic_drake.viz.diagrams.normalized_dot`) and ``NAME.svg`` (rendered by Graphviz's ``dot``).
+"""
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.trajectories import PiecewisePolynomial
+
+from ..io.files import atomic_write
+from ..io.teacher import Teacher
+from ..plants import plant_spec
+from ..viz.diagrams import normalized_dot, render_svg
+from .config import ObserveConfig, SwingUpConfig
+from .observe import MakeObserverDiagram
+from .swingup import MakeSwingUpDiagram
+
+
+def package_diagrams() -> dict:
+    """The diagrams to draw: {name: Drake Diagram}."""
+    modules = plant_spec("acrobot").modules(0.002)
+    teacher = Teacher(t=np.array([0.0, 1.0]), x=np.zeros((2, 4)))
+    uniform = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.full((4, 2), 0.25))
+    return {
+        "swingup": MakeSwingUpDiagram(SwingUpConfig(), modules).diagram,
+        "observer": MakeObserverDiagram(teacher, ObserveConfig(), modules).diagram,
+        "imitation": MakeSwingUpDiagram(SwingUpConfig(), modules, prior=uniform).diagram,
+    }
+
+
+def write_diagrams(out_dir="diagrams") -> list[Path]:
+    """Writes NAME.dot and NAME.svg for each package diagram into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, diagram in package_diagrams().items():
+        dot = normalized_dot(diagram)
+        atomic_write(out / f"{name}.dot", dot)
+        atomic_write(out / f"{name}.svg", render_svg(dot))
+        written += [out / f"{name}.dot", out / f"{name}.svg"]
+    return written

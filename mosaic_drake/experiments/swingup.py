@@ -1,0 +1,347 @@
+"""The swing-up experiment (Sec. 3.2, Fig. 5): MOSAIC's modules swing the plant up from rest.
+
+:func:`MakeSwingUpDiagram` builds the experiment's diagram from the ``Add…`` parts: plant ← torque noise
+← ``module_1`` … ``module_n`` and the responsibility mixer ← plant state, with a logger, and optionally a
+prior (imitation), an online learner and a Meshcat view. :class:`SwingUpRunner` owns the ``Simulator``
+on that diagram: :meth:`SwingUpRunner.run` resets the context, simulates one trial and reads the log.
+``simulate_swingup(config=SwingUpConfig())`` runs one trial; for many, build a runner once.
+"""
+
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import (
+    LogVectorOutput,
+    Multiplexer,
+    TrajectorySource,
+    VectorLogSink,
+    ZeroOrderHold,
+)
+from pydrake.trajectories import Trajectory
+
+from ..core.errors import (
+    InvalidParameterError,
+    SimulationFailedError,
+    check_finite_array,
+    check_positive,
+    check_seed,
+)
+from ..core.modules import Module, check_modules
+from ..core.symbols import symbol_sequence
+from ..plants import PlantSpec
+from ..systems.controller import AddMosaicController, MosaicController
+from ..systems.learner import ModuleLearner
+from ..systems.noise import AddTorqueNoise, TorqueNoise
+from .config import SwingUpConfig
+
+@dataclass
+class SwingUpResult:
+    """What one swing-up produced, one row per tick k (t_k = k·dt).
+
+    Attributes:
+        config: the configuration it ran.
+        t: tick times [s], shape (N,).
+        x: state x_k at each tick, shape (N, nx).
+        lam: responsibility λ_k computed from x_k, shape (N, n).
+        u: commanded torque u_k held over [t_k, t_k + dt) [N·m], shape (N,); the noise is not in it.
+        errors: the (averaged) prediction errors E_k behind λ_k, shape (N, n).
+        final_state: x at the end of the run, shape (nx,).
+        symbols: the symbol sequence, e.g. ``"1-2-1-3-4"``.
+        success: the state entered the swing-up region.
+        time_to_goal: when it first did [s], or None.
+        stays: it was inside at every tick of the last ``config.success.stay`` seconds.
+        peak_torque: max |u_k| [N·m].
+        u_applied: the torque that acted over [t_k, t_k + dt): u_k plus its noise [N·m], shape (N,).
+    """
+
+    config: SwingUpConfig
+    t: np.ndarray
+    x: np.ndarray
+    lam: np.ndarray
+    u: np.ndarray
+    errors: np.ndarray
+    final_state: np.ndarray
+    symbols: str
+    success: bool
+    time_to_goal: Optional[float]
+    stays: bool
+    peak_torque: float
+    u_applied: Optional[np.ndarray] = None
+
+    def summary(self) -> dict:
+        """The JSON-ready summary the CLI prints."""
+        return {
+            "success": bool(self.success),
+            "stays": bool(self.stays),
+            "time_to_goal": self.time_to_goal,
+            "symbols": self.symbols,
+            "peak_torque": float(self.peak_torque),
+            "final_state": [float(v) for v in self.final_state],
+            "config": self.config.to_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class SwingUpDiagram:
+    """The swing-up diagram and the handles :func:`MakeSwingUpDiagram` returns.
+
+    Attributes:
+        diagram: the built ``Diagram`` (named ``mosaic_swingup``).
+        config, spec, modules: what it was built from.
+        plant: the plant system. controller: the modules, mixer and state hold.
+        noise: the torque noise (None without noise). prior_source: the prior's ``TrajectorySource``.
+        logger: one ``VectorLogSink`` on [x; λ; u; E; u_applied]; ``slices`` says which columns are which.
+        learner: the online :class:`~mosaic_drake.systems.learner.ModuleLearner`, or None.
+        visualizer, ghost: the Meshcat view and the teacher's ghost, or None.
+    """
+
+    diagram: Diagram
+    config: SwingUpConfig
+    spec: PlantSpec
+    modules: tuple[Module, ...]
+    plant: object
+    controller: MosaicController
+    noise: Optional[TorqueNoise]
+    prior_source: Optional[TrajectorySource]
+    logger: VectorLogSink
+    slices: dict
+    learner: Optional[ModuleLearner]
+    visualizer: object = None
+    ghost: object = None
+
+
+def _check_prior(prior, n: int) -> None:
+    if not isinstance(prior, Trajectory):
+        raise InvalidParameterError("prior", f"prior must be a Drake Trajectory, got {type(prior).__name__}.")
+    if prior.rows() != n or prior.cols() != 1:
+        raise InvalidParameterError(
+            "prior", f"prior must be a trajectory of {n} values, got {prior.rows()}x{prior.cols()}.")
+
+
+def MakeSwingUpDiagram(
+    config: SwingUpConfig,
+    modules: Optional[list[Module]] = None,
+    *,
+    prior: Optional[Trajectory] = None,
+    learner=None,
+    meshcat=None,
+    ghost=None,
+) -> SwingUpDiagram:
+    """Builds the swing-up diagram of ``config`` (modules: the plant's at ``config.R`` by default).
+
+    Args:
+        prior: a trajectory of λ̂(t) (e.g. :meth:`~mosaic_drake.experiments.observe.Observation.prior_trajectory`)
+            fed to the mixer's prior port by a ``TrajectorySource`` (imitation, Eq. 4); Drake's
+            ``PiecewisePolynomial`` holds its last value after its end.
+        learner: a :class:`~mosaic_drake.core.learning.ResponsibilityWeightedRLS` that learns the forward
+            models online while the controller runs.
+        meshcat: draw the plant and its λ bars there (the plant must be drawable).
+        ghost: with ``meshcat``, a :class:`~mosaic_drake.io.teacher.Teacher` replayed beside the learner.
+    """
+    if not isinstance(config, SwingUpConfig):
+        raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
+    spec = config.plant_spec()
+    modules = check_modules(spec.modules(config.R) if modules is None else modules)
+    if modules[0].num_states != spec.num_states:
+        raise InvalidParameterError(
+            "modules", f"modules must have {spec.num_states} states for the {spec.name}, "
+            f"got {modules[0].num_states}.")
+    if prior is not None:
+        _check_prior(prior, len(modules))
+    if meshcat is not None and not spec.drawn:
+        raise InvalidParameterError("meshcat", f"The Meshcat view cannot draw the {spec.name}.")
+    builder = DiagramBuilder()
+    plant = spec.add(builder)
+    state = plant.get_output_port(0)
+    torque_input = plant.get_input_port(0)
+    noise = None
+    if config.noise:
+        noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt, std=config.noise_std)
+        torque_input = noise.command_input
+    controller = AddMosaicController(
+        builder, plant_state=state, plant_torque=torque_input, modules=modules, dt=config.dt,
+        sigma=config.sigma, epsilon=config.epsilon, use_prior=prior is not None,
+        torque_limit=config.torque_limit,
+    )
+    mixer = controller.mixer
+    prior_source = None
+    if prior is not None:
+        prior_source = builder.AddNamedSystem("prior_responsibility", TrajectorySource(prior))
+        builder.Connect(prior_source.get_output_port(), mixer.GetInputPort("prior"))
+    # One logger on [x; λ; u; E; u_applied]: each VectorLogSink costs a publish event per tick.
+    n, nx, nu = len(modules), spec.num_states, modules[0].num_inputs
+    sizes = {"x": nx, "lam": n, "u": nu, "errors": n, "u_applied": nu}
+    ends = np.cumsum(list(sizes.values()))
+    slices = {k: slice(e - s, e) for (k, s), e in zip(sizes.items(), ends)}
+    applied = noise.adder.get_output_port() if noise else mixer.GetOutputPort("torque")
+    stack = builder.AddNamedSystem("stack_logged_signals", Multiplexer(list(sizes.values())))
+    for i, port in enumerate((state, mixer.GetOutputPort("responsibility"), mixer.GetOutputPort("torque"),
+                              mixer.GetOutputPort("prediction_errors"), applied)):
+        builder.Connect(port, stack.get_input_port(i))
+    learner_system = None
+    if learner is not None:
+        learner_system = builder.AddNamedSystem("module_learner", ModuleLearner(learner, dt=config.dt))
+        builder.Connect(state, learner_system.GetInputPort("state"))
+        builder.Connect(controller.state_hold.get_output_port(), learner_system.GetInputPort("previous_state"))
+        # The torque that acted over the tick just ended, sampled mid-tick: at a tick, Drake's
+        # RandomSource (an unrestricted update) redraws before discrete updates run, so the adder
+        # would already show the next tick's noise. (This adds a step per tick when learning.)
+        torque_hold = builder.AddNamedSystem(
+            "applied_torque_hold", ZeroOrderHold(config.dt, nu, offset_sec=config.dt / 2))
+        builder.Connect(applied, torque_hold.get_input_port())
+        builder.Connect(torque_hold.get_output_port(), learner_system.GetInputPort("applied_torque"))
+        builder.Connect(mixer.GetOutputPort("responsibility"), learner_system.GetInputPort("responsibility"))
+    logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
+    logger.set_name("log")
+    visualizer = view_ghost = None
+    if meshcat is not None:
+        from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
+
+        period = 4 * config.dt  # a power-of-two multiple of the tick: no extra steps (see there)
+        visualizer = AddMosaicVisualizer(
+            builder, plant=spec, plant_state=state, meshcat=meshcat,
+            responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
+        if ghost is not None:
+            replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(ghost.state_trajectory()))
+            view_ghost = AddTeacherGhost(builder, plant=spec, teacher_state=replay.get_output_port(),
+                                         meshcat=meshcat, publish_period=period)
+    diagram = builder.Build()
+    diagram.set_name("mosaic_swingup")
+    return SwingUpDiagram(
+        diagram=diagram, config=config, spec=spec, modules=modules, plant=plant, controller=controller,
+        noise=noise, prior_source=prior_source, logger=logger, slices=slices, learner=learner_system,
+        visualizer=visualizer, ghost=view_ghost)
+
+
+class SwingUpRunner:
+    """The ``Simulator`` on a :func:`MakeSwingUpDiagram` diagram; :meth:`run` simulates one trial.
+
+    The arguments are :func:`MakeSwingUpDiagram`'s. The diagram is built once; each run resets the
+    context, so many trials reuse it.
+    """
+
+    def __init__(self, config: SwingUpConfig, modules: Optional[list[Module]] = None, *, prior=None,
+                 meshcat=None, ghost=None, learner=None):
+        self.parts = MakeSwingUpDiagram(config, modules, prior=prior, learner=learner, meshcat=meshcat,
+                                        ghost=ghost)
+        self.config = config
+        self.spec = self.parts.spec
+        self.modules = list(self.parts.modules)
+        self.diagram = self.parts.diagram
+        self.plant = self.parts.plant
+        # Whole ticks only: AdvanceTo(duration) can stop a rounding error short of the last tick.
+        self._ticks = int(round(config.duration / config.dt))
+        self.simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(config.simulator, self.simulator)
+        self.simulator.get_mutable_integrator().set_fixed_step_mode(True)
+
+    def run(
+        self, *, initial_state=None, seed: Optional[int] = None, record: bool = False,
+        realtime_rate: float = 0.0,
+    ) -> SwingUpResult:
+        """Simulates one trial from ``initial_state`` (default: the config's) with noise ``seed``.
+
+        With a Meshcat: ``record`` stores the run as Meshcat's recording (publish it, then
+        :func:`~mosaic_drake.viz.meshcat.write_recording`); ``realtime_rate`` = 1 paces the run for a
+        live browser (0: as fast as possible).
+        """
+        config = self.config
+        x0 = config.initial() if initial_state is None else check_finite_array(
+            "initial_state", initial_state, (self.spec.num_states,))
+        seed = config.seed if seed is None else check_seed("seed", seed)
+        realtime_rate = check_positive("realtime_rate", realtime_rate, allow_zero=True)
+        context = self.simulator.get_mutable_context()
+        self.diagram.SetDefaultContext(context)
+        context.SetTime(0.0)
+        plant_context = self.plant.GetMyMutableContextFromRoot(context)
+        self.spec.configure(self.plant, plant_context)
+        plant_context.SetContinuousState(x0)
+        self.parts.controller.SetInitialState(context, x0 - config.dt * self._rest_derivative(x0))
+        if self.parts.noise is not None:
+            self.parts.noise.seed(context, seed)
+        self.parts.logger.FindMutableLog(context).Clear()
+        self.simulator.set_target_realtime_rate(realtime_rate)
+        if record and self.parts.visualizer is not None:
+            self.parts.visualizer.StartRecording()
+        self.simulator.Initialize()
+        if self.parts.ghost is not None:
+            self.parts.ghost.Restyle()
+        try:
+            self.simulator.AdvanceTo(self._ticks * config.dt)
+        except RuntimeError as exc:
+            raise SimulationFailedError(
+                f"The swing-up (seed {seed}) stopped at t = {context.get_time():.2f} s: {exc}"
+            ) from exc
+        if record and self.parts.visualizer is not None:
+            self.parts.visualizer.PublishRecording()
+        return self._result(context, x0, seed)
+
+    def _rest_derivative(self, x0) -> np.ndarray:
+        """f(x0, u = 0): the derivative under the torque u_{−1} = 0 that "acted" before tick 0.
+
+        The state hold starts at x_{−1} = x0 − dt·f(x0, 0), so the first measured derivative
+        (x0 − x_{−1})/dt is exactly the one DESIGN.md asks for at tick 0, from rest or mid-motion.
+        """
+        context = self.plant.CreateDefaultContext()
+        self.spec.configure(self.plant, context)
+        context.SetContinuousState(x0)
+        self.plant.get_input_port().FixValue(context, np.zeros(self.plant.get_input_port().size()))
+        return np.array(self.plant.EvalTimeDerivatives(context).CopyToVector())
+
+    def learned_models(self):
+        """The forward models the learner holds after the last run (needs ``learner``)."""
+        return self.learned_estimator().models()
+
+    def learned_estimator(self):
+        """The learner's estimator, loaded with its state after the last run (needs ``learner``)."""
+        if self.parts.learner is None:
+            raise InvalidParameterError("learner", "This runner was built without a learner.")
+        return self.parts.learner.estimator(self.parts.learner.GetMyContextFromRoot(self.simulator.get_context()))
+
+    def _result(self, context, x0, seed) -> SwingUpResult:
+        config = self.config
+        # Copy: the log array is a view of a buffer the next run clears and reuses.
+        log = np.array(self.parts.logger.FindLog(context).data().T)
+        data = {k: log[:, s] for k, s in self.parts.slices.items()}
+        # A log sample at t_k holds x_k but the mixer's outputs from the tick before (Drake publishes
+        # before the tick's update), so λ_k, u_k and E_k are the samples at t_{k+1}.
+        ticks = self._ticks
+        x_all = data["x"][:ticks + 1]
+        x = x_all[:ticks]
+        if not np.all(np.isfinite(x_all)):
+            raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
+        t = np.arange(ticks) * config.dt
+        inside = config.success.inside(x_all, self.spec)
+        success = bool(inside.any())
+        time_to_goal = round(float(np.argmax(inside) * config.dt), 9) if success else None
+        stay_ticks = max(1, int(round(config.success.stay / config.dt)))
+        stays = bool(inside[-stay_ticks:].all())
+        lam = data["lam"][1:ticks + 1]
+        u = data["u"][1:ticks + 1, 0]
+        u_applied = data["u_applied"][1:ticks + 1, 0]
+        config = replace(config, initial_state=[float(v) for v in x0], seed=int(seed))
+        return SwingUpResult(
+            config=config,
+            t=t,
+            x=x,
+            lam=lam,
+            u=u,
+            errors=data["errors"][1:ticks + 1],
+            u_applied=u_applied,
+            final_state=np.array(self.plant.GetMyContextFromRoot(context).get_continuous_state_vector()
+                                 .CopyToVector()),
+            symbols=symbol_sequence(lam, config.dt, config.min_symbol_duration),
+            success=success,
+            time_to_goal=time_to_goal,
+            stays=stays,
+            peak_torque=float(np.max(np.abs(u))) if u.size else 0.0,
+        )
+
+
+def simulate_swingup(*, config: Optional[SwingUpConfig] = None, modules=None) -> SwingUpResult:
+    """Runs one swing-up trial (Sec. 3.2) and returns its result."""
+    config = SwingUpConfig() if config is None else config
+    return SwingUpRunner(config, modules).run()

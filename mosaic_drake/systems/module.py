@@ -1,0 +1,182 @@
+"""One MOSAIC module as one Drake system: its forward model (Eq. 14) and its LQR controller (Eq. 13).
+
+:func:`AddMosaicModule` adds module i to the caller's builder as one named ``Diagram``, ``module_i``,
+holding two short chains of Drake's C++ primitives (no Python runs in them during a step):
+
+* the **forward model** ẋ̂_i = c_i + A_i·wrap(m − x_i) + B_i·u at the midpoint m = ½(x_k + x_{k−1})
+  of the tick just ended, and its residual r_i = ẋ̂_i − ẋ against the measured derivative
+  ẋ = (x_k − x_{k−1})/dt, the mean of ẋ over that tick (‖r_i‖² is the prediction error of Eqs. 2, 7);
+* the **controller** u_i = −K_i·wrap(x − x_i), with K_i from Drake's ``LinearQuadraticRegulator`` after
+  Appendix 2's sign trick (:func:`~mosaic_drake.core.modules.synthesize_controller`).
+
+The module has one input, ``inputs`` = [x_k; x_{k−1}; u_{k−1}] (observing: [x_k; x_{k−1}]), and one
+output, ``prediction`` = [r_i; u_i], all the mixer needs of it. In ``"control"`` mode (closing the loop
+around a plant) the controller reads x_k and the forward model predicts with the torque that acted over
+the tick, u_{k−1} (the mixer's held output; the noise is in the measurement, not the prediction); one
+chain of three primitives computes both. In ``"observe"`` mode (replaying someone else's movement, Eqs. 5–6)
+the controller reads x_{k−1}, so u_i is what module i would have applied over the tick, and the forward
+model predicts with that, its OWN controller's torque.
+
+wrap(x − x_i), with the angles in (−π, π] as DESIGN.md fixes, comes from a ``WrapToSystem``. That
+system wraps into half-open intervals [low, high), so each chain wraps the *negated* state:
+w = wrap into [−x_i − π, −x_i + π) of −x, and then wrap(x − x_i) = −w − x_i lies in (−π, π]; the sign is
+folded into the following ``AffineSystem``. (The boundary matters: the paper's start θ2 = 0 lies exactly
+on it for the modules with θ2 = π.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
+from pydrake.systems.primitives import AffineSystem, Multiplexer, WrapToSystem
+
+from ..core.errors import InvalidParameterError, check_positive
+from ..core.modules import Module
+
+MODES = ("control", "observe")
+
+
+def _static_affine(D: np.ndarray, y0: np.ndarray) -> AffineSystem:
+    """y = D·u + y0, a stateless ``AffineSystem``."""
+    rows, cols = D.shape
+    return AffineSystem(
+        np.zeros((0, 0)), np.zeros((0, cols)), np.zeros(0), np.zeros((rows, 0)), D, y0
+    )
+
+
+def _prepare(nx: int, nu: int, with_state: bool) -> np.ndarray:
+    """[a; b; u] ↦ [−½(a + b); (−a;) a; b; u]: the negated midpoint (and state) to wrap, and the rest."""
+    eye = np.eye(nx)
+    rows = (4 if with_state else 3) * nx + nu
+    prepare = np.zeros((rows, 2 * nx + nu))
+    prepare[:nx, :nx] = -0.5 * eye
+    prepare[:nx, nx:2 * nx] = -0.5 * eye
+    if with_state:
+        prepare[nx:2 * nx, :nx] = -eye
+    prepare[rows - (2 * nx + nu):, :] = np.eye(2 * nx + nu)
+    return prepare
+
+
+def _forward_model_rows(module: Module, dt: float, columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """r_i = c_i + A_i·(−w_m − x_i) + B_i·u − (a − b)/dt as rows over [w_m; …; a; b; u], with w_m the
+    wrapped −½(a + b)."""
+    nx, nu = module.num_states, module.num_inputs
+    D = np.zeros((nx, columns))
+    D[:, :nx] = -module.A
+    D[:, columns - (2 * nx + nu):columns - (nx + nu)] = -np.eye(nx) / dt
+    D[:, columns - (nx + nu):columns - nu] = np.eye(nx) / dt
+    D[:, columns - nu:] = module.B
+    return D, module.c - module.A @ module.x
+
+
+def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: bool):
+    """[a; b; u] → negate → wrap → affine: [r_i; u_i] (``with_state``, u_i = K_i·(w_a + x_i)) or r_i.
+
+    Returns (the chain's input port, its output port).
+    """
+    nx, nu = module.num_states, module.num_inputs
+    prepare = _prepare(nx, nu, with_state)
+    negate = builder.AddNamedSystem("negate", _static_affine(prepare, np.zeros(len(prepare))))
+    wrap = WrapToSystem(len(prepare))
+    for j in module.angle_indices:
+        for block in ((0, nx) if with_state else (0,)):
+            wrap.set_interval(block + j, -module.x[j] - np.pi, -module.x[j] + np.pi)
+    wrap = builder.AddNamedSystem("wrap_angles", wrap)
+    D, y0 = _forward_model_rows(module, dt, len(prepare))
+    name = "forward_model"
+    if with_state:  # the controller's rows
+        D_u = np.zeros((nu, len(prepare)))
+        D_u[:, nx:2 * nx] = module.K
+        D, y0 = np.vstack([D, D_u]), np.concatenate([y0, module.K @ module.x])
+        name = "forward_model_and_controller"
+    out = builder.AddNamedSystem(name, _static_affine(D, y0))
+    builder.Connect(negate.get_output_port(), wrap.get_input_port())
+    builder.Connect(wrap.get_output_port(), out.get_input_port())
+    return negate.get_input_port(), out.get_output_port()
+
+
+def _add_observing(builder: DiagramBuilder, module: Module, dt: float):
+    """[a; b] ↦ [r_i; u_i] with u_i = μ_i(b) = K_i·(w_b + x_i), the module's own torque (Eqs. 5–6)."""
+    nx, nu = module.num_states, module.num_inputs
+    select = np.zeros((nx, 2 * nx))
+    select[:, nx:] = -np.eye(nx)  # −b
+    negate = builder.AddNamedSystem("controller_negate_state", _static_affine(select, np.zeros(nx)))
+    wrap = builder.AddNamedSystem("controller_wrap_angles", _negated_wrap(module, nx))
+    gain = builder.AddNamedSystem("controller", _static_affine(module.K, module.K @ module.x))
+    stack = builder.AddNamedSystem("forward_model_inputs", Multiplexer([2 * nx, nu]))
+    model_in, residual = _add_chain(builder, module, dt, with_state=False)
+    both = builder.AddNamedSystem("residual_and_torque", Multiplexer([nx, nu]))
+    builder.Connect(negate.get_output_port(), wrap.get_input_port())
+    builder.Connect(wrap.get_output_port(), gain.get_input_port())
+    builder.Connect(gain.get_output_port(), stack.get_input_port(1))
+    builder.Connect(stack.get_output_port(), model_in)
+    builder.Connect(residual, both.get_input_port(0))
+    builder.Connect(gain.get_output_port(), both.get_input_port(1))
+    return (negate.get_input_port(), stack.get_input_port(0)), both.get_output_port()
+
+
+@dataclass(frozen=True)
+class MosaicModule:
+    """Module i as :func:`AddMosaicModule` added it: one ``Diagram`` named ``module_i``.
+
+    Attributes:
+        module: the module record.
+        system: the ``module_i`` diagram.
+        inputs: input port [x_k; x_{k−1}; u_{k−1}] (control) or [x_k; x_{k−1}] (observe).
+        prediction: output port [r_i; u_i] (nx + nu): the forward model's residual r_i = ẋ̂_i − ẋ and
+            the controller's torque u_i.
+    """
+
+    module: Module
+    system: Diagram
+    inputs: InputPort
+    prediction: OutputPort
+
+
+def MakeMosaicModule(module: Module, *, dt: float, mode: str = "control") -> Diagram:
+    """Module i's forward model and controller as one ``Diagram`` named ``module_i``.
+
+    .. pydrake_system::
+
+        name: module_i
+        input_ports:
+        - inputs
+        output_ports:
+        - prediction
+    """
+    if not isinstance(module, Module):
+        raise InvalidParameterError("module", f"module must be a Module record, got {type(module).__name__}.")
+    dt = check_positive("dt", dt)
+    if mode not in MODES:
+        raise InvalidParameterError("mode", f"mode must be one of {', '.join(MODES)}, got {mode!r}.")
+    builder = DiagramBuilder()
+    if mode == "control":
+        chain_in, prediction = _add_chain(builder, module, dt, with_state=True)
+        builder.ExportInput(chain_in, "inputs")
+    else:  # Eq. 5: the module's own torque over the tick just ended, μ_i(x_{k−1}); Eq. 6 predicts with it
+        (control_in, model_in), prediction = _add_observing(builder, module, dt)
+        builder.ExportInput(control_in, "inputs")
+        builder.ConnectInput("inputs", model_in)
+    builder.ExportOutput(prediction, "prediction")
+    diagram = builder.Build()
+    diagram.set_name(f"module_{module.index}")
+    return diagram
+
+
+def AddMosaicModule(
+    builder: DiagramBuilder, module: Module, *, dt: float, mode: str = "control"
+) -> MosaicModule:
+    """Adds module i (:func:`MakeMosaicModule`) to ``builder`` as ``module_i``; returns its ports."""
+    system = builder.AddSystem(MakeMosaicModule(module, dt=dt, mode=mode))
+    return MosaicModule(module=module, system=system, inputs=system.GetInputPort("inputs"),
+                        prediction=system.GetOutputPort("prediction"))
+
+
+def _negated_wrap(module: Module, size: int) -> WrapToSystem:
+    """Wraps entry j < nx (module's angle j) of a ``size`` input into [−x_i[j] − π, −x_i[j] + π)."""
+    wrap = WrapToSystem(size)
+    for j in module.angle_indices:
+        wrap.set_interval(j, -module.x[j] - np.pi, -module.x[j] + np.pi)
+    return wrap
