@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from mosaic_drake.core.errors import InvalidParameterError
-from mosaic_drake.core.responsibility import brief_average_decay, responsibility
+from mosaic_drake.core.responsibility import brief_average_decay, log_responsibility, responsibility
 from mosaic_drake.systems.mixer import ResponsibilityMixer
 
 finite_errors = arrays(
@@ -102,7 +102,8 @@ def test_mixer_update_matches_eqs_4_and_18_with_a_prior():
     prior = np.array([0.0, 0.5, 0.2, 0.3])
     residuals = (predicted - np.tile(measured, n)).reshape(n, nx)
     mixer.GetInputPort("module_predictions").FixValue(context, np.hstack([residuals, torques[:, None]]).ravel())
-    mixer.GetInputPort("prior").FixValue(context, prior)
+    with np.errstate(divide="ignore"):
+        mixer.GetInputPort("log_prior").FixValue(context, np.log(prior))  # log 0 = −inf: on purpose
     state = mixer.EvalUniquePeriodicDiscreteUpdate(context)
     E = ((predicted.reshape(n, nx) - measured) ** 2).sum(axis=1)
     w = prior * np.exp(-E / (2 * 1.5**2))
@@ -116,3 +117,15 @@ def test_mixer_update_matches_eqs_4_and_18_with_a_prior():
 def test_mixer_has_no_direct_feedthrough():
     mixer = ResponsibilityMixer(4, 4, 1, use_prior=True)
     assert not mixer.HasAnyDirectFeedthrough()
+
+
+@given(st.lists(st.floats(0.0, 1e6), min_size=2, max_size=6), st.sampled_from([0.5, 1.0, 2.0]))
+def test_a_log_prior_from_observation_never_holds_an_underflowed_zero(errors, sigma):
+    # Eq. 8 in the log domain: log λ_obs is finite for every error, however far apart, where
+    # softmax(−E/2σ²) itself underflows to exactly 0; fed back as the prior (Eq. 4) it then leaves λ
+    # positive wherever the learner's own logits are within double range.
+    log_lam = log_responsibility(np.array(errors), sigma)
+    assert np.all(np.isfinite(log_lam))
+    np.testing.assert_allclose(np.exp(log_lam).sum(), 1.0, rtol=1e-12)
+    lam = responsibility(np.zeros(len(errors)), 1.0, log_prior=log_lam)
+    assert np.all(lam > 0.0) or np.any(log_lam < -700)  # only a prior beyond exp's range may vanish

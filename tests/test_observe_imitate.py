@@ -3,6 +3,8 @@
 import math
 
 import numpy as np
+
+from mosaic_drake.core.symbols import symbol_sequence
 import pytest
 
 from mosaic_drake.plants.acrobot import acrobot_modules
@@ -67,8 +69,8 @@ def test_the_prior_holds_its_last_value_after_the_record(default_teacher):
     observation = observe(teacher)
     prior = observation.prior_trajectory()
     end = observation.t[-1] - observation.t[0]
-    np.testing.assert_array_equal(prior.value(end + 7.0)[:, 0], observation.lam[-1])
-    np.testing.assert_array_equal(prior.value(0.0)[:, 0], observation.lam[0])
+    np.testing.assert_array_equal(prior.value(end + 7.0)[:, 0], observation.log_lam[-1])
+    np.testing.assert_array_equal(prior.value(0.0)[:, 0], observation.log_lam[0])
 
 
 def test_imitation_swings_the_learner_up_from_pi_over_12(default_teacher):
@@ -87,11 +89,31 @@ def test_imitation_swings_the_learner_up_from_pi_over_12(default_teacher):
 def test_imitation_feeds_lambda_obs_into_eq_4(default_teacher):
     teacher, _ = default_teacher
     result = imitate(teacher, config=learner_config(duration=3.0))
-    run, prior = result.swingup, result.observation.lam
+    run, log_prior = result.swingup, result.observation.log_lam
     for k in range(0, 300, 7):
-        with np.errstate(divide="ignore"):
-            logits = np.log(prior[k]) - run.errors[k] / 2.0  # Eq. 4 in logs, σ = 1
+        logits = log_prior[k] - run.errors[k] / 2.0  # Eq. 4 in logs, σ = 1
         w = np.exp(logits - logits.max())
         np.testing.assert_allclose(run.lam[k], w / w.sum(), rtol=1e-9, atol=1e-12, err_msg=f"tick {k}")
-    assert result.teacher_symbols == result.observation.symbols or result.teacher_symbols
+    assert result.teacher_symbols == symbol_sequence(teacher.lam, float(np.median(np.diff(teacher.t))))
+    assert result.observation.symbols.startswith("1") and result.observation.symbols.endswith("4")
     assert math.isclose(run.config.initial_state[0], math.pi / 12)
+
+
+def test_the_log_prior_has_no_zero_from_underflow_where_lambda_obs_has(default_teacher):
+    teacher, _ = default_teacher
+    observation = observe(teacher, config=ObserveConfig(R=0.0001))
+    assert np.mean(observation.lam == 0.0) > 0.5  # Eq. 8 underflows in double precision ...
+    assert np.all(np.isfinite(observation.log_lam))  # ... its logarithm, computed as such, does not
+    np.testing.assert_allclose(np.exp(observation.log_lam), observation.lam, rtol=1e-9, atol=1e-300)
+
+
+def test_fig8_at_R_0_0001_imitation_succeeds_at_least_as_often_as_alone(default_teacher):
+    # The paper: imitation raises the success rate at every R (Fig. 8). With the prior carried as
+    # log λ_obs, the stiff R = 0.0001 learners no longer replay a hard-masked module timetable.
+    teacher, _ = default_teacher
+    seeds = range(4)
+    alone_runner = SwingUpRunner(learner_config(R=0.0001))
+    alone = [alone_runner.run(seed=s).success for s in seeds]
+    imitating = [imitate(teacher, config=learner_config(R=0.0001, seed=s)).swingup.success for s in seeds]
+    print("R = 0.0001, alone:", alone, "imitating:", imitating)
+    assert sum(imitating) >= sum(alone) and sum(imitating) >= 3

@@ -35,6 +35,38 @@ def _logits(E: np.ndarray, inv_two_sigma_sq: float, log_prior=None) -> np.ndarra
         return log_prior - (E - E[allowed].min()) * inv_two_sigma_sq
 
 
+def check_log_prior(log_prior, name: str = "log_prior") -> np.ndarray:
+    """log λ̂ as an array after checking it: no NaN, no +inf, not every entry −inf (an entry of −inf
+    excludes that module, on purpose)."""
+    values = np.asarray(log_prior, dtype=float)
+    if np.any(np.isnan(values)) or np.any(values == np.inf) or not np.any(np.isfinite(values)):
+        raise InvalidParameterError(
+            name, f"{name} must be a log-probability vector: no NaN or +inf, at least one finite entry, "
+            f"got {values.tolist()!r}.")
+    return values
+
+
+def log_softmax(logits) -> np.ndarray:
+    """log of the normalized exp(logits) along the last axis: finite wherever the logits are."""
+    logits = np.asarray(logits, dtype=float)
+    top = np.max(logits, axis=-1, keepdims=True)
+    shifted = logits - top
+    return shifted - np.log(np.sum(np.exp(shifted), axis=-1, keepdims=True))
+
+
+def log_responsibility(errors, sigma: float, log_prior=None) -> np.ndarray:
+    """log λ of Eq. 4 (Eq. 1/8 without a prior) for errors (..., n): log λ̂ − E/2σ², log-normalized.
+
+    Unlike log(λ), it never turns an underflowed λ_i into −inf: this is what observation hands to
+    imitation as the prior (DESIGN.md, "the prior lives in the log domain").
+    """
+    E = np.asarray(errors, dtype=float)
+    logits = -E / (2.0 * check_positive("sigma", sigma) ** 2)
+    if log_prior is not None:
+        logits = logits + np.asarray(log_prior, dtype=float)
+    return log_softmax(logits)
+
+
 def _log_prior(prior: np.ndarray, name: str = "prior") -> np.ndarray:
     if np.any(~np.isfinite(prior)) or np.any(prior < 0.0) or not np.any(prior > 0.0):
         raise InvalidParameterError(
@@ -45,11 +77,12 @@ def _log_prior(prior: np.ndarray, name: str = "prior") -> np.ndarray:
         return np.log(prior)
 
 
-def responsibility(errors, sigma: float, prior=None) -> np.ndarray:
+def responsibility(errors, sigma: float, prior=None, *, log_prior=None) -> np.ndarray:
     """λ_i = λ̂_i·exp(−E_i/2σ²) / Σ_j λ̂_j·exp(−E_j/2σ²) (Eq. 4; Eq. 1 without a prior; Eq. 8).
 
     Computed as a log-sum-exp softmax, so errors of 10⁶ or more neither underflow to 0/0 nor give NaN.
-    A prior entry of zero gives that module zero responsibility.
+    A prior entry of zero gives that module zero responsibility. Give the prior either as λ̂
+    (``prior``) or, as observation yields it, as log λ̂ (``log_prior``).
 
     Args:
         errors: the (averaged) squared prediction errors E_i, shape (n,), finite.
@@ -63,7 +96,13 @@ def responsibility(errors, sigma: float, prior=None) -> np.ndarray:
     if E.size == 0:
         raise InvalidParameterError("errors", "errors must hold at least one module's error.")
     sigma = check_positive("sigma", sigma)
-    log_prior = None
+    if prior is not None and log_prior is not None:
+        raise InvalidParameterError("prior", "give prior or log_prior, not both.")
+    if log_prior is not None:
+        log_prior = check_log_prior(log_prior)
+        if log_prior.shape != E.shape:
+            raise InvalidParameterError(
+                "log_prior", f"log_prior must have shape {E.shape}, got shape {log_prior.shape}.")
     if prior is not None:
         try:
             lam_hat = np.asarray(prior, dtype=float)

@@ -97,11 +97,12 @@ def _twin(schema):
     hints = typing.get_type_hints(schema)
     for f in dataclasses.fields(schema):
         kind = hints[f.name]
-        if dataclasses.is_dataclass(kind):
-            kind = _twin(kind)
         default = {} if f.default is dataclasses.MISSING else {"default": f.default}
         if f.default_factory is not dataclasses.MISSING:
             default = {"default_factory": f.default_factory}
+        if dataclasses.is_dataclass(kind):
+            kind = _twin(kind)
+            default = {"default_factory": kind}
         if isinstance(default.get("default"), (list, tuple)):  # a mutable default needs a factory
             default = {"default_factory": (lambda v: (lambda: list(v)))(default["default"])}
         fields.append((f.name, kind, field(**default)))

@@ -22,7 +22,7 @@ def package_diagrams() -> dict:
     """The diagrams to draw: {name: Drake Diagram}."""
     modules = plant_spec("acrobot").modules(0.002)
     teacher = Teacher(t=np.array([0.0, 1.0]), x=np.zeros((2, 4)))
-    uniform = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.full((4, 2), 0.25))
+    uniform = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.full((4, 2), np.log(0.25)))  # log λ̂
     return {
         "swingup": MakeSwingUpDiagram(SwingUpConfig(), modules).diagram,
         "observer": MakeObserverDiagram(teacher, ObserveConfig(), modules).diagram,

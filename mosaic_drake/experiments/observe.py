@@ -20,6 +20,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import InvalidParameterError
 from ..core.modules import Module, check_modules
+from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
 from ..io.teacher import Teacher, TeacherFileError, as_teacher
 from ..systems.controller import AddMosaicObserver, MosaicObserver
@@ -33,6 +34,9 @@ class Observation:
     Attributes:
         t: tick times on the teacher's clock [s], shape (N,).
         lam: λ_obs, shape (N, n). errors: the averaged errors E_obs behind it, shape (N, n).
+        log_lam: log λ_obs = log-softmax(−E_obs/2σ_obs²), shape (N, n): finite even where λ_obs
+            underflows to exactly 0 (two errors apart by more than ~6,000 at σ_obs = 2), so as the prior
+            it never becomes a hard mask (DESIGN.md).
         dominant: the 1-based dominant module per tick, shape (N,).
         symbols: the recognized symbol sequence.
         agreement: where the teacher has its own λ, the fraction of ticks whose argmax matches it.
@@ -47,6 +51,7 @@ class Observation:
     symbols: str
     agreement: Optional[float]
     duration: float
+    log_lam: Optional[np.ndarray] = None
 
     def summary(self) -> dict:
         out = {
@@ -60,17 +65,18 @@ class Observation:
         return out
 
     def prior_samples(self) -> tuple[np.ndarray, np.ndarray]:
-        """(breaks, values) of :meth:`prior_trajectory`: λ_obs on the learner's clock (t_0 → 0).
+        """(breaks, values) of :meth:`prior_trajectory`: log λ_obs on the learner's clock (t_0 → 0).
 
         A zero-order hold never reaches its last sample's value, so the last sample is repeated one
         tick later: the hold then reads λ_obs[k] over tick k and λ_obs[-1] from the last tick on.
         """
         breaks = np.append(self.t - self.t[0], self.t[-1] - self.t[0] + self.config.dt)
-        values = np.vstack([self.lam, self.lam[-1:]]).T
+        values = np.vstack([self.log_lam, self.log_lam[-1:]]).T
         return breaks, values
 
     def prior_trajectory(self) -> PiecewisePolynomial:
-        """λ_obs as a zero-order hold for the prior port (Eq. 4), holding its last value after its end."""
+        """log λ_obs as a zero-order hold for the mixer's ``log_prior`` port (Eq. 4), holding its last
+        value after its end."""
         return prior_from_samples(*self.prior_samples())
 
 
@@ -154,4 +160,5 @@ def observe(
         config=config, t=times, lam=lam, errors=errors, dominant=dominant,
         symbols=symbol_sequence(lam, dt, config.min_symbol_duration),
         agreement=agreement, duration=float(teacher.duration),
+        log_lam=log_responsibility(errors, config.sigma),
     )

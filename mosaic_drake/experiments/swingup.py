@@ -30,6 +30,7 @@ from ..core.errors import (
     check_seed,
 )
 from ..core.modules import Module, check_modules
+from ..core.responsibility import log_responsibility
 from ..core.symbols import symbol_sequence
 from ..plants import PlantSpec
 from ..systems.controller import AddMosaicController, MosaicController
@@ -55,6 +56,7 @@ class SwingUpResult:
         stays: it was inside at every tick of the last ``config.success.stay`` seconds.
         peak_torque: max |u_k| [N·m].
         u_applied: the torque that acted over [t_k, t_k + dt): u_k plus its noise [N·m], shape (N,).
+        log_lam: log λ_k, the log-softmax of log λ̂_k − E_k/2σ² (finite where λ_k underflows to 0).
     """
 
     config: SwingUpConfig
@@ -70,6 +72,7 @@ class SwingUpResult:
     stays: bool
     peak_torque: float
     u_applied: Optional[np.ndarray] = None
+    log_lam: Optional[np.ndarray] = None
 
     def summary(self) -> dict:
         """The JSON-ready summary the CLI prints."""
@@ -133,9 +136,9 @@ def MakeSwingUpDiagram(
     """Builds the swing-up diagram of ``config`` (modules: the plant's at ``config.R`` by default).
 
     Args:
-        prior: a trajectory of λ̂(t) (e.g. :meth:`~mosaic_drake.experiments.observe.Observation.prior_trajectory`)
-            fed to the mixer's prior port by a ``TrajectorySource`` (imitation, Eq. 4); Drake's
-            ``PiecewisePolynomial`` holds its last value after its end.
+        prior: a trajectory of log λ̂(t) (e.g. :meth:`~mosaic_drake.experiments.observe.Observation.prior_trajectory`)
+            fed to the mixer's ``log_prior`` port by a ``TrajectorySource`` (imitation, Eq. 4 in the log
+            domain); Drake's ``PiecewisePolynomial`` holds its last value after its end.
         learner: a :class:`~mosaic_drake.core.learning.ResponsibilityWeightedRLS` that learns the forward
             models online while the controller runs.
         meshcat: draw the plant and its λ bars there (the plant must be drawable).
@@ -170,7 +173,7 @@ def MakeSwingUpDiagram(
     prior_source = None
     if prior is not None:
         prior_source = builder.AddNamedSystem("prior_responsibility", TrajectorySource(prior))
-        builder.Connect(prior_source.get_output_port(), mixer.GetInputPort("prior"))
+        builder.Connect(prior_source.get_output_port(), mixer.GetInputPort("log_prior"))
     # One logger on [x; λ; u; E; u_applied]: each VectorLogSink costs a publish event per tick.
     n, nx, nu = len(modules), spec.num_states, modules[0].num_inputs
     sizes = {"x": nx, "lam": n, "u": nu, "errors": n, "u_applied": nu}
@@ -234,6 +237,7 @@ class SwingUpRunner:
         self.plant = self.parts.plant
         # Whole ticks only: AdvanceTo(duration) can stop a rounding error short of the last tick.
         self._ticks = int(round(config.duration / config.dt))
+        self._prior = prior
         self.simulator = Simulator(self.diagram)
         ApplySimulatorConfig(config.simulator, self.simulator)
         self.simulator.get_mutable_integrator().set_fixed_step_mode(True)
@@ -323,13 +327,18 @@ class SwingUpRunner:
         u = data["u"][1:ticks + 1, 0]
         u_applied = data["u_applied"][1:ticks + 1, 0]
         config = replace(config, initial_state=[float(v) for v in x0], seed=int(seed))
+        errors = data["errors"][1:ticks + 1]
+        log_prior = None
+        if self._prior is not None:
+            log_prior = np.array([self._prior.value(k * config.dt)[:, 0] for k in range(ticks)])
         return SwingUpResult(
             config=config,
             t=t,
             x=x,
             lam=lam,
             u=u,
-            errors=data["errors"][1:ticks + 1],
+            errors=errors,
+            log_lam=log_responsibility(errors, config.sigma, log_prior),
             u_applied=u_applied,
             final_state=np.array(self.plant.GetMyContextFromRoot(context).get_continuous_state_vector()
                                  .CopyToVector()),

@@ -9,6 +9,7 @@ array       shape        meaning
 ``x``       (n, nx)      states in the plant's order (the acrobot's θ1, θ2, θ̇1, θ̇2 [rad, rad/s])
 ``u``       (n,)         optional: the torque applied from each sample on [N·m]
 ``lam``     (n, m)       optional: the teacher's own responsibilities
+``log_lam`` (n, m)       optional: their logarithms, finite where ``lam`` underflows to 0
 ``config``  ()           optional: a JSON string, e.g. the swing-up config
 ==========  ===========  =====================================================
 
@@ -48,9 +49,10 @@ class Teacher:
     lam: Optional[np.ndarray] = None
     config: Optional[dict] = None
     source: str = "<memory>"
+    log_lam: Optional[np.ndarray] = None
 
     def __post_init__(self):
-        _validate(self.source, self.t, self.x, self.u, self.lam)
+        _validate(self.source, self.t, self.x, self.u, self.lam, self.log_lam)
 
     @property
     def duration(self) -> float:
@@ -64,15 +66,15 @@ class Teacher:
     def from_result(cls, result) -> "Teacher":
         """A teacher from a :class:`~mosaic_drake.experiments.swingup.SwingUpResult`."""
         u = result.u if result.u_applied is None else result.u_applied
-        return cls(t=result.t, x=result.x, u=u, lam=result.lam,
+        return cls(t=result.t, x=result.x, u=u, lam=result.lam, log_lam=result.log_lam,
                    config=result.config.to_dict(), source="<swing-up result>")
 
 
-def _validate(name, t, x, u, lam) -> None:
+def _validate(name, t, x, u, lam, log_lam=None) -> None:
     def fail(problem):
         raise TeacherFileError(f"Teacher {name}: {problem}")
 
-    for key, value in (("t", t), ("x", x), ("u", u), ("lam", lam)):
+    for key, value in (("t", t), ("x", x), ("u", u), ("lam", lam), ("log_lam", log_lam)):
         if value is None:
             continue
         if not isinstance(value, np.ndarray) or value.dtype.kind not in "fiu":
@@ -90,6 +92,11 @@ def _validate(name, t, x, u, lam) -> None:
         fail(f"'lam' must have shape ({n}, modules), got {lam.shape}.")
     if lam is not None and np.any(lam < 0):
         fail("'lam' holds negative responsibilities.")
+    if log_lam is not None and (log_lam.ndim != 2 or log_lam.shape[0] != n or log_lam.shape[1] < 1
+                                or (lam is not None and log_lam.shape != lam.shape)):
+        fail(f"'log_lam' must have shape ({n}, modules) like 'lam', got {log_lam.shape}.")
+    if log_lam is not None and np.any(log_lam > 1e-9):
+        fail("'log_lam' holds log-responsibilities above 0.")
     if np.any(np.diff(t) <= 0):
         k = int(np.argmax(np.diff(t) <= 0))
         fail(f"'t' must strictly increase, but t[{k + 1}] = {t[k + 1]} follows t[{k}] = {t[k]}.")
@@ -111,7 +118,7 @@ def load_teacher(path) -> Teacher:
                 raise TeacherFileError(
                     f"Teacher {path}: missing array(s) {sorted(missing)}; it has {sorted(names)}."
                 )
-            arrays = {k: archive[k] for k in ("t", "x", "u", "lam") if k in names}
+            arrays = {k: archive[k] for k in ("t", "x", "u", "lam", "log_lam") if k in names}
             config = None
             if "config" in names:
                 raw = archive["config"]
@@ -140,6 +147,7 @@ def load_teacher(path) -> Teacher:
         x=arrays["x"],
         u=arrays.get("u"),
         lam=arrays.get("lam"),
+        log_lam=arrays.get("log_lam"),
         config=config,
         source=str(path),
     )
@@ -155,6 +163,8 @@ def save_teacher(path, teacher: Teacher) -> Path:
         arrays["u"] = teacher.u
     if teacher.lam is not None:
         arrays["lam"] = teacher.lam
+    if teacher.log_lam is not None:
+        arrays["log_lam"] = teacher.log_lam
     if teacher.config is not None:
         arrays["config"] = np.array(json.dumps(teacher.config))
     buffer = io.BytesIO()
@@ -170,6 +180,11 @@ def as_teacher(teacher, plant=None) -> Teacher:
     if not isinstance(teacher, Teacher):
         raise InvalidParameterError(
             "teacher", f"teacher must be a Teacher or the path of a teacher file, got {type(teacher).__name__}.")
+    recorded = (teacher.config or {}).get("plant")
+    if plant is not None and isinstance(recorded, str) and recorded != plant.name:
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: was recorded on the {recorded}, not the {plant.name}; observe it "
+            f"with that plant's modules (--plant {recorded}).")
     if plant is not None and teacher.x.shape[1] != plant.num_states:
         raise TeacherFileError(
             f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample; the {plant.name} has "

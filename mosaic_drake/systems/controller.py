@@ -6,7 +6,7 @@
 ::
 
     plant state x_k ─┬──────────────────────► module_inputs ─► module_1 … module_n ─► module_predictions ─► responsibility_mixer ─ u ─► plant
-                     └─► state_hold ─ x_{k−1} ─►     ▲                  [r_i; u_i] each                      │ (optional prior λ̂)
+                     └─► state_hold ─ x_{k−1} ─►     ▲                  [r_i; u_i] each                      │ (optional log λ̂)
                                                      └──────────────────── held u_{k−1} ◄───────────────────┘
 
 Each ``module_i`` (:func:`~mosaic_drake.systems.module.AddMosaicModule`) holds its forward model and its
@@ -148,7 +148,7 @@ def AddMosaicController(
         modules: the modules from :func:`~mosaic_drake.core.modules.build_modules`.
         dt: the tick [s]; λ and u update every dt and u is held in between.
         sigma: the softmax width σ (Eq. 4). epsilon: the brief-average time constant ε [s] (Eq. 7).
-        use_prior: declare the mixer's ``prior`` input port λ̂; connect it yourself.
+        use_prior: declare the mixer's ``log_prior`` input port log λ̂; connect it yourself.
         torque_limit: optional |u| limit [N·m] (the paper has none).
 
     Returns:

@@ -12,7 +12,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..core.errors import InvalidParameterError, SimulationFailedError, check_int, check_positive
-from ..core.responsibility import _log_prior, brief_average_decay
+from ..core.responsibility import brief_average_decay, check_log_prior
 
 
 class ResponsibilityMixer(LeafSystem):
@@ -23,7 +23,7 @@ class ResponsibilityMixer(LeafSystem):
         name: ResponsibilityMixer
         input_ports:
         - module_predictions
-        - prior (optional)
+        - log_prior (optional)
         output_ports:
         - responsibility
         - torque
@@ -32,7 +32,8 @@ class ResponsibilityMixer(LeafSystem):
     Inputs: ``module_predictions`` the n modules' [r_i; u_i] stacked (n·(nx + nu), see
     :func:`~mosaic_drake.systems.module.AddMosaicModule`): each forward model's residual r_i = ẋ̂_i − ẋ
     and each controller's torque u_i;
-    ``prior`` λ̂ (n), declared only when ``use_prior`` is true (Eq. 4).
+    ``log_prior`` log λ̂ (n), declared only when ``use_prior`` is true (Eq. 4 in the log domain: it is
+    added to the logits as it is, never exponentiated first; −inf excludes a module, on purpose only).
 
     Outputs (each a discrete state, held between ticks, so none feeds through an input): ``responsibility``
     λ (n), ``torque`` u = clip(Σ λ_i u_i) (nu, Eq. 18), ``prediction_errors`` E (n).
@@ -70,7 +71,7 @@ class ResponsibilityMixer(LeafSystem):
         self._inv_two_sigma_sq = 1.0 / (2.0 * self.sigma**2)
 
         self._predictions = self.DeclareVectorInputPort("module_predictions", self.n * (self.nx + self.nu))
-        self._prior = self.DeclareVectorInputPort("prior", self.n) if self.use_prior else None
+        self._prior = self.DeclareVectorInputPort("log_prior", self.n) if self.use_prior else None
 
         uniform = np.full(self.n, 1.0 / self.n)
         self._u_state = self.DeclareDiscreteState(self.nu)
@@ -104,9 +105,8 @@ class ResponsibilityMixer(LeafSystem):
             best = min(e)
             logits = [(best - x) * c for x in e]
         else:
-            prior = self._prior.Eval(context)
             try:
-                log_prior = _log_prior(prior).tolist()
+                log_prior = check_log_prior(self._prior.Eval(context)).tolist()
             except InvalidParameterError as exc:
                 self._fail(context, str(exc))
             # Shift E by its minimum over the allowed modules first, as in _logits.
