@@ -205,8 +205,16 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--trials", type=int, default=None, help="noisy trials per cell; default 50")
     sw.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
     sw.add_argument("--seed", type=int, default=None, help="trial j uses seed SEED + j; default 0")
+    sw.add_argument("--engine", choices=["batched", "per-trial"], default=None,
+                    help="batched: each batch of trials is one Drake system (default); per-trial: one "
+                         "diagram per trial, the reference")
+    sw.add_argument("--batch-size", type=int, default=None,
+                    help="the most trials per batch; default 0 = split evenly over the workers (≤ 1000)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="run the batches on a dask.distributed cluster (e.g. tcp://host:8786); "
+                         "default local worker processes")
     sw.add_argument("--out", default="mosaic-output/sweep",
-                    help="where sweep.csv/json/png go; default mosaic-output/sweep")
+                    help="where sweep.csv/json/png and trials.csv go; default mosaic-output/sweep")
     sw.add_argument("--json", action="store_true", help="print {\"cells\": [...]} as JSON")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     modules = sub.add_parser("modules", help="a plant's modules (x_i, A, B, Q, K)")
@@ -376,14 +384,24 @@ def _cmd_imitate(args) -> int:
 
 def _cmd_sweep(args) -> int:
     from .experiments.config import SweepConfig
-    from .experiments.sweep import run_sweep, write_sweep
+    from .experiments.sweep import TrialsFile, run_sweep, write_sweep
 
     config = _config(SweepConfig, args, dict(
-        plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed))
-    for name in ("sweep.csv", "sweep.json", "sweep.png"):
+        plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed,
+        engine=args.engine, batch_size=args.batch_size))
+    for name in ("sweep.csv", "sweep.json", "sweep.png", "trials.csv"):
         _check_writable("--out", f"{args.out}/{name}")
-    result = run_sweep(config, progress=not args.no_progress)
+    if args.scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise _UsageError("mosaic-drake sweep: --scheduler needs dask.distributed: "
+                              "pip install -e '.[distributed]'") from None
+    with TrialsFile(f"{args.out}/trials.csv") as rows:
+        result = run_sweep(config, progress=not args.no_progress, scheduler=args.scheduler,
+                           on_trials=rows.write)
     paths = write_sweep(result, args.out)
+    paths["trials"] = rows.path
     if args.json:
         from dataclasses import asdict
 

@@ -149,7 +149,7 @@ def test_a_plant_is_one_file_declaring_everything():
             context.SetContinuousState(x)
             plant.get_input_port(0).FixValue(context, u)
             truth = plant.EvalTimeDerivatives(context).CopyToVector()
-            np.testing.assert_allclose(spec.derivative(x[None], u[None])[0], truth, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(spec.derivative(x[:, None], u[:, None])[:, 0], truth, rtol=1e-12, atol=1e-12)
 
 
 def test_the_cartpole_is_a_multibody_plant_whose_cart_position_is_not_an_angle():

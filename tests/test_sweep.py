@@ -23,8 +23,9 @@ def test_at_R_0_01_only_imitation_swings_up():
     assert plain.failures == 0 and imitated.failures == 0
 
 
-def test_same_seed_same_numbers_with_one_and_two_workers():
-    config = dict(R_values=[0.002, 0.01], trials=3, seed=5)
+@pytest.mark.parametrize("engine", ["batched", "per-trial"])
+def test_same_seed_same_numbers_with_one_and_two_workers(engine):
+    config = dict(R_values=[0.002, 0.01], trials=3, seed=5, engine=engine)
     one = run_sweep(SweepConfig(workers=1, **config), progress=False)
     two = run_sweep(SweepConfig(workers=2, **config), progress=False)
     assert one.cells == two.cells
@@ -42,7 +43,8 @@ def flaky_trial(runner, seed):
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_failing_trial_is_recorded_and_the_sweep_completes(workers):
     result = run_sweep(
-        SweepConfig(R_values=[0.002], trials=3, workers=workers), progress=False, trial=flaky_trial
+        SweepConfig(R_values=[0.002], trials=3, workers=workers, engine="per-trial"), progress=False,
+        trial=flaky_trial
     )
     failed = [t for t in result.trials if t.error is not None]
     assert {(t.seed, t.imitation) for t in failed} == {(1, False), (1, True)}

@@ -40,7 +40,12 @@ def symbol_runs(lam, dt: float, min_duration: float = 0.1) -> list[SymbolRun]:
         dt: the tick [s], > 0.
         min_duration: the shortest run kept [s], >= 0.
     """
-    dominant = dominant_modules(lam)
+    return runs_of_dominant(dominant_modules(lam), dt, min_duration)
+
+
+def runs_of_dominant(dominant, dt: float, min_duration: float = 0.1) -> list[SymbolRun]:
+    """:func:`symbol_runs` from the 1-based dominant module per tick (as the batched engine records)."""
+    dominant = np.asarray(dominant, dtype=int)
     dt = check_positive("dt", dt)
     min_duration = check_positive("min_duration", min_duration, allow_zero=True)
     if dominant.size == 0:
@@ -75,3 +80,8 @@ def symbol_runs(lam, dt: float, min_duration: float = 0.1) -> list[SymbolRun]:
 def symbol_sequence(lam, dt: float, min_duration: float = 0.1) -> str:
     """The movement's symbol sequence, e.g. ``"1-2-1-3-4"`` (see :func:`symbol_runs` for the rule)."""
     return "-".join(str(r.module) for r in symbol_runs(lam, dt, min_duration))
+
+
+def symbols_from_dominant(dominant, dt: float, min_duration: float = 0.1) -> str:
+    """:func:`symbol_sequence` from the 1-based dominant module per tick."""
+    return "-".join(str(r.module) for r in runs_of_dominant(dominant, dt, min_duration))

@@ -36,6 +36,9 @@ from ..plants import PlantSpec, plant_spec
 #: Drake's fixed-step explicit Runge–Kutta schemes (error control off, fixed step).
 INTEGRATORS = ("runge_kutta2", "runge_kutta3", "runge_kutta5")
 
+#: The sweep's engines: all trials of a batch in one system, or one diagram per trial.
+ENGINES = ("batched", "per-trial")
+
 #: The paper's seven torque costs of Fig. 8.
 PAPER_R_VALUES = (0.0001, 0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01)
 
@@ -311,7 +314,7 @@ class ObserveConfig(Config):
         return plant_spec(self.plant)
 
 
-def _start(name: str, spec: PlantSpec, first: Optional[float], state) -> Optional[list[float]]:
+def _start(name: str, spec: PlantSpec, state) -> Optional[list[float]]:
     if state is None:
         return None
     return [float(v) for v in check_finite_array(name, state, (spec.num_states,))]
@@ -332,6 +335,11 @@ class SweepConfig(Config):
             R = 0.001 from θ1 = π/6 for the acrobot; the plant's defaults otherwise).
         teacher_candidates: how many seeds to try for a teacher that succeeds and stays.
         duration: seconds per trial. sigma_obs, epsilon_obs: the observation's σ_obs and ε.
+        engine: ``"batched"`` (default: each batch of trials is one Drake system, see
+            :mod:`mosaic_drake.systems.batched`) or ``"per-trial"`` (one diagram per trial, the
+            reference; its noise is Drake's ``RandomSource``, so the two agree in statistics, not bitwise).
+        batch_size: with the batched engine, the most trials per batch (one task); 0: the trials split
+            evenly over the workers, at most 1000 per batch.
     """
 
     plant: str = "acrobot"
@@ -346,9 +354,16 @@ class SweepConfig(Config):
     duration: float = 30.0
     sigma_obs: float = 2.0
     epsilon_obs: float = 0.02
+    engine: str = "batched"
+    batch_size: int = 0
 
     def __post_init__(self):
         spec = plant_spec(self.plant)
+        if self.engine not in ENGINES:
+            raise InvalidParameterError("engine", f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}.")
+        if self.engine == "batched" and spec.derivative is None:
+            raise InvalidParameterError(
+                "engine", f"the batched engine needs the {spec.name}'s vectorized derivative; it has none.")
         try:
             values = tuple(self.R_values)
         except TypeError:
@@ -364,10 +379,11 @@ class SweepConfig(Config):
         check_seed("seed", self.seed)
         check_seed("seed + trials", self.seed + self.trials - 1)
         check_int("workers", self.workers, minimum=0)
+        check_int("batch_size", self.batch_size, minimum=0, maximum=100_000)
         object.__setattr__(self, "learner_initial_state",
-                           _start("learner_initial_state", spec, None, self.learner_initial_state))
+                           _start("learner_initial_state", spec, self.learner_initial_state))
         object.__setattr__(self, "teacher_initial_state",
-                           _start("teacher_initial_state", spec, None, self.teacher_initial_state))
+                           _start("teacher_initial_state", spec, self.teacher_initial_state))
         check_positive("duration", self.duration)
         if self.teacher_R is not None:
             check_positive("teacher_R", self.teacher_R)

@@ -23,10 +23,12 @@ from typing import Callable, Optional
 import numpy as np
 from tqdm import tqdm
 
-from ..core.errors import MosaicError
+from ..core.errors import InvalidParameterError, MosaicError
+from ..systems.batched import BatchTrial
 from ..io.files import atomic_write
 from ..io.teacher import Teacher
 from ..viz.plots import figure_fig8, figure_png
+from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from .observe import observe, prior_from_samples
 from .swingup import SwingUpRunner
@@ -173,51 +175,126 @@ def choose_teacher(config: SweepConfig):
     )
 
 
+def _run_batch_task(task) -> list[TrialOutcome]:
+    """A batch of (R, imitation, seed) trials on the batched engine, in one system."""
+    config, cells, modules, tables = task
+    learner = config.learner(config.R_values[0])
+    trials = [BatchTrial(modules=modules[R], x0=tuple(learner.initial()), seed=seed,
+                         sigma=learner.sigma, epsilon=learner.epsilon, torque_limit=learner.torque_limit,
+                         prior=config.R_values.index(R) if imitation else None, noise_std=learner.noise_std
+                         if learner.noise else 0.0)
+              for R, imitation, seed in cells]
+    results = run_batch(trials, [tables[R] for R in config.R_values], plant=config.plant,
+                        success=learner.success, dt=learner.dt, duration=config.duration,
+                        simulator=learner.simulator)
+    return [TrialOutcome(R=R, imitation=imitation, seed=seed, success=r.success, stays=r.stays,
+                         time_to_goal=r.time_to_goal, peak_torque=r.peak_torque, error=r.error)
+            for (R, imitation, seed), r in zip(cells, results)]
+
+
+#: The most trials one batch holds (its noise table is ticks × trials doubles: 24 MB at 1000 × 3000).
+MAX_BATCH = 1000
+
+
+def _batched_tasks(config: SweepConfig, tables: dict, workers: int) -> list:
+    spec = config.plant_spec()
+    modules = {R: tuple(spec.modules(R)) for R in config.R_values}
+    cells = [(R, imitation, config.seed + j) for R in config.R_values for imitation in (False, True)
+             for j in range(config.trials)]
+    if config.batch_size:
+        size = config.batch_size
+    else:
+        size = math.ceil(len(cells) / max(workers, math.ceil(len(cells) / MAX_BATCH)))
+    return [(config, cells[i:i + size], modules, tables) for i in range(0, len(cells), size)]
+
+
+def _execute(tasks, function, workers: int, scheduler, on_done) -> None:
+    """Runs ``function`` over ``tasks`` in this process, in local worker processes or on a Dask
+    cluster; ``on_done(task, outcomes or exception)`` as each finishes."""
+    if scheduler is not None:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        with Client(scheduler, timeout="30s") as client:
+            futures = {client.submit(function, task, pure=False, retries=2): task for task in tasks}
+            for future in dask_completed(futures):
+                try:
+                    on_done(futures[future], future.result())
+                except Exception as exc:  # the task itself failed on every try
+                    on_done(futures[future], exc)
+        return
+    if workers == 1:
+        for task in tasks:
+            on_done(task, function(task))
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+        futures = {pool.submit(function, task): task for task in tasks}
+        for future in as_completed(futures):
+            try:
+                on_done(futures[future], future.result())
+            except Exception as exc:  # the worker itself died
+                on_done(futures[future], exc)
+
+
 def run_sweep(
     config: Optional[SweepConfig] = None,
     *,
     progress: bool = True,
     trial: Callable[[SwingUpRunner, int], dict] = run_trial,
     chunk: int = 5,
+    scheduler: Optional[str] = None,
+    on_trials: Optional[Callable[[list], None]] = None,
 ) -> SweepResult:
-    """Runs the Fig. 8 sweep; ``trial`` (a picklable function of (runner, seed)) runs one trial."""
+    """Runs the Fig. 8 sweep.
+
+    Args:
+        config: the sweep; ``config.engine`` picks the batched engine (default) or the per-trial one.
+        progress: show a progress bar (trials/s and the time left).
+        trial: with the per-trial engine, a picklable function of (runner, seed) that runs one trial.
+        chunk: with the per-trial engine, trials per task.
+        scheduler: the address of a running ``dask.distributed`` scheduler (e.g. ``tcp://host:8786``):
+            the batches run there as tasks; None: local worker processes.
+        on_trials: called with each finished task's :class:`TrialOutcome` list, as it finishes.
+    """
     config = SweepConfig() if config is None else config
+    if trial is not run_trial and config.engine != "per-trial":
+        raise InvalidParameterError("trial", "a custom trial function needs engine='per-trial'.")
     start = time.perf_counter()
     teacher_seed, teacher_run = choose_teacher(config)
     teacher = Teacher.from_result(teacher_run)
 
-    priors, recognized = {}, {}
+    priors, tables, recognized = {}, {}, {}
     for R in config.R_values:
         observation = observe(teacher, config=config.observer(R))
         priors[R] = observation.prior_samples()
+        tables[R] = observation.log_lam
         recognized[R] = observation.symbols
 
-    seeds = [config.seed + j for j in range(config.trials)]
-    tasks = [
-        (config, R, imitation, priors[R] if imitation else None, seeds[i:i + chunk], trial)
-        for R in config.R_values for imitation in (False, True) for i in range(0, len(seeds), chunk)
-    ]
     workers = config.workers or os.cpu_count() or 1
-    outcomes: list[TrialOutcome] = []
-    bar = _progress(len(seeds) * len(config.R_values) * 2, progress)
-    if workers == 1:
-        for task in tasks:
-            done = _run_task(task)
-            outcomes.extend(done)
-            bar.update(len(done))
+    if config.engine == "per-trial":
+        seeds = [config.seed + j for j in range(config.trials)]
+        tasks = [
+            (config, R, imitation, priors[R] if imitation else None, seeds[i:i + chunk], trial)
+            for R in config.R_values for imitation in (False, True) for i in range(0, len(seeds), chunk)
+        ]
+        function, cells_of = _run_task, lambda task: [(task[1], task[2], s) for s in task[4]]
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
-            futures = {pool.submit(_run_task, task): task for task in tasks}
-            for future in as_completed(futures):
-                task = futures[future]
-                try:
-                    done = future.result()
-                except Exception as exc:  # the worker itself died
-                    done = [TrialOutcome(R=task[1], imitation=task[2], seed=s,
-                                         error=f"worker failed: {type(exc).__name__}: {exc}")
-                            for s in task[4]]
-                outcomes.extend(done)
-                bar.update(len(done))
+        tasks = _batched_tasks(config, tables, workers)
+        function, cells_of = _run_batch_task, lambda task: task[1]
+    outcomes: list[TrialOutcome] = []
+    bar = _progress(config.trials * len(config.R_values) * 2, progress)
+
+    def done(task, result):
+        if isinstance(result, Exception):
+            result = [TrialOutcome(R=R, imitation=imitation, seed=seed,
+                                   error=f"worker failed: {type(result).__name__}: {result}")
+                      for R, imitation, seed in cells_of(task)]
+        outcomes.extend(result)
+        if on_trials is not None:
+            on_trials(result)
+        bar.update(len(result))
+
+    _execute(tasks, function, workers, scheduler, done)
     bar.close()
     outcomes.sort(key=lambda o: (config.R_values.index(o.R), o.imitation, o.seed))
     cells = [
@@ -239,7 +316,8 @@ def _pool_context():
 
 def _progress(total: int, enabled: bool):
     tqdm.monitor_interval = 0  # no monitor thread: the worker pool forks after this
-    return tqdm(total=total, desc="sweep trials", unit="trial", disable=not enabled, leave=False)
+    return tqdm(total=total, desc="sweep trials", unit="trial", disable=not enabled, leave=False,
+                smoothing=0.1)  # the bar shows trials/s and the time left
 
 
 # --- writing results ---------------------------------------------------------------------------
@@ -262,3 +340,37 @@ def write_sweep(result: SweepResult, out_dir) -> dict:
     atomic_write(paths["json"], json.dumps(result.to_dict(), indent=2))
     atomic_write(paths["png"], figure_png(figure_fig8(result.cells)))
     return paths
+
+
+class TrialsFile:
+    """Per-trial rows streamed to a CSV file as the tasks finish (``pandas.read_csv(path)`` opens it).
+
+    CSV, not Parquet: it needs no extra library, appends row groups as they come without rewriting, and
+    keeps memory bounded however many trials stream through. The rows go to ``path.partial`` and are
+    renamed onto ``path`` when the sweep ends, so an existing file is replaced only by a complete one.
+    """
+
+    COLUMNS = ("R", "imitation", "seed", "success", "stays", "time_to_goal", "peak_torque", "error")
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self._partial = self.path.with_name(self.path.name + ".partial")
+        self._file = None
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self._partial, "w", newline="")
+        self._writer = csv.writer(self._file, lineterminator="\n")
+        self._writer.writerow(self.COLUMNS)
+        return self
+
+    def write(self, outcomes) -> None:
+        for o in outcomes:
+            self._writer.writerow(["" if getattr(o, c) is None else getattr(o, c) for c in self.COLUMNS])
+        self._file.flush()
+
+    def __exit__(self, kind, value, traceback):
+        self._file.close()
+        if kind is None:
+            os.replace(self._partial, self.path)
+        return False

@@ -153,14 +153,14 @@ def acrobot_modules(R: float = 0.002, params: AcrobotParameters = PAPER_ACROBOT)
 
 
 def acrobot_derivative(X: np.ndarray, U: np.ndarray, params: AcrobotParameters = PAPER_ACROBOT) -> np.ndarray:
-    """ẋ of Appendix 1's Eqs. A.1–A.10 for states X (N, 4) and torques U (N, 1), row by row.
+    """ẋ of Appendix 1's Eqs. A.1–A.10 for states X (4, N) and torques U (1, N), trial axis last.
 
-    Elementwise numpy only (the 2×2 mass matrix is inverted in closed form), so each row's result does
-    not depend on the other rows: the batched engine's derivative. Tested against ``AcrobotPlant``.
+    Elementwise numpy only (the 2×2 mass matrix is inverted in closed form), so each trial's result does
+    not depend on the others: the batched engine's derivative. Tested against ``AcrobotPlant``.
     """
     p = params
-    th1, th2, w1, w2 = X[:, 0], X[:, 1], X[:, 2], X[:, 3]
-    tau = U[:, 0]
+    th1, th2, w1, w2 = X[0], X[1], X[2], X[3]
+    tau = U[0]
     c2, s2 = np.cos(th2), np.sin(th2)
     s1, s12 = np.sin(th1), np.sin(th1 + th2)
     I1 = p.Ic1 + p.m1 * p.lc1 * p.lc1
@@ -179,7 +179,7 @@ def acrobot_derivative(X: np.ndarray, U: np.ndarray, params: AcrobotParameters =
     det = d11 * d22 - d12 * d12
     a1 = (d22 * r1 - d12 * r2) / det
     a2 = (d11 * r2 - d12 * r1) / det
-    return np.stack([w1, w2, a1, a2], axis=1)
+    return np.stack([w1, w2, a1, a2])
 
 
 def tip_height(x: np.ndarray, params: AcrobotParameters = PAPER_ACROBOT) -> np.ndarray:

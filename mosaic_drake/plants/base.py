@@ -51,9 +51,9 @@ class PlantSpec:
         view_bounds: the 2-D Meshcat view (xmin, xmax, ymin, ymax) [m] when drawn.
         height: ``height(x)`` the height [m] of the plant's tip above its pivot per row of x, for plots;
             ``top`` its value at the goal.
-        derivative: optional ``derivative(X, U)``, ẋ for states X (N, nx) and inputs U (N, nu), numpy,
-            elementwise per row (for batched runs); tested against the Drake plant.
-        modules_function: optional ``(R) -> list[Module]`` instead of :meth:`modules`' default.
+        derivative: optional ``derivative(X, U)``, ẋ (nx, N) for states X (nx, N) and inputs U (nu, N),
+            the trial axis last, numpy, elementwise per trial (for batched runs); tested against the
+            Drake plant.
     """
 
     name: str

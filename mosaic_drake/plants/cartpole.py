@@ -176,20 +176,20 @@ def cartpole_modules(R: float = CARTPOLE_DEFAULT_R, q_x: float = CARTPOLE_DEFAUL
 
 
 def cartpole_derivative(X, U, params: Optional[CartPoleParameters] = None) -> np.ndarray:
-    """ẋ = f(x, F) for a batch: X (N, 4), U (N, 1) → (N, 4). Elementwise operations only.
+    """ẋ = f(x, F) for a batch, trial axis last: X (4, N), U (1, N) → (4, N). Elementwise operations only.
 
     Lagrange's equations with T = ½(M+m)ẋ² + m·L·cos θ·ẋ·θ̇ + ½(m·L² + I)θ̇², V = −m·g·L·cos θ:
 
         (M+m)·ẍ + m·L·cos θ·θ̈ = F + m·L·sin θ·θ̇² − b_x·ẋ
         m·L·cos θ·ẍ + (m·L² + I)·θ̈ = −m·g·L·sin θ − b_θ·θ̇
 
-    solved by Cramer's rule row by row (no matmul: each row's result is independent of N).
+    solved by Cramer's rule trial by trial (no matmul: each trial's result is independent of N).
     """
     p = cartpole_parameters() if params is None else params
     X = np.asarray(X, dtype=float)
     U = np.asarray(U, dtype=float)
-    th, xd, thd = X[:, 1], X[:, 2], X[:, 3]
-    F = U[:, 0]
+    th, xd, thd = X[1], X[2], X[3]
+    F = U[0]
     s, c = np.sin(th), np.cos(th)
     mL = p.m * p.L
     a11 = p.M + p.m
@@ -199,10 +199,10 @@ def cartpole_derivative(X, U, params: Optional[CartPoleParameters] = None) -> np
     r2 = -mL * p.g * s - p.b_theta * thd
     det = a11 * a22 - a12 * a12
     out = np.empty_like(X)
-    out[:, 0] = xd
-    out[:, 1] = thd
-    out[:, 2] = (a22 * r1 - a12 * r2) / det
-    out[:, 3] = (a11 * r2 - a12 * r1) / det
+    out[0] = xd
+    out[1] = thd
+    out[2] = (a22 * r1 - a12 * r2) / det
+    out[3] = (a11 * r2 - a12 * r1) / det
     return out
 
 

@@ -46,11 +46,11 @@ def pendulum_modules(R: float = 0.01):
 
 
 def pendulum_derivative(X: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """ẋ of Drake's ``PendulumPlant`` (default parameters) for X (N, 2), U (N, 1), row by row:
+    """ẋ of Drake's ``PendulumPlant`` (default parameters) for X (2, N), U (1, N), trial axis last:
     m·l²·θ̈ = τ − b·θ̇ − m·g·l·sin θ."""
     m, l, b, g = MASS, LENGTH, DAMPING, GRAVITY
-    theta, omega = X[:, 0], X[:, 1]
-    return np.stack([omega, (U[:, 0] - b * omega - m * g * l * np.sin(theta)) / (m * l * l)], axis=1)
+    theta, omega = X[0], X[1]
+    return np.stack([omega, (U[0] - b * omega - m * g * l * np.sin(theta)) / (m * l * l)])
 
 
 def pendulum_height(x: np.ndarray) -> np.ndarray:

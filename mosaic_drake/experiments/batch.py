@@ -1,0 +1,87 @@
+"""Running a batch of trials on the batched engine (:class:`~mosaic_drake.systems.batched.BatchedMosaic`).
+
+:func:`run_batch` builds the one system for all trials of a batch, makes it the root of a Drake
+``Simulator`` with the runs' fixed-step integrator (error control off: a NaN makes error-controlled RK3
+loop forever, and one stiff trial would shrink every trial's step), simulates whole ticks and returns
+one small record per trial. No trajectories are kept unless symbols are asked for (then only each
+trial's dominant module per tick, one byte each).
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+
+from ..core.symbols import symbols_from_dominant
+from ..plants import plant_spec
+from ..systems.batched import FAILURES, BatchedMosaic, BatchTrial
+from .config import SuccessRegion, default_simulator
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """One trial's outcome on the batched engine (what a sweep keeps of it)."""
+
+    success: bool
+    stays: bool
+    time_to_goal: Optional[float]
+    peak_torque: float
+    final_state: tuple
+    symbols: Optional[str] = None
+    error: Optional[str] = None
+
+
+def run_batch(
+    trials: Sequence[BatchTrial],
+    prior_tables: Sequence[np.ndarray] = (),
+    *,
+    plant: str = "acrobot",
+    success: SuccessRegion = SuccessRegion(),
+    dt: float = 0.01,
+    duration: float = 30.0,
+    simulator=None,
+    symbols: bool = False,
+    min_symbol_duration: float = 0.1,
+) -> list[BatchResult]:
+    """Simulates ``trials`` in one :class:`~mosaic_drake.systems.batched.BatchedMosaic` and returns
+    one :class:`BatchResult` per trial, in order.
+
+    Args:
+        trials: the trials. prior_tables: the log-prior tables (T, n) they index.
+        plant: the plant's name (its ``derivative`` steps the trials).
+        success: the success region; a trial *stays* when inside at every tick of its last
+            ``success.stay`` seconds. dt, duration: the tick and the run's length [s] (whole ticks).
+        simulator: Drake's ``SimulatorConfig`` (default: fixed-step RK3, one step per tick).
+        symbols: also report each trial's symbol sequence.
+    """
+    spec = plant_spec(plant)
+    ticks = int(round(duration / dt))
+    system = BatchedMosaic(trials, prior_tables, plant=spec, success=success, dt=dt, ticks=ticks,
+                           record_dominant=symbols)
+    sim = Simulator(system)
+    ApplySimulatorConfig(default_simulator(dt) if simulator is None else simulator, sim)
+    sim.get_mutable_integrator().set_fixed_step_mode(True)
+    context = sim.get_mutable_context()
+    system.SetInitialState(context)
+    sim.Initialize()
+    sim.AdvanceTo(ticks * dt)
+    out = system.results(context)
+    stay = max(1, int(round(success.stay / dt)))
+    results = []
+    for j in range(len(trials)):
+        code = int(out["failure"][j])
+        first = int(out["first_tick"][j])
+        error = None
+        if code:
+            error = f"SimulationFailedError: {FAILURES[code]} at t = {out['failure_tick'][j] * dt:.2f} s"
+        results.append(BatchResult(
+            success=first >= 0 and not code,
+            stays=bool(out["run_at_end"][j] >= stay) and not code,
+            time_to_goal=round(first * dt, 9) if first >= 0 and not code else None,
+            peak_torque=float(out["peak_torque"][j]),
+            final_state=tuple(float(v) for v in out["final_state"][j]),
+            symbols=None if not symbols else symbols_from_dominant(out["dominant"][j], dt, min_symbol_duration),
+            error=error,
+        ))
+    return results

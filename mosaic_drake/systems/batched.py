@@ -1,0 +1,377 @@
+"""Many MOSAIC trials as one Drake system: the batched engine of sweeps and studies.
+
+:class:`BatchedMosaic` is one ``LeafSystem`` holding N trials of one plant: N·nx continuous states whose
+derivative is the plant's vectorized numpy derivative (:attr:`~mosaic_drake.plants.base.PlantSpec.derivative`)
+under each trial's held torque, and one periodic update per tick dt that runs every trial's forward
+models, controllers and mixer at once, adds the trial's own noise, and accumulates the trial's
+statistics (first tick in the goal region, ticks inside at the end, peak |u|, the tick and reason it
+failed, optionally its dominant module per tick). Integrated by Drake's ``Simulator`` with the same
+fixed-step Runge–Kutta scheme as a single run, as the Simulator's root system.
+
+The semantics are a single run's (DESIGN.md): at tick k the models predict the backward difference
+(x_k − x_{k−1})/dt at the midpoint with the previous commanded torque; E follows Eq. 7's brief average;
+λ = softmax(log λ̂ − E/2σ²) with the prior in the log domain (row k of the trial's table at tick k,
+the last row held after its end); u = Σ λ_i·u_i, clipped to the trial's torque limit; the applied
+torque adds the trial's noise, N(0, dt) by default. Before tick 0, x_{−1} = x_0 − dt·f(x_0, 0) and
+u_{−1} = 0.
+
+**A trial's result depends only on its own parameters and seed.** Every array has the trial axis last;
+every reduction over modules or state components is a Python loop over the small axis in a fixed
+order (never a BLAS/einsum kernel, whose summation order changes with the batch size), and each trial's
+noise comes from its own generator, ``numpy.random.default_rng(seed)``. So a trial gives bitwise the same
+numbers alone, at any position in a batch of any size, in any process. (Its noise stream is not Drake's
+``RandomSource``'s, so it is not bitwise the per-trial engine's trial of the same seed: the two agree in
+statistics.) Two shortcuts keep that exact: a term whose coefficient is 0.0 in every trial of the batch
+is skipped (c + 0·d == c for finite d), and a wrap(x_j − v) shared by modules with the same v is
+computed once.
+
+**A trial that goes non-finite** (or whose state exceeds ``state_limit``) is marked failed at that tick
+with its reason, its state is frozen at its last finite value (derivative zero) and its torque zeroed;
+no other trial changes by a bit.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from ..core.errors import InvalidParameterError, check_finite_array, check_positive, check_seed
+from ..core.modules import check_modules
+
+#: Why a trial failed (``failure`` codes).
+FAILURES = {0: None, 1: "the state became non-finite or exceeded the state limit",
+            2: "the torque became non-finite"}
+_TWO_PI = 2.0 * np.pi
+
+
+def _wrap(d):
+    """Angles into (−π, π], as :func:`~mosaic_drake.core.modules.wrap_angles`."""
+    return np.pi - np.mod(np.pi - d, _TWO_PI)
+
+
+@dataclass(frozen=True)
+class BatchTrial:
+    """One trial of a batch.
+
+    Attributes:
+        modules: its modules (e.g. its own R's); every trial of a batch has the same number.
+        x0: its initial state. seed: its noise seed.
+        sigma, epsilon, torque_limit: Eqs. 4 and 7 and the |u| limit (None: none).
+        prior: index into the batch's log-prior tables, or None (uniform).
+        noise_std: the noise's standard deviation [N·m]; None: √dt (the paper's N(0, dt)); 0: none.
+    """
+
+    modules: tuple
+    x0: tuple
+    seed: int
+    sigma: float = 1.0
+    epsilon: float = 0.0
+    torque_limit: Optional[float] = None
+    prior: Optional[int] = None
+    noise_std: Optional[float] = None
+
+
+class BatchSpec:
+    """The per-trial arrays of a batch, trial axis last (n modules, nx states, N trials)."""
+
+    def __init__(self, trials: Sequence[BatchTrial], prior_tables: Sequence[np.ndarray], dt: float):
+        if not trials:
+            raise InvalidParameterError("trials", "a batch needs at least one trial.")
+        self.N = N = len(trials)
+        first = check_modules(trials[0].modules)
+        self.n, self.nx = n, nx = len(first), first[0].num_states
+        if first[0].num_inputs != 1:
+            raise InvalidParameterError("modules", "the batched engine drives one input (nu = 1).")
+        self.angle_indices = first[0].angle_indices
+        self.xi = np.empty((n, nx, N))
+        self.A = np.empty((n, nx, nx, N))
+        self.B = np.empty((n, nx, N))
+        self.c = np.empty((n, nx, N))
+        self.K = np.empty((n, nx, N))
+        cache = {}
+        for j, trial in enumerate(trials):
+            key = id(trial.modules)
+            if key not in cache:
+                modules = check_modules(trial.modules)
+                if len(modules) != n or modules[0].num_states != nx or any(
+                        m.angle_indices != self.angle_indices for m in modules):
+                    raise InvalidParameterError(
+                        "modules", "every trial of a batch needs the same number of modules of one plant.")
+                cache[key] = (np.array([m.x for m in modules]), np.array([m.A for m in modules]),
+                              np.array([m.B[:, 0] for m in modules]), np.array([m.c for m in modules]),
+                              np.array([m.K[0] for m in modules]))
+            self.xi[..., j], self.A[..., j], self.B[..., j], self.c[..., j], self.K[..., j] = cache[key]
+        self.x0 = np.array([check_finite_array("x0", t.x0, (nx,)) for t in trials]).T.copy()
+        self.seed = [check_seed("seed", t.seed) for t in trials]
+        self.sigma = np.array([check_positive("sigma", t.sigma) for t in trials])
+        self.epsilon = np.array([check_positive("epsilon", t.epsilon, allow_zero=True) for t in trials])
+        self.torque_limit = np.array([np.inf if t.torque_limit is None else
+                                      check_positive("torque_limit", t.torque_limit) for t in trials])
+        self.noise_std = np.array([math.sqrt(dt) if t.noise_std is None else
+                                   check_positive("noise_std", t.noise_std, allow_zero=True) for t in trials])
+        tables = [np.asarray(p, dtype=float) for p in prior_tables]
+        for p in tables:
+            if p.ndim != 2 or p.shape[1] != n or len(p) == 0 or np.any(np.isnan(p)) or np.any(p == np.inf):
+                raise InvalidParameterError(
+                    "prior_tables", f"each log-prior table must have shape (T, {n}) with no NaN or +inf.")
+        T = max([len(p) for p in tables] + [1])
+        self.prior_tables = np.zeros((len(tables) + 1, T, n))  # the last one, zeros: no prior
+        for i, p in enumerate(tables):
+            self.prior_tables[i, :len(p)] = p
+            self.prior_tables[i, len(p):] = p[-1]
+        none = len(tables)
+        self.prior_index = np.array([none if t.prior is None else int(t.prior) for t in trials], dtype=np.intp)
+        if np.any((self.prior_index < 0) | (self.prior_index > none)):
+            raise InvalidParameterError("prior", f"a trial's prior must index one of the {none} tables.")
+
+
+class _Tick:
+    """What one tick does to every trial, vectorized; the statistics live in a (F, N) array S."""
+
+    def __init__(self, spec: BatchSpec, plant, success, dt: float, ticks: int, state_limit: float,
+                 record_dominant: bool):
+        self.spec, self.plant, self.dt, self.ticks = spec, plant, dt, ticks
+        self.state_limit = state_limit
+        n, nx, N = spec.n, spec.nx, spec.N
+        self.n, self.nx, self.N = n, nx, N
+        # Rows of S: x_prev (nx), u_prev, u_applied, E (n), first inside tick, inside run, peak |u|,
+        # failure tick, failure code.
+        self.UPREV, self.UAPP, self.E = nx, nx + 1, nx + 2
+        self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE = range(nx + 2 + n, nx + 7 + n)
+        self.F = nx + 7 + n
+        eps = spec.epsilon
+        self.decay = np.where(eps > 0, np.exp(-dt / np.where(eps > 0, eps, 1.0)), 0.0)
+        self.use_decay = bool(np.any(eps > 0))
+        self.inv2s2 = 1.0 / (2.0 * spec.sigma ** 2)
+        self.has_limit = bool(np.any(np.isfinite(spec.torque_limit)))
+        self.use_prior = bool(np.any(spec.prior_index != len(spec.prior_tables) - 1))
+        self.prior = np.ascontiguousarray(np.transpose(spec.prior_tables, (1, 2, 0)))  # (T, n, tables)
+        self.noise = np.empty((ticks + 1, N))
+        for j in range(N):
+            self.noise[:, j] = spec.noise_std[j] * np.random.default_rng(spec.seed[j]).standard_normal(ticks + 1)
+        self.dominant = np.zeros((ticks, N), dtype=np.int8) if record_dominant else None
+        self.angles = frozenset(spec.angle_indices)
+        nq = plant.num_positions
+        positions = range(nq) if plant.success_positions is None else plant.success_positions
+        self.success_rows = [(p, float(plant.goal[p]), success.angle) for p in positions] + [
+            (nq + j, float(plant.goal[nq + j]), success.velocity) for j in range(nq)]
+        nz = lambda a: bool(np.any(a != 0))
+        A, B, c, K = spec.A, spec.B, spec.c, spec.K
+        self.A_terms = [[(j, np.ascontiguousarray(A[:, r, j])) for j in range(nx) if nz(A[:, r, j])]
+                        for r in range(nx)]
+        self.c_rows = [np.ascontiguousarray(c[:, r]) if nz(c[:, r]) else None for r in range(nx)]
+        self.B_rows = [np.ascontiguousarray(B[:, r]) if nz(B[:, r]) else None for r in range(nx)]
+        self.K_cols = [(j, np.ascontiguousarray(K[:, j])) for j in range(nx) if nz(K[:, j])]
+        self.xi = [[float(spec.xi[i, j, 0]) if np.all(spec.xi[i, j] == spec.xi[i, j, 0])
+                    else np.ascontiguousarray(spec.xi[i, j]) for j in range(nx)] for i in range(n)]
+
+    def derivative(self, x, u):
+        return self.plant.derivative(x, u[None, :])
+
+    def initial(self) -> np.ndarray:
+        S = np.zeros((self.F, self.N))
+        x0 = self.spec.x0
+        S[:self.nx] = x0 - self.dt * self.derivative(x0, np.zeros(self.N))
+        S[self.FIRST] = S[self.FTICK] = -1
+        return S
+
+    def _differences(self, x):
+        """wrap(x − x_i) per module (n, nx, N), each distinct wrap computed once."""
+        d = np.empty((self.n, self.nx, self.N))
+        cache = {}
+        for i in range(self.n):
+            for j in range(self.nx):
+                v = self.xi[i][j]
+                key = (j, v) if isinstance(v, float) else None
+                w = cache.get(key) if key else None
+                if w is None:
+                    w = x[j] - v
+                    if j in self.angles:
+                        w = _wrap(w)
+                    if key:
+                        cache[key] = w
+                d[i, j] = w
+        return d
+
+    def _inside(self, x):
+        inside = np.ones(self.N, dtype=bool)
+        for row, goal, bound in self.success_rows:
+            delta = x[row] - goal
+            if row in self.angles:
+                delta = _wrap(delta)
+            inside &= np.abs(delta) < bound
+        return inside
+
+    def _broken(self, x):
+        bad = np.zeros(self.N, dtype=bool)
+        for j in range(self.nx):
+            bad |= ~np.isfinite(x[j]) | (np.abs(x[j]) > self.state_limit)
+        return bad
+
+    def tick(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray):
+        """Tick k at state x (nx, N): writes S_new; returns (the state to go on from, whether a trial
+        failed just now and that state differs from x: its last finite state)."""
+        n, nx, N, spec = self.n, self.nx, self.N, self.spec
+        with np.errstate(all="ignore"):  # a diverging trial is caught below, alone
+            failed = S[self.FCODE] != 0
+            newly = self._broken(x) & ~failed
+            frozen = failed | newly
+            if frozen.any():
+                x = np.where(frozen, S[:nx], x)
+            x_prev, u_prev = S[:nx], S[self.UPREV]
+            xdot = (x - x_prev) / self.dt
+            d = self._differences(0.5 * (x + x_prev))
+            e = None
+            for r in range(nx):  # e_i = Σ_r (c + A·d + B·u − ẋ)_r², r in order
+                p = self.c_rows[r]
+                for j, a in self.A_terms[r]:
+                    p = a * d[:, j] if p is None else p + a * d[:, j]
+                if self.B_rows[r] is not None:
+                    p = self.B_rows[r] * u_prev if p is None else p + self.B_rows[r] * u_prev
+                residual = -np.broadcast_to(xdot[r], (n, N)) if p is None else p - xdot[r]
+                e = residual * residual if e is None else e + residual * residual
+            if self.use_decay:
+                e = self.decay * S[self.E:self.E + n] + (1.0 - self.decay) * e
+            if self.use_prior:
+                log_prior = self.prior[min(k, len(self.prior) - 1)][:, spec.prior_index]
+                best = np.where(np.isfinite(log_prior), e, np.inf).min(axis=0)
+                z = log_prior - (e - best) * self.inv2s2
+                z -= z.max(axis=0)
+            else:
+                z = -(e - e.min(axis=0)) * self.inv2s2
+            w = np.exp(z)
+            total = w[0].copy()
+            for i in range(1, n):
+                total += w[i]
+            lam = w / total
+            dk = self._differences(x)
+            ui = None
+            for j, kj in self.K_cols:  # K_i·wrap(x − x_i), j in order; u_i is its negative
+                ui = kj * dk[:, j] if ui is None else ui + kj * dk[:, j]
+            if ui is None:
+                ui = np.zeros((n, N))
+            weighted = lam * ui
+            u = weighted[0].copy()
+            for i in range(1, n):
+                u += weighted[i]
+            u = -u
+            if self.has_limit:
+                u = np.minimum(np.maximum(u, -spec.torque_limit), spec.torque_limit)
+            bad_u = ~np.isfinite(u) & ~frozen
+            S_new[self.FIRST:] = S[self.FIRST:]
+            if frozen.any() or bad_u.any():
+                S_new[self.FTICK] = np.where(newly | bad_u, k, S[self.FTICK])
+                S_new[self.FCODE] = np.where(newly, 1, np.where(bad_u, 2, S[self.FCODE]))
+                frozen = frozen | bad_u
+                u = np.where(frozen, 0.0, u)
+                e = np.where(frozen, S[self.E:self.E + n], e)
+            applied = np.where(frozen, 0.0, u + self.noise[k])
+            S_new[:nx] = x
+            S_new[self.UPREV] = u
+            S_new[self.UAPP] = applied
+            S_new[self.E:self.E + n] = e
+            inside = self._inside(x) & ~frozen
+            first = S[self.FIRST]
+            S_new[self.FIRST] = np.where(inside & (first < 0), k, first)
+            S_new[self.RUN] = np.where(inside, S[self.RUN] + 1, 0.0)
+            S_new[self.PEAK] = np.maximum(S[self.PEAK], np.where(frozen, 0.0, np.abs(u)))
+            if self.dominant is not None:
+                self.dominant[k] = np.argmax(lam, axis=0) + 1
+        return x, bool(newly.any())
+
+    def final(self, x: np.ndarray, S: np.ndarray) -> dict:
+        """The statistics with the final state x_ticks counted (no update runs at the end)."""
+        nx, k = self.nx, self.ticks
+        S = S.copy()
+        with np.errstate(all="ignore"):
+            failed = S[self.FCODE] != 0
+            newly = self._broken(x) & ~failed
+            S[self.FTICK] = np.where(newly, k, S[self.FTICK])
+            S[self.FCODE] = np.where(newly, 1, S[self.FCODE])
+            frozen = failed | newly
+            x = np.where(frozen, S[:nx], x)
+            inside = self._inside(x) & ~frozen
+            first = np.where(inside & (S[self.FIRST] < 0), k, S[self.FIRST])
+            run = np.where(inside, S[self.RUN] + 1, 0.0)
+        return dict(final_state=x.T.copy(), first_tick=first.astype(int), run_at_end=run.astype(int),
+                    peak_torque=S[self.PEAK].copy(), failure_tick=S[self.FTICK].astype(int),
+                    failure=S[self.FCODE].astype(int),
+                    dominant=None if self.dominant is None else self.dominant.T.copy())
+
+
+class BatchedMosaic(LeafSystem):
+    """N MOSAIC trials of one plant in one system (see the module docstring).
+
+    .. pydrake_system::
+
+        name: BatchedMosaic
+        output_ports:
+        - statistics
+
+    Continuous state: the N trials' states, (nx, N) flattened (entry j of every trial, then j + 1).
+    Discrete state: one group (F, N) flattened: x_{k−1}, u_{k−1}, the applied torque, E, and the
+    statistics. ``statistics`` is that group (a state output port: no direct feedthrough).
+
+    Args:
+        trials: the :class:`BatchTrial` records. prior_tables: log-prior tables (T, n) they index.
+        plant: the :class:`~mosaic_drake.plants.base.PlantSpec`; it must offer a ``derivative``.
+        success: the :class:`~mosaic_drake.experiments.config.SuccessRegion` (any object with
+            ``angle`` and ``velocity``).
+        dt: the tick [s]. ticks: how many ticks the run lasts.
+        record_dominant: also keep each trial's dominant module per tick (for symbol sequences).
+        state_limit: a state entry beyond this counts as diverged.
+    """
+
+    def __init__(self, trials: Sequence[BatchTrial], prior_tables: Sequence[np.ndarray], *, plant,
+                 success, dt: float, ticks: int, record_dominant: bool = False, state_limit: float = 1e6):
+        super().__init__()
+        if plant.derivative is None:
+            raise InvalidParameterError("plant", f"the {plant.name} declares no vectorized derivative.")
+        self.dt = check_positive("dt", dt)
+        self.spec = BatchSpec(trials, prior_tables, self.dt)
+        if self.spec.nx != plant.num_states:
+            raise InvalidParameterError("modules", f"the modules have {self.spec.nx} states, the "
+                                        f"{plant.name} {plant.num_states}.")
+        self.ticks = int(ticks)
+        self.core = _Tick(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant)
+        nx, N = self.spec.nx, self.spec.N
+        self._shape = (nx, N)
+        self.DeclareContinuousState(nx * N)
+        self._S = self.DeclareDiscreteState(self.core.F * N)
+        self.DeclareStateOutputPort("statistics", self._S)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.dt, 0.0, self._update)
+
+    def _statistics(self, context) -> np.ndarray:
+        return context.get_discrete_state(self._S).get_value().reshape(self.core.F, self.spec.N)
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        x = context.get_continuous_state_vector().get_value().reshape(self._shape)
+        S = self._statistics(context)
+        out = derivatives.get_mutable_vector().get_mutable_value().reshape(self._shape)
+        frozen = S[self.core.FCODE] != 0
+        with np.errstate(all="ignore"):
+            out[:] = self.core.derivative(x, S[self.core.UAPP])
+        if frozen.any():
+            out[:, frozen] = 0.0
+
+    def _update(self, context, state):
+        k = int(round(context.get_time() / self.dt))
+        x = context.get_continuous_state_vector().get_value().reshape(self._shape)
+        S_new = state.get_mutable_discrete_state(self._S).get_mutable_value().reshape(self.core.F, self.spec.N)
+        x_new, reset = self.core.tick(k, x, self._statistics(context), S_new)
+        if reset:  # a trial just failed: it carries on, frozen, from its last finite state
+            state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(x_new.ravel())
+
+    def SetInitialState(self, context) -> None:
+        """x_0 of every trial, x_{−1} = x_0 − dt·f(x_0, 0), u_{−1} = 0, empty statistics."""
+        context.SetTime(0.0)
+        context.SetContinuousState(self.spec.x0.ravel())
+        context.get_mutable_discrete_state(self._S).SetFromVector(self.core.initial().ravel())
+
+    def results(self, context) -> dict:
+        """Per-trial arrays: final_state (N, nx), first_tick, run_at_end, peak_torque, failure_tick,
+        failure (a :data:`FAILURES` code) and, when recorded, dominant (N, ticks)."""
+        x = context.get_continuous_state_vector().CopyToVector().reshape(self._shape)
+        return self.core.final(x, self._statistics(context))

@@ -1,0 +1,181 @@
+"""The batched engine: a single run's semantics, bitwise independence of trials, failure isolation,
+agreement with the per-trial engine, and sweeps on a real Dask cluster."""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mosaic_drake import SweepConfig, SwingUpConfig, plant_spec, run_sweep
+from mosaic_drake.experiments.batch import run_batch
+from mosaic_drake.experiments.config import SuccessRegion
+from mosaic_drake.systems.batched import BatchedMosaic, BatchTrial
+
+from .paper_equations import paper_dynamics
+
+ACROBOT = plant_spec("acrobot")
+MODULES = {R: tuple(ACROBOT.modules(R)) for R in (0.0005, 0.002, 0.01)}
+
+
+def _trials(count, rng):
+    out = []
+    for j in range(count):
+        R = (0.0005, 0.002, 0.01)[j % 3]
+        out.append(BatchTrial(
+            modules=MODULES[R], x0=(math.pi / 12 + rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 0.0, 0.0),
+            seed=int(rng.integers(2**31)), sigma=float(rng.choice([0.5, 1.0, 2.0])),
+            epsilon=float(rng.choice([0.0, 0.02])), torque_limit=[None, 50.0][j % 2],
+            prior=[None, 0][j % 2]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def table():
+    rng = np.random.default_rng(0)
+    logits = rng.normal(size=(500, 4)) * 30
+    return logits - np.log(np.exp(logits - logits.max(1, keepdims=True)).sum(1, keepdims=True)) - logits.max(1, keepdims=True)
+
+
+def test_a_trial_is_bitwise_the_same_alone_anywhere_in_any_batch(table):
+    rng = np.random.default_rng(1)
+    trials = _trials(60, rng)
+    full = run_batch(trials, [table], duration=6.0)
+    for j in (0, 7, 31, 59):
+        assert run_batch([trials[j]], [table], duration=6.0)[0] == full[j]
+    order = rng.permutation(60)[:25]
+    part = run_batch([trials[j] for j in order], [table], duration=6.0)
+    assert all(part[q] == full[p] for q, p in enumerate(order))
+    assert len({r.final_state for r in full}) == 60  # they are 60 different runs
+
+
+def test_a_diverging_trial_fails_alone_and_changes_no_other_by_a_bit(table):
+    rng = np.random.default_rng(2)
+    trials = _trials(20, rng)
+    blowing = BatchTrial(modules=MODULES[0.002], x0=(0.1, 0.0, 1e5, -1e5), seed=3)
+    nan_prior = np.vstack([table[:5], np.full((5, 4), -np.inf)])  # every module excluded from tick 5
+    poisoned = BatchTrial(modules=MODULES[0.002], x0=(0.3, 0.0, 0.0, 0.0), seed=4, prior=1)
+    with_bad = run_batch(trials[:10] + [blowing, poisoned] + trials[10:], [table, nan_prior], duration=4.0)
+    clean = run_batch(trials, [table, nan_prior], duration=4.0)
+    assert with_bad[:10] + with_bad[12:] == clean
+    assert with_bad[10].error and "state" in with_bad[10].error and not with_bad[10].success
+    assert with_bad[11].error and "torque" in with_bad[11].error and "t = 0.05 s" in with_bad[11].error
+    assert all(np.isfinite(with_bad[k].final_state).all() for k in (10, 11))  # frozen, last finite
+
+
+def test_the_first_tick_is_a_single_runs_first_tick():
+    # Tick 0: x_{-1} = x_0 − dt·f(x_0, 0) (Appendix 1's f written out), u_{-1} = 0, λ from Eq. 1,
+    # u from Eqs. 13 and 18.
+    trial = BatchTrial(modules=MODULES[0.002], x0=(0.5, 0.1, 0.2, -0.3), seed=0, noise_std=0.0)
+    system = BatchedMosaic([trial], [], plant=ACROBOT, success=SuccessRegion(), dt=0.01, ticks=1)
+    context = system.CreateDefaultContext()
+    system.SetInitialState(context)
+    x0 = np.array(trial.x0)
+    S = context.get_discrete_state_vector().CopyToVector().reshape(system.core.F, 1)
+    x_prev = x0 - 0.01 * paper_dynamics(x0, 0.0)
+    np.testing.assert_allclose(S[:4, 0], x_prev, rtol=1e-12)
+    S_new = np.empty_like(S)
+    system.core.tick(0, x0[:, None].copy(), S, S_new)
+    measured = (x0 - x_prev) / 0.01
+    e = np.array([np.sum((m.A @ _wrap(0.5 * (x0 + x_prev) - m.x) - measured) ** 2) for m in MODULES[0.002]])
+    lam = np.exp(-(e - e.min()) / 2.0)
+    lam /= lam.sum()
+    u = sum(lam[i] * -(m.K[0] @ _wrap(x0 - m.x)) for i, m in enumerate(MODULES[0.002]))
+    np.testing.assert_allclose(S_new[system.core.E:system.core.E + 4, 0], e, rtol=1e-9)
+    assert S_new[system.core.UPREV, 0] == pytest.approx(u, rel=1e-9)
+
+
+def _wrap(d):
+    d = np.array(d, dtype=float)
+    d[:2] = np.pi - np.mod(np.pi - d[:2], 2 * np.pi)
+    return d
+
+
+def _two_proportion_z(k1, n1, k2, n2):
+    p = (k1 + k2) / (n1 + n2)
+    if p in (0.0, 1.0):
+        return 0.0
+    return (k1 / n1 - k2 / n2) / math.sqrt(p * (1 - p) * (1 / n1 + 1 / n2))
+
+
+def test_the_batched_and_per_trial_engines_agree_in_statistics():
+    config = dict(R_values=[0.002, 0.01], trials=100, seed=100)
+    batched = run_sweep(SweepConfig(engine="batched", **config), progress=False)
+    reference = run_sweep(SweepConfig(engine="per-trial", **config), progress=False)
+    for b, r in zip(batched.cells, reference.cells):
+        print(b.R, b.imitation, "batched", b.successes, b.mean_time, "per-trial", r.successes, r.mean_time)
+        assert (b.R, b.imitation) == (r.R, r.imitation)
+        assert abs(_two_proportion_z(b.successes, b.trials, r.successes, r.trials)) < 2.58  # 1 % level
+        if b.mean_time is not None and r.mean_time is not None and min(b.successes, r.successes) >= 20:
+            assert abs(b.mean_time - r.mean_time) < 0.35 * max(b.mean_time, r.mean_time)
+
+
+def test_every_plant_with_a_derivative_runs_batched():
+    for name in ("pendulum", "cartpole"):
+        spec = plant_spec(name)
+        trials = [BatchTrial(modules=tuple(spec.modules(spec.default_R)), x0=spec.default_initial_state,
+                             seed=s) for s in range(3)]
+        results = run_batch(trials, plant=name, duration=20.0 if name == "pendulum" else 30.0)
+        print(name, results)
+        assert sum(r.success and r.stays for r in results) >= 2
+
+
+# --- Dask ---------------------------------------------------------------------------------------
+
+def _start(args, log):
+    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    pytest.importorskip("distributed")
+    dask = str(Path(sys.executable).with_name("dask"))
+    file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "cluster.log", "w")
+    procs = [_start([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--dashboard-address",
+                     "127.0.0.1:0", "--scheduler-file", str(file)], log)]
+    deadline = time.time() + 60
+    while not file.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    assert file.exists(), (tmp_path / "cluster.log").read_text()
+    for _ in range(2):
+        procs.append(_start([dask, "worker", "--scheduler-file", str(file), "--nthreads", "1",
+                             "--nworkers", "1", "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"],
+                            log))
+    import json
+
+    from distributed import Client
+
+    address = json.loads(file.read_text())["address"]
+    with Client(address, timeout="30s") as client:
+        client.wait_for_workers(2, timeout=60)
+    try:
+        yield address, procs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=30)
+        log.close()
+
+
+def test_a_sweep_on_a_dask_cluster_equals_the_local_sweep_even_when_a_worker_dies(dask_cluster):
+    address, procs = dask_cluster
+    config = SweepConfig(R_values=[0.002, 0.01], trials=12, seed=7, batch_size=4)
+    local = run_sweep(config, progress=False)
+    killed = []
+
+    def kill_one_worker(outcomes):
+        if not killed:
+            os.killpg(procs[1].pid, signal.SIGKILL)  # the worker and its nanny: gone for good
+            killed.append(True)
+
+    remote = run_sweep(config, progress=False, scheduler=address, on_trials=kill_one_worker)
+    assert killed and procs[1].wait(timeout=30) is not None
+    assert remote.cells == local.cells
+    assert remote.trials == local.trials
