@@ -29,11 +29,12 @@ from .core.responsibility import responsibility
 from .core.symbols import SymbolRun, dominant_modules, symbol_runs, symbol_sequence
 from .experiments.config import ObserveConfig, SuccessRegion, SweepConfig, SwingUpConfig, load_config
 from .experiments.imitate import imitate, learner_config
+from .experiments.learn import LearnConfig, run_learning
 from .experiments.observe import MakeObserverDiagram, Observation, observe
 from .experiments.sweep import run_sweep
 from .experiments.swingup import MakeSwingUpDiagram, SwingUpResult, SwingUpRunner, simulate_swingup
 from .io.teacher import Teacher, load_teacher, save_teacher
-from .plants import PLANTS, PlantSpec, plant_spec
+from .plants import PLANTS, PlantSpec, plant_spec, register_plant
 from .plants.acrobot import (
     ACROBOT_ANGLE_INDICES,
     ACROBOT_EQUILIBRIA,
@@ -47,8 +48,9 @@ from .plants.acrobot import (
 )
 from .systems.controller import AddMosaicController, AddMosaicObserver, MosaicController, MosaicObserver
 from .systems.mixer import ResponsibilityMixer
-from .systems.module import AddMosaicModule, MakeMosaicModule, MosaicModule
+from .systems.module import AddForwardModels, AddModuleControllers, AddMosaicModule, MakeMosaicModule, MosaicModule
 from .systems.noise import AddTorqueNoise
+from .viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
 
 __version__ = "0.2.0"
 

@@ -9,10 +9,28 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
 from typing import Optional, Sequence
 
+from pydrake.common.yaml import yaml_load
+from pydrake.geometry import Meshcat
+
 from .core.errors import MosaicError
+from .experiments.config import ObserveConfig, SweepConfig, SwingUpConfig, load_config
+from .experiments.diagrams import write_diagrams
+from .experiments.imitate import imitate
+from .experiments.learn import LearnConfig, run_learning
+from .experiments.observe import observe
+from .experiments.sweep import TrialsFile, run_sweep, write_sweep
+from .experiments.swingup import SwingUpRunner
+from .io.teacher import Teacher, load_teacher, save_teacher
+from .plants import PLANTS, PlantSpec, plant_spec
+from .viz.meshcat import legend_html, legend_text, write_recording
+from .viz.plots import figure_imitation, figure_observation, figure_swingup, save_figure
 
 
 class _Parser(argparse.ArgumentParser):
@@ -35,10 +53,8 @@ def _finite_float(text: str) -> float:
 
 
 def _plant_option(p: argparse.ArgumentParser) -> None:
-    from .plants import PLANTS
-
     p.add_argument("--plant", choices=list(PLANTS), default=None,
-                   help="the plant (default acrobot, the paper's; or a --config file's)")
+                   help="the plant; default acrobot (the paper's) or the --config file's")
 
 
 def _config_option(p: argparse.ArgumentParser, what: str) -> None:
@@ -60,8 +76,8 @@ def _add_swingup_options(p: argparse.ArgumentParser) -> None:
     _plant_option(p)
     _config_option(p, "SwingUpConfig")
     p.add_argument("--R", type=_finite_float, default=None,
-                   help="torque cost R (> 0); default the plant's: 0.002 (acrobot, the paper's Fig. 5), "
-                        "0.01 (pendulum), 5e-05 (cartpole)")
+                   help="torque cost R (> 0); default the plant's: " + ", ".join(
+                       f"{spec.default_R:g} ({name})" for name, spec in PLANTS.items()))
     p.add_argument("--theta1", type=_finite_float, default=None,
                    help="initial angle of the plant's first joint [rad]; default the plant's start "
                         "(acrobot: θ1 = π/6)")
@@ -106,9 +122,6 @@ def _check_writable(flag: str, path) -> None:
     """Raises a usage error unless ``path`` could be written as a file."""
     if not path:
         return
-    import os
-    from pathlib import Path
-
     target = Path(path)
     if target.is_dir():
         raise _UsageError(f"mosaic-drake: {flag} {path} is a folder; give a file name.")
@@ -119,22 +132,16 @@ def _check_writable(flag: str, path) -> None:
         raise _UsageError(f"mosaic-drake: {flag} {path}: cannot create files under {parent}.")
 
 
-def _open_meshcat(args, html):
+def _open_meshcat(args, html, spec: PlantSpec):
     """A Meshcat when one is needed (live view or a recording), else None."""
     if not (args.meshcat or html):
         return None
-    from pydrake.geometry import Meshcat
-
     meshcat = Meshcat()
     if args.meshcat:
-        from .viz.meshcat import legend_text
-
         out = sys.stderr if args.json else sys.stdout
         print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
-        print(legend_text(4), file=out, flush=True)
+        print(legend_text(spec.num_modules, spec.module_names, spec.name), file=out, flush=True)
         if args.wait:
-            import time
-
             print("Waiting for a browser to connect ...", file=sys.stderr, flush=True)
             while meshcat.GetNumActiveConnections() == 0:
                 time.sleep(0.2)
@@ -225,29 +232,28 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _config(schema, args, overrides: dict):
+def _file_fields(schema, args) -> dict:
+    """The fields ``--config FILE`` gives (typed by ``yaml_load_typed``), or {} without one."""
+    if not getattr(args, "config", None):
+        return {}
+    loaded = load_config(schema, filename=args.config)
+    try:
+        keys = yaml_load(filename=args.config) or {}
+    except Exception:  # load_config has read it already; a non-mapping top level names no fields
+        keys = {}
+    return {k: getattr(loaded, k) for k in keys}
+
+
+def _config(schema, args, overrides: dict, given: Optional[dict] = None):
     """``schema`` from ``--config FILE`` (when given) with the flags that were given laid over it."""
-    from pydrake.common.yaml import yaml_load
-
-    from .experiments.config import load_config
-
-    given = {}
-    if getattr(args, "config", None):
-        loaded = load_config(schema, filename=args.config)
-        try:
-            keys = yaml_load(filename=args.config) or {}
-        except Exception:
-            keys = {}
-        given = {k: getattr(loaded, k) for k in keys}
-    given.update({k: v for k, v in overrides.items() if v is not None})
-    return schema(**given)
+    fields = dict(_file_fields(schema, args) if given is None else given)
+    fields.update({k: v for k, v in overrides.items() if v is not None})
+    return schema(**fields)
 
 
-def _initial_state(args, plant_name: str):
-    """--initial-state, or --theta1/--theta2 laid over the plant's default start; None if none given."""
-    from .plants import plant_spec
-
-    spec = plant_spec(plant_name)
+def _initial_state(args, spec: PlantSpec, base) -> Optional[list]:
+    """--initial-state, or --theta1/--theta2 laid over ``base`` (the file's start or the plant's
+    default); None when no flag gives one."""
     if args.initial_state is not None:
         if args.theta1 is not None or args.theta2 is not None:
             raise _UsageError("mosaic-drake: give --initial-state or --theta1/--theta2, not both.")
@@ -256,32 +262,30 @@ def _initial_state(args, plant_name: str):
         raise _UsageError(f"mosaic-drake: --theta2 is the acrobot's; the {spec.name} has one joint angle.")
     if args.theta1 is None and args.theta2 is None:
         return None
-    x0 = list(spec.default_initial_state)
+    x0 = list(base)
     for value, index in zip((args.theta1, args.theta2), spec.angle_indices):
         if value is not None:
             x0[index] = value
     return x0
 
 
-def _swingup_config(args, learner: bool = False):
-    from .experiments.config import SwingUpConfig
-
-    plant = args.plant
-    if plant is None and args.config:
-        plant = _config(SwingUpConfig, args, {}).plant
-    plant = plant or "acrobot"
-    initial = _initial_state(args, plant)
-    if initial is None and learner and plant == "acrobot" and not args.config:
-        initial = [math.pi / 12, 0.0, 0.0, 0.0]  # the paper's learner (Sec. 3.3.1)
+def _swingup_config(args, learner: bool = False) -> SwingUpConfig:
+    """The swing-up (``learner``: the imitating learner's) config from --config and the flags."""
+    given = _file_fields(SwingUpConfig, args)
+    spec = plant_spec(args.plant or given.get("plant", "acrobot"))
+    if given.get("initial_state") is not None:
+        start = given["initial_state"]
+    else:
+        start = spec.learner_initial_state if learner else spec.default_initial_state
+        if learner:
+            given["initial_state"] = start
     return _config(SwingUpConfig, args, dict(
         plant=args.plant, R=args.R, sigma=args.sigma, epsilon=args.epsilon, duration=args.duration,
-        initial_state=initial, noise=False if args.no_noise else None, seed=args.seed,
-        torque_limit=args.torque_limit))
+        initial_state=_initial_state(args, spec, start), noise=False if args.no_noise else None,
+        seed=args.seed, torque_limit=args.torque_limit), given)
 
 
 def _cmd_swingup(args) -> int:
-    from .experiments.swingup import SwingUpRunner
-
     config = _swingup_config(args)
     _check_writable("--save", args.save)
     plot, html = _view_targets(args, "swingup")
@@ -289,7 +293,7 @@ def _cmd_swingup(args) -> int:
         if args.meshcat or args.html:
             raise _UsageError(f"mosaic-drake swingup: --meshcat and --html cannot draw the {config.plant}.")
         html = None
-    meshcat = _open_meshcat(args, html)
+    meshcat = _open_meshcat(args, html, config.plant_spec())
     runner = SwingUpRunner(config, meshcat=meshcat)
     result = runner.run(record=bool(html), realtime_rate=1.0 if args.meshcat else 0.0)
     if args.json:
@@ -300,13 +304,9 @@ def _cmd_swingup(args) -> int:
         print(f"Symbol sequence: {result.symbols}")
         print(f"Peak torque: {result.peak_torque:.1f} N·m")
     if args.save:
-        from .io.teacher import Teacher, save_teacher
-
         _say(args, f"Saved the run as a teacher: {save_teacher(args.save, Teacher.from_result(result))}")
-    from .viz.plots import figure_swingup
-
     _write_views(args, plot, html, meshcat, lambda: figure_swingup(result), "MOSAIC swing-up",
-                 len(runner.modules))
+                 config.plant_spec())
     return 0
 
 
@@ -316,30 +316,20 @@ def _outcome(run) -> str:
     return f"{goal}; {'stays up' if run.stays else 'does not stay up'}"
 
 
-def _write_views(args, plot, html, meshcat, make_figure, title, num_modules) -> None:
+def _write_views(args, plot, html, meshcat, make_figure, title, spec: PlantSpec) -> None:
     if plot:
-        from .viz.plots import save_figure
-
         _say(args, f"Wrote the plot: {save_figure(make_figure(), plot)}")
     if html:
-        from .viz.meshcat import legend_html, write_recording
-
-        _say(args, f"Wrote the Meshcat recording: {write_recording(meshcat, html, legend=legend_html(num_modules, title))}")
+        _say(args, f"Wrote the Meshcat recording: {write_recording(meshcat, html, legend=legend_html(spec.num_modules, title, spec.module_names))}")
 
 
 def _cmd_observe(args) -> int:
-    from .experiments.config import ObserveConfig
-    from .experiments.observe import observe
-    from .io.teacher import load_teacher
-
     config = _config(ObserveConfig, args, dict(plant=args.plant, R=args.R, sigma=args.sigma,
                                                epsilon=args.epsilon))
     teacher = load_teacher(args.teacher)
     _check_writable("--plot", args.plot)
     observation = observe(teacher, config=config)
     if args.plot:
-        from .viz.plots import figure_observation, save_figure
-
         _say(args, f"Wrote the plot: {save_figure(figure_observation(teacher, observation), args.plot)}")
     if args.json:
         print(json.dumps(observation.summary()))
@@ -353,9 +343,6 @@ def _cmd_observe(args) -> int:
 
 
 def _cmd_imitate(args) -> int:
-    from .experiments.imitate import imitate
-    from .io.teacher import load_teacher
-
     config = _swingup_config(args, learner=True)
     teacher = load_teacher(args.teacher)
     plot, html = _view_targets(args, "imitate")
@@ -363,7 +350,7 @@ def _cmd_imitate(args) -> int:
         if args.meshcat or args.html:
             raise _UsageError(f"mosaic-drake imitate: --meshcat and --html cannot draw the {config.plant}.")
         html = None
-    meshcat = _open_meshcat(args, html)
+    meshcat = _open_meshcat(args, html, config.plant_spec())
     result = imitate(teacher, config=config, meshcat=meshcat, record=bool(html),
                      realtime_rate=1.0 if args.meshcat else 0.0)
     run = result.swingup
@@ -375,17 +362,12 @@ def _cmd_imitate(args) -> int:
         print(f"Teacher's symbols:    {result.teacher_symbols}")
         print(f"Recognized symbols:   {result.recognized_symbols}")
         print(f"Learner's symbols:    {run.symbols}")
-    from .viz.plots import figure_imitation
-
     _write_views(args, plot, html, meshcat, lambda: figure_imitation(result),
-                 "Imitation (left: the teacher)", run.lam.shape[1])
+                 "Imitation (left: the teacher)", config.plant_spec())
     return 0
 
 
 def _cmd_sweep(args) -> int:
-    from .experiments.config import SweepConfig
-    from .experiments.sweep import TrialsFile, run_sweep, write_sweep
-
     config = _config(SweepConfig, args, dict(
         plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed,
         engine=args.engine, batch_size=args.batch_size))
@@ -403,8 +385,6 @@ def _cmd_sweep(args) -> int:
     paths = write_sweep(result, args.out)
     paths["trials"] = rows.path
     if args.json:
-        from dataclasses import asdict
-
         print(json.dumps({"cells": [asdict(c) for c in result.cells],
                           "teacher_seed": result.teacher_seed, "config": config.to_dict()}))
         return 0
@@ -421,16 +401,12 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_learn(args) -> int:
-    from .experiments.learn import LearnConfig, run_learning
-
     if args.no_torque_limit and args.torque_limit is not None:
         raise _UsageError("mosaic-drake learn: give --torque-limit or --no-torque-limit, not both.")
     config = _config(LearnConfig, args, dict(
         plant=args.plant, episodes=args.episodes, perturb=args.perturb, seed=args.seed,
         duration=args.duration, torque_limit=args.torque_limit))
     if args.no_torque_limit:
-        from dataclasses import replace
-
         config = replace(config, torque_limit=None)
 
     def show(e):
@@ -452,8 +428,6 @@ def _cmd_learn(args) -> int:
 
 
 def _cmd_diagrams(args) -> int:
-    from .experiments.diagrams import write_diagrams
-
     _check_writable("--out", f"{args.out}/swingup.dot")
     for path in write_diagrams(args.out):
         print(f"Wrote {path}")
@@ -461,8 +435,6 @@ def _cmd_diagrams(args) -> int:
 
 
 def _cmd_modules(args) -> int:
-    from .plants import plant_spec
-
     spec = plant_spec(args.plant or "acrobot")
     modules = spec.modules(spec.default_R if args.R is None else args.R)
     if args.json:

@@ -51,9 +51,14 @@ def test_reward_model_is_minus_hessian_of_eq_19_off_equilibrium():
 
 
 def test_equilibria_are_equilibria():
+    # Drake's plant, with the paper's parameters set by the package, rests at each of Fig. 4's points.
     plant, context = acrobot_context()
+    plant.get_input_port().FixValue(context, [0.0])
     for x in ACROBOT_EQUILIBRIA:
-        np.testing.assert_allclose(paper_dynamics(x, 0.0), 0.0, atol=1e-12)
+        context.SetContinuousState(x)
+        np.testing.assert_allclose(plant.EvalTimeDerivatives(context).CopyToVector(), 0.0, atol=1e-12)
+    context.SetContinuousState([0.3, 0.0, 0.0, 0.0])  # and not elsewhere
+    assert abs(plant.EvalTimeDerivatives(context).CopyToVector()[2]) > 0.1
 
 
 @pytest.mark.parametrize("field", ["m1", "l1", "Ic2", "gravity"])

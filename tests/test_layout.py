@@ -1,4 +1,4 @@
-"""Issue 6's house: layers without import circles, scenarios as YAML, a new plant as one file."""
+"""The house: layers without import circles, scenarios as YAML, a new plant as one file."""
 
 import ast
 import json
@@ -21,12 +21,13 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _imports(path: Path) -> set[str]:
-    """Every mosaic_drake module ``path`` imports, at the top or inside functions (ast.walk sees all)."""
+def _imports(path: Path, source: str | None = None) -> set[str]:
+    """Every mosaic_drake module ``path`` imports (its text, or ``source`` as if it were that file), at
+    the top or inside functions: ast.walk sees them all."""
     here = _module_name(path)
     package = here if path.name == "__init__.py" else here.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(ast.parse(path.read_text() if source is None else source)):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.startswith("mosaic_drake")}
         elif isinstance(node, ast.ImportFrom):
@@ -77,14 +78,10 @@ def test_the_import_graph_has_no_circle_even_through_lazy_imports():
     assert not any("mosaic_drake" in targets for name, targets in graph.items()), "a module imports the top package"
 
 
-def test_the_import_check_sees_imports_inside_functions(tmp_path):
-    # A circle closed by a function-level import, in a file the checker parses.
-    lazy = PACKAGE / "core" / "_lazy_probe_for_test.py"
-    lazy.write_text("def f():\n    from ..experiments import swingup\n")
-    try:
-        imports = _imports(lazy)
-    finally:
-        lazy.unlink()
+def test_the_import_check_sees_imports_inside_functions():
+    # A function-level import in core/ that would close a circle through experiments/.
+    probe = PACKAGE / "core" / "probe.py"
+    imports = _imports(probe, "def f():\n    from ..experiments import swingup\n")
     assert "mosaic_drake.experiments.swingup" in imports
     graph = {"a": {"b"}, "b": {"a"}}
     assert find_circle(graph) == ["a", "b", "a"]
@@ -185,3 +182,49 @@ def test_every_plant_swings_up_saves_a_teacher_and_observes_it(plant, tmp_path):
     # The acrobot's modules refuse another plant's teacher, naming the plant it was recorded on.
     wrong = cli("observe", "t.npz", "--json", cwd=tmp_path)
     assert wrong.returncode == 2 and f"recorded on the {plant}" in wrong.stderr, wrong.stderr
+
+
+@pytest.mark.parametrize("command, text, check", [
+    (["sweep", "--trials", "1", "--workers", "1", "--no-progress", "--json", "--out", "out"],
+     "R_values: [0.01]\ntrials: 1\nbatch_size: 2\n", lambda out: [c["R"] for c in out["cells"]] == [0.01, 0.01]),
+    (["learn", "--json"], "plant: pendulum\nepisodes: 1\nduration: 1.0\n",
+     lambda out: out["config"]["plant"] == "pendulum" and len(out["episodes"]) == 1),
+    (["swingup", "--json", "--theta1", "0.3"], "initial_state: [0.5, 0.2, 0, 0]\nduration: 0.5\n",
+     lambda out: out["config"]["initial_state"] == [0.3, 0.2, 0.0, 0.0]),  # the flag lays over the file
+])
+def test_every_command_reads_its_config_file(command, text, check, tmp_path):
+    (tmp_path / "c.yaml").write_text(text)
+    proc = cli(*command, "--config", "c.yaml", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert check(json.loads(proc.stdout)), proc.stdout
+
+
+def test_observe_and_imitate_read_config_files_like_their_flags(tmp_path):
+    assert cli("swingup", "--R", "0.001", "--json", "--save", "t.npz", cwd=tmp_path).returncode == 0
+    (tmp_path / "o.yaml").write_text("R: 0.001\nsigma: 2.0\n")
+    by_file = cli("observe", "t.npz", "--config", "o.yaml", "--json", cwd=tmp_path)
+    by_flags = cli("observe", "t.npz", "--R", "0.001", "--json", cwd=tmp_path)
+    assert by_file.returncode == 0 and json.loads(by_file.stdout) == json.loads(by_flags.stdout)
+    (tmp_path / "i.yaml").write_text("R: 0.002\nduration: 4\nseed: 1\n")
+    by_file = cli("imitate", "--teacher", "t.npz", "--config", "i.yaml", "--json", cwd=tmp_path)
+    by_flags = cli("imitate", "--teacher", "t.npz", "--R", "0.002", "--duration", "4", "--seed", "1", "--json",
+                   cwd=tmp_path)
+    assert by_file.returncode == 0, by_file.stderr
+    assert json.loads(by_file.stdout) == json.loads(by_flags.stdout)
+    assert json.loads(by_file.stdout)["config"]["initial_state"][0] == pytest.approx(np.pi / 12)
+
+
+def test_a_users_own_plant_registers_by_name():
+    from dataclasses import replace
+
+    from mosaic_drake import register_plant
+
+    mine = replace(plant_spec("pendulum"), name="my_pendulum")
+    register_plant(mine)
+    try:
+        result = SwingUpRunner(SwingUpConfig(plant="my_pendulum", duration=10.0)).run()
+        assert result.success and result.config.R == plant_spec("pendulum").default_R
+        with pytest.raises(InvalidParameterError, match="already registered"):
+            register_plant(replace(mine))
+    finally:
+        PLANTS.pop("my_pendulum")

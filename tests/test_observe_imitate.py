@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 
-from mosaic_drake.core.symbols import symbol_sequence
 import pytest
 
 from mosaic_drake.plants.acrobot import acrobot_modules
@@ -87,14 +86,14 @@ def test_imitation_swings_the_learner_up_from_pi_over_12(default_teacher):
 
 
 def test_imitation_feeds_lambda_obs_into_eq_4(default_teacher):
-    teacher, _ = default_teacher
+    teacher, teacher_run = default_teacher
     result = imitate(teacher, config=learner_config(duration=3.0))
     run, log_prior = result.swingup, result.observation.log_lam
     for k in range(0, 300, 7):
         logits = log_prior[k] - run.errors[k] / 2.0  # Eq. 4 in logs, σ = 1
         w = np.exp(logits - logits.max())
         np.testing.assert_allclose(run.lam[k], w / w.sum(), rtol=1e-9, atol=1e-12, err_msg=f"tick {k}")
-    assert result.teacher_symbols == symbol_sequence(teacher.lam, float(np.median(np.diff(teacher.t))))
+    assert result.teacher_symbols == teacher_run.symbols  # what the teacher's own run reported
     assert result.observation.symbols.startswith("1") and result.observation.symbols.endswith("4")
     assert math.isclose(run.config.initial_state[0], math.pi / 12)
 

@@ -218,7 +218,7 @@ def model_errors(learned: Sequence, truth: Sequence[Module]) -> list[float]:
 def resynthesize(modules: Sequence[Module], learned: Sequence[LinearModel]) -> list[Module]:
     """Modules whose forward models are ``learned`` and whose K_i come from them by LQR (sign trick).
 
-    The reward models Q_i and R are kept; :func:`~mosaic_drake.modules.synthesize_controller` checks
+    The reward models Q_i and R are kept; :func:`~mosaic_drake.core.modules.synthesize_controller` checks
     the learned matrices (finite, shapes, Q̃ ⪰ 0) and names the module when LQR fails.
     """
     out = []

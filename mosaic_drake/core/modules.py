@@ -123,12 +123,21 @@ def check_modules(modules) -> tuple[Module, ...]:
     return modules
 
 
+#: The range of cost entries handed to Drake's LQR: beyond it the Riccati solve loses every digit, and
+#: near 1e308 Drake's own symmetry check overflows and aborts the process.
+COST_RANGE = (1e-12, 1e12)
+
+
 def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:
     R = check_finite_array("R", R)
     R = check_finite_array("R", np.atleast_2d(R), (num_inputs, num_inputs))
     check_symmetric("R", R)
     if np.min(np.linalg.eigvalsh(R)) <= 0.0:
         raise InvalidParameterError("R", f"R must be positive definite (R > 0), got {R.tolist()!r}.")
+    low, high = COST_RANGE
+    if np.max(np.abs(R)) > high or np.min(np.abs(np.diag(R))) < low:
+        raise InvalidParameterError(
+            "R", f"R must lie in [{low:g}, {high:g}] (its diagonal), got {R.tolist()!r}.")
     return R
 
 
@@ -161,6 +170,9 @@ def synthesize_controller(
     nu = B.shape[1]
     Q = check_finite_array(f"{q_name} ({module})", Q, (nx, nx))
     check_symmetric(f"{q_name} ({module})", Q)
+    if np.max(np.abs(Q)) > COST_RANGE[1]:
+        raise InvalidParameterError(
+            q_name, f"{q_name} ({module}) entries must be at most {COST_RANGE[1]:g} in size, got {Q.tolist()!r}.")
     R = _as_cost_matrix(R, nu)
     nq = nx // 2 if num_positions is None else check_int(
         "num_positions", num_positions, minimum=0, maximum=nx // 2)
@@ -177,7 +189,7 @@ def synthesize_controller(
         )
     try:
         # Exactly symmetric copies: Drake asserts symmetry to an absolute 1e-10 and aborts otherwise.
-        K, S = LinearQuadraticRegulator(A, B, 0.5 * (Q_lqr + Q_lqr.T), 0.5 * (R + R.T))
+        K, S = LinearQuadraticRegulator(A, B, 0.5 * Q_lqr + 0.5 * Q_lqr.T, 0.5 * R + 0.5 * R.T)
     except RuntimeError as exc:
         raise ControllerSynthesisError(f"LQR failed for {module}: {exc}") from exc
     K = np.array(K)

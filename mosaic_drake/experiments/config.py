@@ -18,6 +18,7 @@ refuses, so it fills a mutable twin of the schema that is then frozen. The simul
 own ``SimulatorConfig``, nested.
 """
 
+import copy
 import dataclasses
 import json
 import math
@@ -31,6 +32,7 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
 from ..core.errors import InvalidParameterError, check_finite_array, check_int, check_positive, check_seed
+from ..core.modules import wrap_angles
 from ..plants import PlantSpec, plant_spec
 
 #: Drake's fixed-step explicit Runge–Kutta schemes (error control off, fixed step).
@@ -171,8 +173,6 @@ class SuccessRegion(Config):
 
     def inside(self, x: np.ndarray, plant: Optional[PlantSpec] = None) -> np.ndarray:
         """Per row of x (…, nx): is the state inside the region around ``plant``'s goal (default acrobot)?"""
-        from ..core.modules import wrap_angles
-
         plant = plant_spec("acrobot") if plant is None else plant
         nq = plant.num_positions
         dx = wrap_angles(np.asarray(x) - plant.goal, plant.angle_indices)
@@ -215,8 +215,8 @@ class SwingUpConfig(Config):
         epsilon: brief-average time constant ε [s] (Eq. 7); 0 = off.
         dt: controller tick [s]; λ and u update every tick and u is held in between.
         duration: simulated time [s].
-        initial_state: x0 (the plant's state order, e.g. θ1, θ2, θ̇1, θ̇2 for the acrobot); None: the
-            plant's default (θ1 = π/6 at rest).
+        initial_state: x0 (the plant's state order, e.g. θ1, θ2, θ̇1, θ̇2 for the acrobot), stored as
+            a tuple; None: the plant's default (θ1 = π/6 at rest).
         noise: add torque noise N(0, dt) per tick (Appendix 1).
         noise_std: its standard deviation [N·m] when not the paper's √dt; None: √dt.
         seed: the noise seed (same seed, same run).
@@ -256,7 +256,7 @@ class SwingUpConfig(Config):
                 "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}.")
         if self.initial_state is not None:
             x0 = check_finite_array("initial_state", self.initial_state, (spec.num_states,))
-            object.__setattr__(self, "initial_state", [float(v) for v in x0])
+            object.__setattr__(self, "initial_state", tuple(float(v) for v in x0))
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
         object.__setattr__(self, "seed", check_seed("seed", self.seed))
@@ -265,6 +265,7 @@ class SwingUpConfig(Config):
         if self.noise_std is not None:
             check_positive("noise_std", self.noise_std)
         _check_simulator(self.simulator, self.dt)
+        object.__setattr__(self, "simulator", copy.deepcopy(self.simulator))  # not the caller's object
         if not isinstance(self.success, SuccessRegion):
             raise InvalidParameterError(
                 "success", f"success must be a SuccessRegion, got {type(self.success).__name__}.")
@@ -314,10 +315,10 @@ class ObserveConfig(Config):
         return plant_spec(self.plant)
 
 
-def _start(name: str, spec: PlantSpec, state) -> Optional[list[float]]:
+def _start(name: str, spec: PlantSpec, state) -> Optional[tuple[float, ...]]:
     if state is None:
         return None
-    return [float(v) for v in check_finite_array(name, state, (spec.num_states,))]
+    return tuple(float(v) for v in check_finite_array(name, state, (spec.num_states,)))
 
 
 @dataclass(frozen=True)
@@ -343,7 +344,7 @@ class SweepConfig(Config):
     """
 
     plant: str = "acrobot"
-    R_values: tuple[float, ...] = PAPER_R_VALUES
+    R_values: list[float] = PAPER_R_VALUES  # stored as a tuple
     trials: int = 50
     seed: int = 0
     workers: int = 0
@@ -393,18 +394,14 @@ class SweepConfig(Config):
     def plant_spec(self) -> PlantSpec:
         return plant_spec(self.plant)
 
-    def learner_state(self) -> list[float]:
+    def learner_state(self) -> tuple[float, ...]:
         if self.learner_initial_state is not None:
-            return list(self.learner_initial_state)
-        if self.plant == "acrobot":
-            return [math.pi / 12, 0.0, 0.0, 0.0]  # the paper's learner (Sec. 3.3.1)
-        return list(self.plant_spec().default_initial_state)
+            return self.learner_initial_state
+        return self.plant_spec().learner_initial_state
 
     def teacher(self) -> "SwingUpConfig":
         """The teacher candidates' config (its seed is set per candidate)."""
-        R = self.teacher_R
-        if R is None:
-            R = 0.001 if self.plant == "acrobot" else self.plant_spec().default_R
+        R = self.plant_spec().teacher_R if self.teacher_R is None else self.teacher_R
         return SwingUpConfig(plant=self.plant, R=R, duration=self.duration,
                              initial_state=self.teacher_initial_state)
 

@@ -5,7 +5,6 @@ and swings up with λ_obs(t) fed into its mixer's prior port (Eq. 4) at the same
 record ends, the prior holds its last value.
 """
 
-import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -14,16 +13,16 @@ import numpy as np
 from ..core.errors import InvalidParameterError
 from ..core.symbols import symbol_sequence
 from ..io.teacher import TeacherFileError, as_teacher
+from ..plants import plant_spec
 from .config import ObserveConfig, SwingUpConfig
 from .observe import Observation, observe
 from .swingup import SwingUpResult, SwingUpRunner
 
 
 def learner_config(**overrides) -> SwingUpConfig:
-    """The paper's learner (Sec. 3.3.1): R = 0.002, starting from θ1 = π/12 (acrobot)."""
-    values = {"initial_state": [math.pi / 12, 0.0, 0.0, 0.0]}
-    if overrides.get("plant", "acrobot") != "acrobot":
-        values = {}
+    """The paper's learner (Sec. 3.3.1): R = 0.002, starting from the plant's imitation start (the
+    acrobot's θ1 = π/12)."""
+    values = {"initial_state": plant_spec(overrides.get("plant", "acrobot")).learner_initial_state}
     values.update(overrides)
     return SwingUpConfig(**values)
 

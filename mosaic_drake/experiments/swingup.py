@@ -36,6 +36,7 @@ from ..plants import PlantSpec
 from ..systems.controller import AddMosaicController, MosaicController
 from ..systems.learner import ModuleLearner
 from ..systems.noise import AddTorqueNoise, TorqueNoise
+from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
 from .config import SwingUpConfig
 
 @dataclass
@@ -201,8 +202,6 @@ def MakeSwingUpDiagram(
     logger.set_name("log")
     visualizer = view_ghost = None
     if meshcat is not None:
-        from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
-
         period = 4 * config.dt  # a power-of-two multiple of the tick: no extra steps (see there)
         visualizer = AddMosaicVisualizer(
             builder, plant=spec, plant_state=state, meshcat=meshcat,
@@ -263,7 +262,9 @@ class SwingUpRunner:
         plant_context = self.plant.GetMyMutableContextFromRoot(context)
         self.spec.configure(self.plant, plant_context)
         plant_context.SetContinuousState(x0)
-        self.parts.controller.SetInitialState(context, x0 - config.dt * self._rest_derivative(x0))
+        # x_{−1} = x0 − dt·f(x0, 0): the first measured derivative (x0 − x_{−1})/dt is then f(x0, u_{−1} = 0),
+        # the one DESIGN.md asks for at tick 0, from rest or mid-motion.
+        self.parts.controller.SetInitialState(context, x0 - config.dt * self.spec.rest_derivative(x0))
         if self.parts.noise is not None:
             self.parts.noise.seed(context, seed)
         self.parts.logger.FindMutableLog(context).Clear()
@@ -282,18 +283,6 @@ class SwingUpRunner:
         if record and self.parts.visualizer is not None:
             self.parts.visualizer.PublishRecording()
         return self._result(context, x0, seed)
-
-    def _rest_derivative(self, x0) -> np.ndarray:
-        """f(x0, u = 0): the derivative under the torque u_{−1} = 0 that "acted" before tick 0.
-
-        The state hold starts at x_{−1} = x0 − dt·f(x0, 0), so the first measured derivative
-        (x0 − x_{−1})/dt is exactly the one DESIGN.md asks for at tick 0, from rest or mid-motion.
-        """
-        context = self.plant.CreateDefaultContext()
-        self.spec.configure(self.plant, context)
-        context.SetContinuousState(x0)
-        self.plant.get_input_port().FixValue(context, np.zeros(self.plant.get_input_port().size()))
-        return np.array(self.plant.EvalTimeDerivatives(context).CopyToVector())
 
     def learned_models(self):
         """The forward models the learner holds after the last run (needs ``learner``)."""

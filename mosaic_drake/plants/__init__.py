@@ -26,6 +26,17 @@ def _discover() -> dict[str, PlantSpec]:
 PLANTS: dict[str, PlantSpec] = dict(sorted(_discover().items(), key=lambda kv: kv[0] != "acrobot"))
 
 
+def register_plant(spec: PlantSpec) -> PlantSpec:
+    """Adds a plant of your own, defined outside this package, to :data:`PLANTS` under ``spec.name``
+    (the experiments and sweeps then take it by name; a shipped plant's name is refused)."""
+    if not isinstance(spec, PlantSpec):
+        raise InvalidParameterError("spec", f"spec must be a PlantSpec, got {type(spec).__name__}.")
+    if spec.name in PLANTS and PLANTS[spec.name] is not spec:
+        raise InvalidParameterError("spec", f"a plant named {spec.name!r} is already registered.")
+    PLANTS[spec.name] = spec
+    return spec
+
+
 def plant_spec(name) -> PlantSpec:
     """The shipped plant called ``name`` (see :data:`PLANTS`)."""
     if isinstance(name, PlantSpec):
@@ -35,4 +46,4 @@ def plant_spec(name) -> PlantSpec:
     return PLANTS[name]
 
 
-__all__ = ["PLANTS", "PlantSpec", "plant_spec"]
+__all__ = ["PLANTS", "PlantSpec", "plant_spec", "register_plant"]

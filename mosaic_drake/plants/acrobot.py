@@ -219,10 +219,11 @@ PLANT = PlantSpec(
     default_initial_state=(np.pi / 6, 0.0, 0.0, 0.0),
     module_names=("hanging", "link 2 up", "link 1 up", "upright"),
     default_R=0.002,
+    imitation_start=(np.pi / 12, 0.0, 0.0, 0.0),  # the paper's learner (Sec. 3.3.1)
+    teacher_cost=0.001,  # the paper's Fig. 8 teacher
     receptive_field=(0.5, 0.5, 2.0, 2.0),  # [rad, rad, rad/s, rad/s]
     add_view=add_acrobot_view,
     height=tip_height,
     top=PAPER_ACROBOT.l1 + PAPER_ACROBOT.l2,
     derivative=acrobot_derivative,
 )
-ACROBOT = PLANT

@@ -42,6 +42,9 @@ class PlantSpec:
         default_initial_state: where a swing-up starts by default.
         module_names: a short name per module, for legends.
         default_R: the torque cost its swing-up uses by default.
+        imitation_start: where an imitating learner starts by default (the paper's acrobot: θ1 = π/12);
+            None: ``default_initial_state``. teacher_R: the sweep's teacher's torque cost (the paper's
+            R = 0.001); None: ``default_R``.
         success_angle, success_velocity: the default success region: every counted position within
             ``success_angle`` of the goal (wrapped for angles), every velocity below ``success_velocity``.
         success_positions: which positions count (default all).
@@ -67,6 +70,8 @@ class PlantSpec:
     default_initial_state: tuple[float, ...]
     module_names: tuple[str, ...]
     default_R: float = 0.002
+    imitation_start: Optional[tuple[float, ...]] = None
+    teacher_cost: Optional[float] = None
     num_positions: Optional[int] = None
     success_angle: float = 0.3
     success_velocity: float = 1.5
@@ -86,6 +91,14 @@ class PlantSpec:
                 "state_names", f"plant {self.name!r}: {len(self.state_names)} state names for {nx} states.")
         if self.num_positions is None:
             object.__setattr__(self, "num_positions", nx // 2)
+
+    @property
+    def learner_initial_state(self) -> tuple[float, ...]:
+        return tuple(self.default_initial_state if self.imitation_start is None else self.imitation_start)
+
+    @property
+    def teacher_R(self) -> float:
+        return self.default_R if self.teacher_cost is None else self.teacher_cost
 
     @property
     def num_states(self) -> int:

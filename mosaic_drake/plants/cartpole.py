@@ -57,14 +57,14 @@ CARTPOLE_STATE_NAMES = ("x", "theta", "xdot", "thetadot")
 CARTPOLE_OPERATING_POINTS = np.array([[0.0, 0.0, 0.0, 0.0], [0.0, np.pi, 0.0, 0.0]])
 CARTPOLE_GOAL = CARTPOLE_OPERATING_POINTS[1]
 
-#: Defaults (see the report in this folder): torque cost R [1/N²] and cart-position weight q_x [1/m²].
+#: Defaults, chosen from a grid over (R, q_x) on noisy runs from rest: torque cost R [1/N²] and
+#: cart-position weight q_x [1/m²].
 CARTPOLE_DEFAULT_R = 5e-5
 CARTPOLE_DEFAULT_QX = 0.005
 CARTPOLE_DEFAULT_INITIAL_STATE = (0.0, 0.0, 0.0, 0.0)  # at rest, hanging: the noise starts the swing
 
 #: The swing-up region (our choice): |wrap(θ − π)| < 0.3 rad and |ẋ|, |θ̇| < 1.5 (m/s, rad/s); the cart's
-#: position does not count (the track is unbounded; with the defaults the cart travels up to ~8 m
-#: during a swing).
+#: position does not count (the track is unbounded and the cart travels metres during a swing).
 CARTPOLE_SUCCESS_POSITION_INDICES = (1,)
 
 
@@ -128,7 +128,16 @@ def cartpole_parameters() -> CartPoleParameters:
 
 
 def MakeCartPole(name: str = "cartpole") -> Diagram:
-    """A ``Diagram`` around the continuous ``MultibodyPlant``: input 0 = force [N], output 0 = state."""
+    """A ``Diagram`` around the continuous ``MultibodyPlant``: input 0 = force [N], output 0 = state.
+
+    .. pydrake_system::
+
+        name: cartpole
+        input_ports:
+        - force
+        output_ports:
+        - state
+    """
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem("plant", MultibodyPlant(time_step=0.0))
     Parser(plant).AddModels(FindResourceOrThrow(CARTPOLE_SDF))
@@ -154,25 +163,6 @@ def cartpole_reward_model(x, q_x: float = CARTPOLE_DEFAULT_QX,
     p = cartpole_parameters() if params is None else params
     x = np.asarray(x, dtype=float)
     return np.diag([float(q_x), -0.5 * p.m * p.L * np.cos(x[1]), 0.0, 0.0])
-
-
-def cartpole_modules(R: float = CARTPOLE_DEFAULT_R, q_x: float = CARTPOLE_DEFAULT_QX):
-    """The cart-pole's two modules (pole down: pumping; pole up: balancing) at force cost ``R``.
-
-    Built on the wrapper diagram's input port 0 (the ``MultibodyPlant``'s ``actuation`` port, index 1
-    on the bare plant; building on the bare plant with ``input_port_index=1`` gives the same matrices).
-    """
-    plant = MakeCartPole()
-    return build_modules(
-        plant,
-        CARTPOLE_OPERATING_POINTS,
-        [cartpole_reward_model(x, q_x) for x in CARTPOLE_OPERATING_POINTS],
-        R,
-        plant_context=plant.CreateDefaultContext(),
-        angle_indices=CARTPOLE_ANGLE_INDICES,
-        num_positions=2,
-        input_port_index=0,
-    )
 
 
 def cartpole_derivative(X, U, params: Optional[CartPoleParameters] = None) -> np.ndarray:
@@ -230,4 +220,3 @@ PLANT = PlantSpec(
     top=0.5,
     derivative=cartpole_derivative,
 )
-CARTPOLE = PLANT

@@ -76,4 +76,3 @@ PLANT = PlantSpec(
     # [rad, rad/s]: wide enough to hold the start θ = π/6, where the pumping module 1 is in charge.
     receptive_field=(1.0, 4.0),
 )
-PENDULUM = PLANT

@@ -16,15 +16,21 @@ from ..core.learning import LinearModel, ResponsibilityWeightedRLS
 class ModuleLearner(LeafSystem):
     """Learns the modules' forward models online, once per tick (the same estimator as offline).
 
-    Input ports:
-        state: x_k (nx).
-        previous_state: x_{k−1} (nx), e.g. the controller's state hold.
-        applied_torque: the torque that acted over the tick just ended, u_{k−1} plus noise (nu).
-        responsibility: λ the mixer held over that tick (n).
+    .. pydrake_system::
 
-    Output ports:
-        parameters: the estimator's packed state (see :meth:`ResponsibilityWeightedRLS.pack`); decode
-            it with :meth:`models`.
+        name: ModuleLearner
+        input_ports:
+        - state
+        - previous_state
+        - applied_torque
+        - responsibility
+        output_ports:
+        - parameters
+
+    ``state`` is x_k (nx); ``previous_state`` x_{k−1} (nx), e.g. the controller's state hold;
+    ``applied_torque`` the torque that acted over the tick just ended, u_{k−1} plus noise (nu);
+    ``responsibility`` the λ the mixer held over that tick (n). ``parameters`` is the estimator's packed
+    state (see :meth:`ResponsibilityWeightedRLS.pack`); decode it with :meth:`models`.
 
     The estimator's state lives in the context (one discrete state vector), so each context learns
     on its own and a reset context starts again from the initial models.

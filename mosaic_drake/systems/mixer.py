@@ -1,7 +1,7 @@
 """The responsibility mixer (Eqs. 4, 7, 18): the Drake system that mixes the modules every tick.
 
 The math is :mod:`mosaic_drake.core.responsibility`'s; this system applies it once per tick inside a
-diagram, reading each module's residual and torque on a port of its own.
+diagram, reading every module's residual and torque from one stacked port.
 """
 
 from __future__ import annotations
@@ -29,21 +29,18 @@ class ResponsibilityMixer(LeafSystem):
         - torque
         - prediction_errors
 
-    Inputs: ``module_predictions`` the n modules' [r_i; u_i] stacked (n·(nx + nu), see
-    :func:`~mosaic_drake.systems.module.AddMosaicModule`): each forward model's residual r_i = ẋ̂_i − ẋ
-    and each controller's torque u_i;
-    ``log_prior`` log λ̂ (n), declared only when ``use_prior`` is true (Eq. 4 in the log domain: it is
-    added to the logits as it is, never exponentiated first; −inf excludes a module, on purpose only).
-
-    Outputs (each a discrete state, held between ticks, so none feeds through an input): ``responsibility``
-    λ (n), ``torque`` u = clip(Σ λ_i u_i) (nu, Eq. 18), ``prediction_errors`` E (n).
+    ``module_predictions`` is the n modules' [r_i; u_i] stacked (n·(nx + nu), see
+    :func:`~mosaic_drake.systems.module.AddMosaicModule`); ``log_prior`` (n, only when ``use_prior``) is
+    log λ̂, added to the logits as it is, never exponentiated first (−inf excludes a module, on purpose
+    only). The outputs λ (n), u = clip(Σ λ_i u_i) (nu, Eq. 18) and E (n) are discrete states, held
+    between ticks, so none feeds through an input.
 
     At each tick k, e_i = ‖ẋ̂_i − ẋ‖² (Eq. 2, on derivatives as in Eq. 7); E_i follows Eq. 7's brief average (exactly discretized, E = 0
     before the first tick; ε = 0 means E = e); λ = Eq. 4 as a log-sum-exp softmax with width σ; the
     torque is Eq. 18, clipped to ±``torque_limit`` when one is given. In the swing-up diagram the forward
     models are fed the torque this system held over the last tick, which breaks the λ ↔ u loop.
     Non-finite errors or torque, or a bad prior, stop the simulation with a
-    :class:`~mosaic_drake.errors.SimulationFailedError` that says what and when.
+    :class:`~mosaic_drake.core.errors.SimulationFailedError` that says what and when.
     """
 
     def __init__(
@@ -90,8 +87,8 @@ class ResponsibilityMixer(LeafSystem):
         )
 
     def _update(self, context, discrete_state):
-        # Runs once per tick of every simulation. With a handful of modules, plain Python floats are
-        # about three times faster than numpy calls on 4-element arrays (benchmarks/bench_swingup.py).
+        # Runs once per tick of every simulation: plain Python floats, faster than numpy calls on
+        # arrays of a handful of entries (benchmarks/bench_swingup.py measures the whole run).
         n, nx, nu = self.n, self.nx, self.nu
         v = self._predictions.Eval(context).tolist()
         w = nx + nu

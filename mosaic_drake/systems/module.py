@@ -26,6 +26,7 @@ on it for the modules with θ2 = π.)
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, Output
 from pydrake.systems.primitives import AffineSystem, Multiplexer, WrapToSystem
 
 from ..core.errors import InvalidParameterError, check_positive
-from ..core.modules import Module
+from ..core.modules import Module, check_modules
 
 MODES = ("control", "observe")
 
@@ -79,11 +80,8 @@ def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: b
     nx, nu = module.num_states, module.num_inputs
     prepare = _prepare(nx, nu, with_state)
     negate = builder.AddNamedSystem("negate", _static_affine(prepare, np.zeros(len(prepare))))
-    wrap = WrapToSystem(len(prepare))
-    for j in module.angle_indices:
-        for block in ((0, nx) if with_state else (0,)):
-            wrap.set_interval(block + j, -module.x[j] - np.pi, -module.x[j] + np.pi)
-    wrap = builder.AddNamedSystem("wrap_angles", wrap)
+    wrap = builder.AddNamedSystem(
+        "wrap_angles", _negated_wrap(module, len(prepare), blocks=(0, nx) if with_state else (0,)))
     D, y0 = _forward_model_rows(module, dt, len(prepare))
     name = "forward_model"
     if with_state:  # the controller's rows
@@ -169,14 +167,43 @@ def AddMosaicModule(
     builder: DiagramBuilder, module: Module, *, dt: float, mode: str = "control"
 ) -> MosaicModule:
     """Adds module i (:func:`MakeMosaicModule`) to ``builder`` as ``module_i``; returns its ports."""
+    if not isinstance(builder, DiagramBuilder):
+        raise InvalidParameterError("builder", f"builder must be a DiagramBuilder, got {type(builder).__name__}.")
+    if isinstance(module, Module) and builder.HasSubsystemNamed(f"module_{module.index}"):
+        raise InvalidParameterError(
+            "module", f"builder already has a system named 'module_{module.index}'; each module once.")
     system = builder.AddSystem(MakeMosaicModule(module, dt=dt, mode=mode))
     return MosaicModule(module=module, system=system, inputs=system.GetInputPort("inputs"),
                         prediction=system.GetOutputPort("prediction"))
 
 
-def _negated_wrap(module: Module, size: int) -> WrapToSystem:
-    """Wraps entry j < nx (module's angle j) of a ``size`` input into [−x_i[j] − π, −x_i[j] + π)."""
+def _negated_wrap(module: Module, size: int, blocks=(0,)) -> WrapToSystem:
+    """Wraps entry b + j (module's angle j in the block starting at b) of a ``size`` input into
+    [−x_i[j] − π, −x_i[j] + π)."""
     wrap = WrapToSystem(size)
-    for j in module.angle_indices:
-        wrap.set_interval(j, -module.x[j] - np.pi, -module.x[j] + np.pi)
+    for b in blocks:
+        for j in module.angle_indices:
+            wrap.set_interval(b + j, -module.x[j] - np.pi, -module.x[j] + np.pi)
     return wrap
+
+
+def AddMosaicModules(builder: DiagramBuilder, modules, *, dt: float, mode: str = "control") -> tuple:
+    """Adds ``module_1`` … ``module_n`` (:func:`AddMosaicModule` each); returns their ports."""
+    return tuple(AddMosaicModule(builder, m, dt=dt, mode=mode) for m in check_modules(modules))
+
+
+def _deprecated(name: str):
+    def builder_function(builder, modules, *, dt: float = 0.01, **_ignored):
+        warnings.warn(f"{name} added all modules' forward models (or controllers) as one block-matrix "
+                      "bank; each module is now one system: use AddMosaicModule / AddMosaicModules, which "
+                      "this call now does.", DeprecationWarning, stacklevel=2)
+        return AddMosaicModules(builder, modules, dt=dt)
+
+    builder_function.__name__ = builder_function.__qualname__ = name
+    builder_function.__doc__ = f"Deprecated: adds ``module_1`` … ``module_n`` (see :func:`AddMosaicModules`)."
+    return builder_function
+
+
+#: Names of the former block-matrix banks, kept importable; they add the per-module systems now.
+AddForwardModels = _deprecated("AddForwardModels")
+AddModuleControllers = _deprecated("AddModuleControllers")

@@ -10,6 +10,7 @@ from pydrake.systems.framework import Context, DiagramBuilder, InputPort
 from pydrake.systems.primitives import Adder, Gain, RandomSource
 
 from ..core.errors import check_positive, check_seed
+from .wiring import check_wiring
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,8 @@ def AddTorqueNoise(
     ``command_input``. Seed the draws per context with :meth:`TorqueNoise.seed`; an unseeded context
     repeats Drake's default sequence.
     """
+    check_wiring(builder, inputs={"torque_input": torque_input},
+                 names=("torque_noise", "torque_noise_scale", "torque_plus_noise"))
     dt = check_positive("dt", dt)
     std = math.sqrt(dt) if std is None else check_positive("std", std)
     size = torque_input.size()

@@ -165,24 +165,28 @@ font:13px sans-serif;padding:6px 10px;border-radius:4px">
 <b>{title}</b><br>responsibility λ (bars, right):<br>{rows}</div>"""
 
 
-_NAMES = {1: "hanging", 2: "link 2 up", 3: "link 1 up", 4: "upright"}
 _COLOR_NAMES = ["orange", "blue", "green", "purple", "yellow", "cyan"]
 
 
-def legend_text(num_modules: int) -> str:
-    """The legend in words, for a live view (the browser shows no HTML legend there)."""
-    rows = [f"module {i} {_COLOR_NAMES[(i - 1) % len(_COLOR_NAMES)]}"
-            + (f" ({_NAMES[i]})" if num_modules == 4 and i in _NAMES else "")
+def _named(i: int, names) -> str:
+    return f" ({names[i - 1]})" if i <= len(names) else ""
+
+
+def legend_text(num_modules: int, names=("hanging", "link 2 up", "link 1 up", "upright"),
+                plant: str = "acrobot") -> str:
+    """The legend in words, for a live view (the browser shows no HTML legend there); ``names``: the
+    modules' names (a plant's ``module_names``; the default is the acrobot's)."""
+    rows = [f"module {i} {_COLOR_NAMES[(i - 1) % len(_COLOR_NAMES)]}{_named(i, names)}"
             for i in range(1, num_modules + 1)]
-    return "λ bars, right of the acrobot, left to right: " + ", ".join(rows)
+    return f"λ bars, right of the {plant}, left to right: " + ", ".join(rows)
 
 
-def legend_html(num_modules: int, title: str = "MOSAIC swing-up") -> str:
-    names = _NAMES
+def legend_html(num_modules: int, title: str = "MOSAIC swing-up",
+                names=("hanging", "link 2 up", "link 1 up", "upright")) -> str:
+    """The legend as HTML for a recording (see :func:`legend_text` for ``names``)."""
     rows = "<br>".join(
         f'<span style="display:inline-block;width:10px;height:10px;background:rgb'
-        f'{tuple(int(255 * c) for c in module_color(i))}"></span> module {i}'
-        f'{" (" + names[i] + ")" if num_modules == 4 and i in names else ""}'
+        f'{tuple(int(255 * c) for c in module_color(i))}"></span> module {i}{_named(i, names)}'
         for i in range(1, num_modules + 1)
     )
     return _LEGEND.format(title=title, rows=rows)

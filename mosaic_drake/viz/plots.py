@@ -59,8 +59,8 @@ def plot_phase(ax, x, lam, *, plant: PlantSpec | str = "acrobot", every: int = 4
     else:
         ax.set_yticks(ticks, labels)
         ax.set_ylim(-np.pi / 2, 3 * np.pi / 2)
-        ax.set_xlabel("θ1 [rad]")
-        ax.set_ylabel("θ2 [rad]")
+        ax.set_xlabel(f"{plant.state_names[plant.angle_indices[0]]} [rad]")
+        ax.set_ylabel(f"{plant.state_names[plant.angle_indices[1]]} [rad]")
     ax.set_title(title or "trajectory, marked by the dominant module")
     ax.legend(loc="upper right", fontsize=7, markerscale=1.2)
 
@@ -132,7 +132,7 @@ def figure_imitation(imitation) -> Figure:
     outcome = f"goal at {run.time_to_goal:.2f} s" if run.success else "goal not reached"
     return figure_swingup(
         run, prior=imitation.observation.lam,
-        title=f"Imitation, R = {run.config.R:g} from θ1 = {run.config.initial_state[0]:.3f}: {outcome}; "
+        title=f"Imitation, R = {run.config.R:g} from x0 = {[round(v, 3) for v in run.config.initial_state]}: {outcome}; "
               f"symbols {run.symbols} (teacher {imitation.teacher_symbols}, recognized "
               f"{imitation.recognized_symbols})",
     )

@@ -1,0 +1,36 @@
+"""The checks every ``Add…`` builder function makes of the builder and ports it is given."""
+
+from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
+
+from ..core.errors import InvalidParameterError
+
+
+def check_wiring(builder, *, outputs=None, inputs=None, names=()) -> None:
+    """Checks the builder and ports a builder function was given, before Drake would abort on them.
+
+    Raises :class:`InvalidParameterError` for a non-builder, a non-port, an input port that is
+    already connected, or a system name the builder already holds (Drake needs unique names: add
+    the second controller to a diagram of its own).
+    """
+    if not isinstance(builder, DiagramBuilder):
+        raise InvalidParameterError("builder", f"builder must be a DiagramBuilder, got {type(builder).__name__}.")
+
+    def in_builder(port) -> bool:
+        system = port.get_system()
+        return builder.HasSubsystemNamed(system.get_name()) and (
+            builder.GetSubsystemByName(system.get_name()) is system)
+
+    for kind, ports in ((OutputPort, outputs or {}), (InputPort, inputs or {})):
+        for name, port in ports.items():
+            if not isinstance(port, kind):
+                raise InvalidParameterError(
+                    name, f"{name} must be a Drake {kind.__name__}, got {type(port).__name__}.")
+            if not in_builder(port):
+                raise InvalidParameterError(name, f"{name} belongs to a system that is not in this builder.")
+            if kind is InputPort and builder.IsConnectedOrExported(port):
+                raise InvalidParameterError(name, f"{name} ({port.get_name()}) is already connected.")
+    for name in names:
+        if builder.HasSubsystemNamed(name):
+            raise InvalidParameterError(
+                "builder", f"builder already has a system named {name!r}; build this part in a "
+                "diagram of its own.")
