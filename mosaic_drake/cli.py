@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import asdict, replace
@@ -25,7 +26,9 @@ from .experiments.diagrams import write_diagrams
 from .experiments.imitate import imitate
 from .experiments.learn import LearnConfig, run_learning
 from .experiments.observe import observe
+from .experiments.study import StudySettings, figure_study, grid, report_markdown, run_study
 from .experiments.sweep import TrialsFile, run_sweep, write_sweep
+from .io.files import atomic_write
 from .experiments.swingup import SwingUpRunner
 from .io.teacher import Teacher, load_teacher, save_teacher
 from .plants import PLANTS, PlantSpec, plant_spec
@@ -224,6 +227,20 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="where sweep.csv/json/png and trials.csv go; default mosaic-output/sweep")
     sw.add_argument("--json", action="store_true", help="print {\"cells\": [...]} as JSON")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    st = sub.add_parser("study", help="the paper's claims scored under readings of its unstated parameters")
+    st.add_argument("--grid", choices=["quick", "full"], default="quick",
+                    help="quick: the literal reading and one change at a time (11 readings); full: every "
+                         "combination (720); default quick")
+    st.add_argument("--trials", type=int, default=None,
+                    help="trials per cell; default 50 (quick) or 200 (full)")
+    st.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
+    st.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
+    st.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="run the readings on a dask.distributed cluster; default local processes")
+    st.add_argument("--out", default="mosaic-output/study",
+                    help="where study.json, report.md, study.png and readings/ go; default mosaic-output/study")
+    st.add_argument("--json", action="store_true", help='print {"readings": [...], "best": {...}} as JSON')
+    st.add_argument("--no-progress", action="store_true", help="no progress lines")
     modules = sub.add_parser("modules", help="a plant's modules (x_i, A, B, Q, K)")
     _plant_option(modules)
     modules.add_argument("--R", type=_finite_float, default=None,
@@ -379,9 +396,15 @@ def _cmd_sweep(args) -> int:
         except ImportError:
             raise _UsageError("mosaic-drake sweep: --scheduler needs dask.distributed: "
                               "pip install -e '.[distributed]'") from None
+    total = config.trials * len(config.R_values) * 2
     with TrialsFile(f"{args.out}/trials.csv") as rows:
-        result = run_sweep(config, progress=not args.no_progress, scheduler=args.scheduler,
-                           on_trials=rows.write)
+        _INTERRUPT.update(done=0, total=total, what="trials", kept=rows.partial)
+
+        def stream(outcomes):
+            rows.write(outcomes)
+            _INTERRUPT["done"] += len(outcomes)
+
+        result = run_sweep(config, progress=not args.no_progress, scheduler=args.scheduler, on_trials=stream)
     paths = write_sweep(result, args.out)
     paths["trials"] = rows.path
     if args.json:
@@ -446,15 +469,77 @@ def _cmd_modules(args) -> int:
     return 0
 
 
+#: What a long command has done so far, for the one line an interruption prints.
+_INTERRUPT: dict = {}
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread like KeyboardInterrupt for Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def _interrupted(status: int) -> int:
+    note = ""
+    if _INTERRUPT:
+        note = (f"; {_INTERRUPT['done']} of {_INTERRUPT['total']} {_INTERRUPT['what']} done, "
+                f"results kept in {_INTERRUPT['kept']}")
+    print(f"mosaic-drake: interrupted{note}", file=sys.stderr)
+    return status
+
+
+def _cmd_study(args) -> int:
+    readings = grid(args.grid)
+    trials = args.trials if args.trials is not None else (50 if args.grid == "quick" else 200)
+    settings = StudySettings(trials=trials, seed=args.seed)
+    out = Path(args.out)
+    for name in ("study.json", "report.md", "study.png", "readings/x.json"):
+        _check_writable("--out", str(out / name))
+    if args.scheduler is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise _UsageError("mosaic-drake study: --scheduler needs dask.distributed: "
+                              "pip install -e '.[distributed]'") from None
+    _INTERRUPT.update(done=0, total=len(readings), what="readings", kept=out / "readings")
+
+    def progress(done, total):
+        _INTERRUPT["done"] = done
+        if not args.no_progress:
+            print(f"reading {done} of {total} done", file=sys.stderr, flush=True)
+
+    study = run_study(readings, settings, out, workers=args.workers or 0, scheduler=args.scheduler,
+                      progress=progress)
+    atomic_write(out / "study.json", json.dumps(study, indent=1))
+    atomic_write(out / "report.md", report_markdown(study))
+    save_figure(figure_study(study), out / "study.png")
+    if args.json:
+        print(json.dumps({"readings": study["readings"], "best": study["best"]}))
+        return 0
+    best = study["best"]
+    print(f"{len(readings)} readings, {trials} trials per cell; best reading {best['params']} "
+          f"scores {best['score']} of {len(best['claims'])}.")
+    print(f"Wrote {out / 'study.json'}, {out / 'report.md'}, {out / 'study.png'}")
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``mosaic-drake``; returns the exit status."""
     parser = _build_parser()
+    _INTERRUPT.clear()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = parser.parse_args(argv)
         commands = {"swingup": _cmd_swingup, "modules": _cmd_modules, "observe": _cmd_observe,
                     "imitate": _cmd_imitate, "sweep": _cmd_sweep, "diagrams": _cmd_diagrams,
-                    "learn": _cmd_learn}
+                    "learn": _cmd_learn, "study": _cmd_study}
         return commands[args.command](args)
+    except KeyboardInterrupt:
+        return _interrupted(130)
+    except _Terminated:
+        return _interrupted(143)
     except _UsageError as exc:
         print(str(exc), file=sys.stderr)
         return 2
@@ -464,6 +549,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except OSError as exc:  # e.g. a disk that filled up while writing
         print(f"mosaic-drake: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

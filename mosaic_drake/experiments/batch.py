@@ -7,7 +7,7 @@ one small record per trial. No trajectories are kept unless symbols are asked fo
 trial's dominant module per tick, one byte each).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
@@ -30,6 +30,8 @@ class BatchResult:
     final_state: tuple
     symbols: Optional[str] = None
     error: Optional[str] = None
+    excursion: tuple = ()
+    states: Optional[np.ndarray] = field(default=None, compare=False, repr=False)
 
 
 def run_batch(
@@ -43,6 +45,8 @@ def run_batch(
     simulator=None,
     symbols: bool = False,
     min_symbol_duration: float = 0.1,
+    states: bool = False,
+    loop_break: str = "midpoint",
 ) -> list[BatchResult]:
     """Simulates ``trials`` in one :class:`~mosaic_drake.systems.batched.BatchedMosaic` and returns
     one :class:`BatchResult` per trial, in order.
@@ -53,12 +57,14 @@ def run_batch(
         success: the success region; a trial *stays* when inside at every tick of its last
             ``success.stay`` seconds. dt, duration: the tick and the run's length [s] (whole ticks).
         simulator: Drake's ``SimulatorConfig`` (default: fixed-step RK3, one step per tick).
-        symbols: also report each trial's symbol sequence.
+        symbols: also report each trial's symbol sequence. states: also keep each trial's states per
+            tick (``BatchResult.states``, ticks × nx). loop_break: see
+            :class:`~mosaic_drake.systems.batched.BatchedMosaic`.
     """
     spec = plant_spec(plant)
     ticks = int(round(duration / dt))
     system = BatchedMosaic(trials, prior_tables, plant=spec, success=success, dt=dt, ticks=ticks,
-                           record_dominant=symbols)
+                           record_dominant=symbols, record_states=states, loop_break=loop_break)
     sim = Simulator(system)
     ApplySimulatorConfig(default_simulator(dt) if simulator is None else simulator, sim)
     sim.get_mutable_integrator().set_fixed_step_mode(True)
@@ -83,5 +89,7 @@ def run_batch(
             final_state=tuple(float(v) for v in out["final_state"][j]),
             symbols=None if not symbols else symbols_from_dominant(out["dominant"][j], dt, min_symbol_duration),
             error=error,
+            excursion=tuple(float(v) for v in out["excursion"][j]),
+            states=None if not states else out["states"][j],
         ))
     return results

@@ -34,6 +34,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from ..core.errors import InvalidParameterError, check_finite_array, check_int, check_positive, check_seed
 from ..core.modules import wrap_angles
 from ..plants import PlantSpec, plant_spec
+from .pool import max_workers
 
 #: Drake's fixed-step explicit Runge–Kutta schemes (error control off, fixed step).
 INTEGRATORS = ("runge_kutta2", "runge_kutta3", "runge_kutta5")
@@ -329,7 +330,8 @@ class SweepConfig(Config):
         plant: the plant (default the paper's acrobot).
         R_values: the learners' torque costs (distinct, > 0).
         trials: noisy trials per cell. seed: trial j's noise seed is ``seed + j``.
-        workers: local worker processes; 0: one per core.
+        workers: local worker processes; 0: one per core; at most 4 per CPU (``MOSAIC_DRAKE_MAX_WORKERS``
+            overrides the bound).
         learner_initial_state: where the learners start; None: the paper's θ1 = π/12 (acrobot) or the
             plant's default.
         teacher_R, teacher_initial_state: the teacher's torque cost and start (None: the paper's
@@ -379,7 +381,7 @@ class SweepConfig(Config):
         check_int("teacher_candidates", self.teacher_candidates, minimum=1)
         check_seed("seed", self.seed)
         check_seed("seed + trials", self.seed + self.trials - 1)
-        check_int("workers", self.workers, minimum=0)
+        check_int("workers", self.workers, minimum=0, maximum=max_workers())
         check_int("batch_size", self.batch_size, minimum=0, maximum=100_000)
         object.__setattr__(self, "learner_initial_state",
                            _start("learner_initial_state", spec, self.learner_initial_state))

@@ -12,10 +12,9 @@ import hashlib
 import io
 import json
 import math
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Optional
@@ -31,6 +30,7 @@ from ..viz.plots import figure_fig8, figure_png
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from .observe import observe, prior_from_samples
+from .pool import worker_pool
 from .swingup import SwingUpRunner
 
 @dataclass
@@ -227,7 +227,7 @@ def _execute(tasks, function, workers: int, scheduler, on_done) -> None:
         for task in tasks:
             on_done(task, function(task))
         return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+    with worker_pool(workers) as pool:
         futures = {pool.submit(function, task): task for task in tasks}
         for future in as_completed(futures):
             try:
@@ -308,12 +308,6 @@ def run_sweep(
     )
 
 
-def _pool_context():
-    """Fork where the platform has it (workers start in milliseconds and need no ``__main__`` guard
-    in the caller's script); spawn elsewhere."""
-    return multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-
-
 def _progress(total: int, enabled: bool):
     tqdm.monitor_interval = 0  # no monitor thread: the worker pool forks after this
     return tqdm(total=total, desc="sweep trials", unit="trial", disable=not enabled, leave=False,
@@ -373,4 +367,8 @@ class TrialsFile:
         self._file.close()
         if kind is None:
             os.replace(self._partial, self.path)
-        return False
+        return False  # stopped part-way: the rows so far stay in ``partial``
+
+    @property
+    def partial(self) -> Path:
+        return self._partial

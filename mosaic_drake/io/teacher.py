@@ -16,13 +16,33 @@ array       shape        meaning
 so a trajectory from anywhere (another controller, motion capture) is just ``t`` and ``x``. Loading
 never unpickles (``allow_pickle=False``) and refuses missing arrays, wrong shapes, a ``t`` that does not
 strictly increase, and NaN or inf, with a :class:`TeacherFileError` naming the file and the problem.
+
+A teacher may also be a ``.csv`` file (read by :func:`load_teacher` with the csv module, written by
+:func:`save_teacher_csv`): a header row, then one row per sample. The columns, in any order, are
+
+* ``t``: the sample times [s], strictly increasing (required);
+* the plant's state names as its :class:`~mosaic_drake.plants.base.PlantSpec` declares them, e.g. for the
+  acrobot ``theta1, theta2, theta1dot, theta2dot`` (all required);
+* optional ``u`` (plants with one input) or ``u_1 … u_nu``: the torque from each sample on, read into
+  ``Teacher.u`` (one input only: ``Teacher.u`` is (n,));
+* optional ``lam_1 … lam_m``: the teacher's own responsibilities, read into ``Teacher.lam`` (numbered
+  from 1 without gaps).
+
+Any other column is refused by name (a misspelt state name must not be silently dropped), as are a
+missing state column, a duplicated column, a short or long row, an empty or non-numeric cell, NaN or
+inf, and a ``t`` that does not strictly increase; blank lines and lines starting with ``#`` are skipped.
+
+A teacher may be sampled on any grid: :func:`resample_to_tick` puts it on the learner's tick.
 """
 
 from __future__ import annotations
 
+import csv
 import io
 import json
+import math
 import os
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +51,8 @@ from typing import Optional
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
-from ..core.errors import InvalidParameterError, MosaicError
+from ..core.errors import InvalidParameterError, MosaicError, check_positive
+from ..plants import PlantSpec, plant_spec
 from .files import atomic_write
 
 
@@ -102,14 +123,39 @@ def _validate(name, t, x, u, lam, log_lam=None) -> None:
         fail(f"'t' must strictly increase, but t[{k + 1}] = {t[k + 1]} follows t[{k}] = {t[k]}.")
 
 
-def load_teacher(path) -> Teacher:
-    """Reads a teacher ``.npz``; raises :class:`TeacherFileError` naming the file and the problem."""
+class TeacherResolutionWarning(UserWarning):
+    """A teacher is sampled coarser than the tick (but not so coarse that it is refused)."""
+
+
+def _as_plant(plant) -> PlantSpec:
+    return plant_spec("acrobot" if plant is None else plant)
+
+
+def load_teacher(path, plant="acrobot") -> Teacher:
+    """Reads a teacher ``.npz`` or ``.csv`` (by its suffix; see the module docstring for both formats).
+
+    Args:
+        path: the file.
+        plant: a :class:`~mosaic_drake.plants.base.PlantSpec` or a plant's name (default the acrobot):
+            a CSV's state columns are that plant's ``state_names``. An ``.npz`` does not need it.
+
+    Raises:
+        TeacherFileError: the file is missing or malformed; the message names the file and the problem.
+        InvalidParameterError: ``plant`` is no known plant.
+    """
     path = Path(path)
+    spec = _as_plant(plant)
     if not path.is_file():
         raise TeacherFileError(f"Teacher {path}: no such file.")
     with open(path, "rb") as f:
-        if f.read(4) != b"PK\x03\x04":
+        magic = f.read(4)
+    if magic != b"PK\x03\x04":
+        if path.suffix.lower() == ".csv":
+            return _load_csv(path, spec)
+        if path.suffix.lower() == ".npz":
             raise TeacherFileError(f"Teacher {path}: not an .npz archive (expected a zip of .npy arrays).")
+        raise TeacherFileError(
+            f"Teacher {path}: not an .npz archive (a zip of .npy arrays) nor a .csv file (by its suffix).")
     try:
         with np.load(path, allow_pickle=False) as archive:
             names = set(archive.files)
@@ -173,10 +219,12 @@ def save_teacher(path, teacher: Teacher) -> Path:
 
 
 def as_teacher(teacher, plant=None) -> Teacher:
-    """A :class:`Teacher`, loading it when given the path of a teacher file; with ``plant`` (a
-    :class:`~mosaic_drake.plants.base.PlantSpec`), checked to hold that plant's states."""
+    """A :class:`Teacher`, loading it when given the path of a teacher file (a CSV's columns are
+    ``plant``'s state names, the acrobot's without one); with ``plant`` (a
+    :class:`~mosaic_drake.plants.base.PlantSpec`), checked to hold that plant's states. Not resampled:
+    see :func:`resample_to_tick`."""
     if isinstance(teacher, (str, os.PathLike)):
-        teacher = load_teacher(teacher)
+        teacher = load_teacher(teacher, plant=plant)
     if not isinstance(teacher, Teacher):
         raise InvalidParameterError(
             "teacher", f"teacher must be a Teacher or the path of a teacher file, got {type(teacher).__name__}.")
@@ -190,3 +238,151 @@ def as_teacher(teacher, plant=None) -> Teacher:
             f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample; the {plant.name} has "
             f"{plant.num_states} ({', '.join(plant.state_names)}).")
     return teacher
+
+
+#: The largest teacher CSV read unless told otherwise [bytes].
+MAX_CSV_BYTES = 200 * 2**20
+
+
+def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Teacher:
+    def fail(problem):
+        raise TeacherFileError(f"Teacher {path}: {problem}")
+
+    size = path.stat().st_size
+    if size > max_bytes:
+        fail(f"is {size} bytes; the limit for a teacher CSV is {max_bytes} (MAX_CSV_BYTES).")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            lines = [(number, row) for number, row in enumerate(csv.reader(f), start=1)
+                     if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")]
+    except UnicodeDecodeError as exc:
+        fail(f"not UTF-8 text ({exc}).")
+    except csv.Error as exc:
+        fail(f"not a CSV file ({exc}).")
+    if not lines:
+        fail("is empty; a teacher CSV needs a header row (t, " + ", ".join(spec.state_names) + ").")
+    header_line, header = lines[0]
+    header = [name.strip() for name in header]
+    required = ["t", *spec.state_names]
+    expected = ", ".join(required)
+    duplicated = sorted({name for name in header if header.count(name) > 1})
+    if duplicated:
+        fail(f"column(s) {duplicated} appear more than once in the header (line {header_line}).")
+    missing = [name for name in required if name not in header]
+    if missing:
+        fail(f"missing column(s) {missing}; a {spec.name} teacher CSV has the columns {expected} "
+             f"(then optional u, lam_1, lam_2, ...); it has {header}.")
+    u_names = ["u"] if spec.num_inputs == 1 else [f"u_{i + 1}" for i in range(spec.num_inputs)]
+    lam_names = sorted((name for name in header if name.startswith("lam_") and name[4:].isdigit()),
+                       key=lambda name: int(name[4:]))
+    unknown = [name for name in header if name not in required and name not in u_names and name not in lam_names]
+    if unknown:
+        fail(f"unknown column(s) {unknown}; a {spec.name} teacher CSV has the columns {expected} "
+             f"(then optional u, lam_1, lam_2, ...).")
+    if lam_names and [int(name[4:]) for name in lam_names] != list(range(1, len(lam_names) + 1)):
+        fail(f"the responsibility columns must be lam_1 ... lam_m without gaps, got {lam_names}.")
+    present_u = [name for name in u_names if name in header]
+    if present_u and len(present_u) != len(u_names):
+        fail(f"has {present_u} but not all of {u_names}.")
+    rows = lines[1:]
+    if len(rows) < 2:
+        fail(f"holds {len(rows)} sample row(s); a teacher needs at least 2.")
+    values = np.empty((len(rows), len(header)))
+    for r, (number, row) in enumerate(rows):
+        if len(row) != len(header):
+            fail(f"line {number} has {len(row)} cells; the header has {len(header)}.")
+        for c, cell in enumerate(row):
+            try:
+                value = float(cell)
+            except ValueError:
+                fail(f"line {number}, column {header[c]!r}: {cell.strip()!r} is not a number.")
+            if not math.isfinite(value):
+                fail(f"line {number}, column {header[c]!r} holds {cell.strip()} (NaN or inf).")
+            values[r, c] = value
+    column = {name: values[:, header.index(name)] for name in header}
+    t = column["t"]
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0))
+        fail(f"'t' must strictly increase, but t = {t[k + 1]!r} on line {rows[k + 1][0]} follows "
+             f"t = {t[k]!r} on line {rows[k][0]}.")
+    x = np.column_stack([column[name] for name in spec.state_names])
+    u = column["u"] if spec.num_inputs == 1 and "u" in column else None
+    lam = np.column_stack([column[name] for name in lam_names]) if lam_names else None
+    return Teacher(t=t, x=x, u=u, lam=lam, source=str(path))
+
+
+def save_teacher_csv(path, teacher: Teacher, plant="acrobot") -> Path:
+    """Writes ``teacher`` to ``path`` as a teacher CSV (t, ``plant``'s state names, then ``u`` and
+    ``lam_1 … lam_m`` when it has them), atomically; every number round-trips exactly (``repr``).
+    ``config`` and ``log_lam`` are not written (a CSV carries the movement, not its provenance)."""
+    spec = _as_plant(plant)
+    if teacher.x.shape[1] != spec.num_states:
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample; the {spec.name} has "
+            f"{spec.num_states} ({', '.join(spec.state_names)}).")
+    header = ["t", *spec.state_names]
+    columns = [teacher.t[:, None], teacher.x]
+    if teacher.u is not None and spec.num_inputs == 1:
+        header.append("u")
+        columns.append(teacher.u[:, None])
+    if teacher.lam is not None:
+        header += [f"lam_{i + 1}" for i in range(teacher.lam.shape[1])]
+        columns.append(teacher.lam)
+    table = np.hstack(columns).astype(float)
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows([[repr(v) for v in row] for row in table.tolist()])
+    return atomic_write(Path(path), out.getvalue())
+
+
+def resample_to_tick(teacher: Teacher, dt: float, *, warn_ratio: float = 2.0, max_ratio: float = 10.0) -> Teacher:
+    """``teacher`` on the tick: its states at t_0 + k·dt for k = 0 … floor(duration/dt).
+
+    The states are interpolated linearly between samples; angles as given (a recorded angle is
+    continuous, not wrapped, so interpolating across ±π is not an issue here). ``u`` and ``lam`` are
+    carried by a zero-order hold (the sample at or before each tick, as the teacher applied them);
+    ``log_lam`` likewise; ``config`` and ``source`` are kept. A teacher already on the tick comes back
+    as it is.
+
+    How coarse a teacher may be is judged by its median sample spacing h against the tick: h/dt above
+    ``max_ratio`` (10) is refused, since linear interpolation then invents the motion between samples;
+    above ``warn_ratio`` (2) it is resampled with a :class:`TeacherResolutionWarning`; both name the
+    ratio. A finer teacher is subsampled silently.
+
+    Raises:
+        TeacherFileError: too coarse, or shorter than one tick.
+        InvalidParameterError: ``dt`` or the ratios are not positive and finite.
+    """
+    if not isinstance(teacher, Teacher):
+        raise InvalidParameterError("teacher", f"teacher must be a Teacher, got {type(teacher).__name__}.")
+    dt = check_positive("dt", dt)
+    warn_ratio = check_positive("warn_ratio", warn_ratio)
+    max_ratio = check_positive("max_ratio", max_ratio)
+    spacing = float(np.median(np.diff(teacher.t)))
+    ratio = spacing / dt
+    described = f"sampled every {spacing:.4g} s, {ratio:.3g}× the tick {dt:g} s"
+    if ratio > max_ratio * (1 + 1e-9):
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: {described}; the limit is {max_ratio:g}× (resample it finer first).")
+    if ratio > warn_ratio * (1 + 1e-9):
+        warnings.warn(f"Teacher {teacher.source}: {described}; it is interpolated linearly onto the tick "
+                      f"(sampling within {warn_ratio:g}× the tick is silent).", TeacherResolutionWarning,
+                      stacklevel=2)
+    ticks = int(np.floor(teacher.duration / dt + 1e-9)) + 1
+    if ticks < 2:
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: lasts {teacher.duration:.4g} s, less than one tick of {dt:g} s.")
+    t0 = float(teacher.t[0])
+    grid = t0 + dt * np.arange(ticks)
+    if teacher.t.size == ticks and np.allclose(teacher.t, grid, rtol=0.0, atol=1e-9 * dt):
+        return teacher
+    x = np.column_stack([np.interp(grid, teacher.t, teacher.x[:, i]) for i in range(teacher.x.shape[1])])
+    hold = np.clip(np.searchsorted(teacher.t, grid + 1e-9 * dt, side="right") - 1, 0, teacher.t.size - 1)
+
+    def held(values):
+        return None if values is None else np.array(values[hold])
+
+    return Teacher(t=grid, x=x, u=held(teacher.u), lam=held(teacher.lam), log_lam=held(teacher.log_lam),
+                   config=teacher.config, source=teacher.source)

@@ -212,6 +212,7 @@ PLANT = PlantSpec(
     add=AddAcrobot,
     configure=lambda plant, context: set_acrobot_parameters(plant, context, PAPER_ACROBOT),
     state_names=("theta1", "theta2", "theta1dot", "theta2dot"),
+    state_symbols=("θ1", "θ2", "θ̇1", "θ̇2"),
     angle_indices=ACROBOT_ANGLE_INDICES,
     operating_points=ACROBOT_EQUILIBRIA,
     reward_models=np.array([acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]),

@@ -33,7 +33,8 @@ class PlantSpec:
         add: ``add(builder)`` adds the plant to a builder and returns it (input port 0: u, output port
             0: the full state x).
         configure: writes its parameters into the plant's context.
-        state_names: a name per state entry (teacher CSV columns, plots), e.g. ``("theta1", …)``.
+        state_names: a name per state entry (teacher CSV columns), e.g. ``("theta1", …)``.
+        state_symbols: how figures write them, e.g. ``("θ1", …)``; empty: the names.
         angle_indices: the state entries wrapped in every difference.
         num_positions: how many leading state entries are positions; the next as many are velocities.
         operating_points: x_i, shape (n, nx).
@@ -83,12 +84,15 @@ class PlantSpec:
     top: float = 0.0
     derivative: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None
     num_inputs: int = 1
+    state_symbols: tuple[str, ...] = ()
 
     def __post_init__(self):
         nx = self.operating_points.shape[1]
         if len(self.state_names) != nx:
             raise InvalidParameterError(
                 "state_names", f"plant {self.name!r}: {len(self.state_names)} state names for {nx} states.")
+        if not self.state_symbols:
+            object.__setattr__(self, "state_symbols", tuple(self.state_names))
         if self.num_positions is None:
             object.__setattr__(self, "num_positions", nx // 2)
 

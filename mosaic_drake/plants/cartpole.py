@@ -206,6 +206,7 @@ PLANT = PlantSpec(
     add=AddCartPole,
     configure=lambda plant, context: None,  # the SDF's values live in the plant's default parameters
     state_names=CARTPOLE_STATE_NAMES,
+    state_symbols=("x", "θ", "ẋ", "θ̇"),
     angle_indices=CARTPOLE_ANGLE_INDICES,
     operating_points=CARTPOLE_OPERATING_POINTS,
     reward_models=np.array([cartpole_reward_model(x) for x in CARTPOLE_OPERATING_POINTS]),

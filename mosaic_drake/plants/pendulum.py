@@ -63,6 +63,7 @@ PLANT = PlantSpec(
     add=AddPendulum,
     configure=lambda plant, context: None,  # Drake's defaults
     state_names=("theta", "thetadot"),
+    state_symbols=("θ", "θ̇"),
     angle_indices=(0,),
     operating_points=PENDULUM_OPERATING_POINTS,
     reward_models=np.array([pendulum_reward_model(x) for x in PENDULUM_OPERATING_POINTS]),

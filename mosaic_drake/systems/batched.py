@@ -40,6 +40,9 @@ from pydrake.systems.framework import LeafSystem
 from ..core.errors import InvalidParameterError, check_finite_array, check_positive, check_seed
 from ..core.modules import check_modules
 
+#: How the errors measure ẋ (see :class:`BatchedMosaic`).
+LOOP_BREAKS = ("midpoint", "exact")
+
 #: Why a trial failed (``failure`` codes).
 FAILURES = {0: None, 1: "the state became non-finite or exceeded the state limit",
             2: "the torque became non-finite"}
@@ -131,16 +134,18 @@ class _Tick:
     """What one tick does to every trial, vectorized; the statistics live in a (F, N) array S."""
 
     def __init__(self, spec: BatchSpec, plant, success, dt: float, ticks: int, state_limit: float,
-                 record_dominant: bool):
+                 record_dominant: bool, record_states: bool = False, loop_break: str = "midpoint"):
         self.spec, self.plant, self.dt, self.ticks = spec, plant, dt, ticks
+        self.exact = loop_break == "exact"
         self.state_limit = state_limit
         n, nx, N = spec.n, spec.nx, spec.N
         self.n, self.nx, self.N = n, nx, N
         # Rows of S: x_prev (nx), u_prev, u_applied, E (n), first inside tick, inside run, peak |u|,
-        # failure tick, failure code.
+        # failure tick, failure code, then the largest |x_j − x0_j| of each angle j (its excursion).
         self.UPREV, self.UAPP, self.E = nx, nx + 1, nx + 2
         self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE = range(nx + 2 + n, nx + 7 + n)
-        self.F = nx + 7 + n
+        self.EXCURSION = nx + 7 + n
+        self.F = self.EXCURSION + len(spec.angle_indices)
         eps = spec.epsilon
         self.decay = np.where(eps > 0, np.exp(-dt / np.where(eps > 0, eps, 1.0)), 0.0)
         self.use_decay = bool(np.any(eps > 0))
@@ -152,6 +157,7 @@ class _Tick:
         for j in range(N):
             self.noise[:, j] = spec.noise_std[j] * np.random.default_rng(spec.seed[j]).standard_normal(ticks + 1)
         self.dominant = np.zeros((ticks, N), dtype=np.int8) if record_dominant else None
+        self.states = np.zeros((ticks, nx, N)) if record_states else None
         self.angles = frozenset(spec.angle_indices)
         nq = plant.num_positions
         positions = range(nq) if plant.success_positions is None else plant.success_positions
@@ -221,8 +227,12 @@ class _Tick:
             if frozen.any():
                 x = np.where(frozen, S[:nx], x)
             x_prev, u_prev = S[:nx], S[self.UPREV]
-            xdot = (x - x_prev) / self.dt
-            d = self._differences(0.5 * (x + x_prev))
+            if self.exact:  # the plant's own ẋ at x_k under the torque that acted, predicted at x_k
+                xdot = self.derivative(x, S[self.UAPP])
+                d = self._differences(x)
+            else:  # the backward difference over the tick just ended, predicted at its midpoint
+                xdot = (x - x_prev) / self.dt
+                d = self._differences(0.5 * (x + x_prev))
             e = None
             for r in range(nx):  # e_i = Σ_r (c + A·d + B·u − ẋ)_r², r in order
                 p = self.c_rows[r]
@@ -277,8 +287,13 @@ class _Tick:
             S_new[self.FIRST] = np.where(inside & (first < 0), k, first)
             S_new[self.RUN] = np.where(inside, S[self.RUN] + 1, 0.0)
             S_new[self.PEAK] = np.maximum(S[self.PEAK], np.where(frozen, 0.0, np.abs(u)))
+            for a, j in enumerate(self.spec.angle_indices):
+                row = self.EXCURSION + a
+                S_new[row] = np.maximum(S[row], np.where(frozen, 0.0, np.abs(x[j] - spec.x0[j])))
             if self.dominant is not None:
                 self.dominant[k] = np.argmax(lam, axis=0) + 1
+            if self.states is not None:
+                self.states[k] = x
         return x, bool(newly.any())
 
     def final(self, x: np.ndarray, S: np.ndarray) -> dict:
@@ -297,8 +312,9 @@ class _Tick:
             run = np.where(inside, S[self.RUN] + 1, 0.0)
         return dict(final_state=x.T.copy(), first_tick=first.astype(int), run_at_end=run.astype(int),
                     peak_torque=S[self.PEAK].copy(), failure_tick=S[self.FTICK].astype(int),
-                    failure=S[self.FCODE].astype(int),
-                    dominant=None if self.dominant is None else self.dominant.T.copy())
+                    failure=S[self.FCODE].astype(int), excursion=S[self.EXCURSION:].T.copy(),
+                    dominant=None if self.dominant is None else self.dominant.T.copy(),
+                    states=None if self.states is None else np.transpose(self.states, (2, 0, 1)).copy())
 
 
 class BatchedMosaic(LeafSystem):
@@ -321,11 +337,16 @@ class BatchedMosaic(LeafSystem):
             ``angle`` and ``velocity``).
         dt: the tick [s]. ticks: how many ticks the run lasts.
         record_dominant: also keep each trial's dominant module per tick (for symbol sequences).
+        record_states: also keep each trial's state per tick (for a teacher; ticks × nx doubles each).
+        loop_break: how λ_k's errors measure ẋ: ``"midpoint"`` (the backward difference over the tick
+            just ended, predicted at its midpoint with u_{k−1}: a single run's) or ``"exact"`` (the
+            plant's own derivative at x_k under the torque that acted, predicted at x_k).
         state_limit: a state entry beyond this counts as diverged.
     """
 
     def __init__(self, trials: Sequence[BatchTrial], prior_tables: Sequence[np.ndarray], *, plant,
-                 success, dt: float, ticks: int, record_dominant: bool = False, state_limit: float = 1e6):
+                 success, dt: float, ticks: int, record_dominant: bool = False, record_states: bool = False,
+                 loop_break: str = "midpoint", state_limit: float = 1e6):
         super().__init__()
         if plant.derivative is None:
             raise InvalidParameterError("plant", f"the {plant.name} declares no vectorized derivative.")
@@ -335,7 +356,11 @@ class BatchedMosaic(LeafSystem):
             raise InvalidParameterError("modules", f"the modules have {self.spec.nx} states, the "
                                         f"{plant.name} {plant.num_states}.")
         self.ticks = int(ticks)
-        self.core = _Tick(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant)
+        if loop_break not in LOOP_BREAKS:
+            raise InvalidParameterError(
+                "loop_break", f"loop_break must be one of {', '.join(LOOP_BREAKS)}, got {loop_break!r}.")
+        self.core = _Tick(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant,
+                          record_states, loop_break)
         nx, N = self.spec.nx, self.spec.N
         self._shape = (nx, N)
         self.DeclareContinuousState(nx * N)
@@ -372,6 +397,7 @@ class BatchedMosaic(LeafSystem):
 
     def results(self, context) -> dict:
         """Per-trial arrays: final_state (N, nx), first_tick, run_at_end, peak_torque, failure_tick,
-        failure (a :data:`FAILURES` code) and, when recorded, dominant (N, ticks)."""
+        failure (a :data:`FAILURES` code), excursion (N, angles: the largest |x_j − x0_j| of each angle)
+        and, when recorded, dominant (N, ticks) and states (N, ticks, nx)."""
         x = context.get_continuous_state_vector().CopyToVector().reshape(self._shape)
         return self.core.final(x, self._statistics(context))

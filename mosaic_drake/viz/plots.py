@@ -54,13 +54,13 @@ def plot_phase(ax, x, lam, *, plant: PlantSpec | str = "acrobot", every: int = 4
     ax.set_xticks(ticks, labels)
     ax.set_xlim(-np.pi / 2, 3 * np.pi / 2)
     if one_joint:
-        ax.set_xlabel(f"{plant.state_names[a]} [rad]")
-        ax.set_ylabel(f"{plant.state_names[a + plant.num_positions]} [rad/s]")
+        ax.set_xlabel(f"{plant.state_symbols[a]} [rad]")
+        ax.set_ylabel(f"{plant.state_symbols[a + plant.num_positions]} [rad/s]")
     else:
         ax.set_yticks(ticks, labels)
         ax.set_ylim(-np.pi / 2, 3 * np.pi / 2)
-        ax.set_xlabel(f"{plant.state_names[plant.angle_indices[0]]} [rad]")
-        ax.set_ylabel(f"{plant.state_names[plant.angle_indices[1]]} [rad]")
+        ax.set_xlabel(f"{plant.state_symbols[plant.angle_indices[0]]} [rad]")
+        ax.set_ylabel(f"{plant.state_symbols[plant.angle_indices[1]]} [rad]")
     ax.set_title(title or "trajectory, marked by the dominant module")
     ax.legend(loc="upper right", fontsize=7, markerscale=1.2)
 

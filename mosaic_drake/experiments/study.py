@@ -1,0 +1,321 @@
+"""The reproduction study: the paper's claims scored under every reading of what it leaves unstated.
+
+The paper fixes R, σ = 1, σ_obs = 2, ε = 0.02 for observation and the 30 s limit, but not the torque
+limit, the averaging in control, how the λ ↔ u loop is broken, the integrator, the success region, or
+which teacher run is imitated. A *reading* fixes all of them (:class:`Reading`); :func:`run_study`
+runs, per reading, the Fig. 8 grid (7 R × with/without imitation), Fig. 6's runs (R = 0.0009, 0.001,
+0.002 from θ1 = π/6) and Fig. 7's (R = 0.002 from π/12, with and without imitating the π/6 teacher) on
+the batched engine, and scores each claim (:data:`CLAIMS`) with Wilson 95 % intervals.
+
+Each finished reading is stored as its own JSON file under ``OUT/readings/`` at once, named by a
+digest of the reading and the study's settings, so a rerun reuses it and a study stopped part-way
+resumes where it stopped, with identical results (every trial's noise comes from its own seed).
+"""
+
+import hashlib
+import itertools
+import json
+import math
+import os
+from concurrent.futures import as_completed
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..core.errors import InvalidParameterError, check_int, check_seed
+from ..io.files import atomic_write
+from ..io.teacher import Teacher
+from ..plants import plant_spec
+from ..systems.batched import BatchTrial
+from .batch import BatchResult, run_batch
+from .config import PAPER_R_VALUES, ObserveConfig, SuccessRegion, default_simulator
+from .observe import observe
+from .pool import worker_pool
+from .sweep import wilson_interval
+
+#: The claims of Sec. 3.2.2 and 3.3.2, by id.
+CLAIMS = {
+    "fails-alone-0.01": "no success without imitation at R = 0.01",
+    "fails-alone-0.005": "no success without imitation at R = 0.005",
+    "imitation-rescues": "with imitation, R = 0.005 and 0.01 succeed (rate ≥ 0.5 at both)",
+    "imitation-raises-rate": "at every R the rate with imitation is not significantly below the rate alone",
+    "imitation-faster": "mean time to goal shorter with imitation at every R but 0.0001 (the paper's exception)",
+    "fig7-no-rotation": "Fig. 7's learner (R = 0.002 from π/12) imitating the R = 0.002 π/6 teacher does not "
+                        "turn link 2 a full turn; alone it does (majorities)",
+    "fig6-pumping": "at R = 0.0009, 0.001, 0.002 from π/6, 1-2 pumping before the first 3 (majority at each R)",
+}
+
+FIG6_R = (0.0009, 0.001, 0.002)
+TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One reading of the paper's unstated parameters (the config's own field names)."""
+
+    torque_limit: Optional[float] = None
+    epsilon: float = 0.0
+    sigma: float = 1.0
+    loop_break: str = "midpoint"
+    integrator: str = "runge_kutta3"
+    success: str = "default"
+    teacher: str = "first"
+
+    def region(self) -> SuccessRegion:
+        return TIGHT if self.success == "tight" else SuccessRegion()
+
+
+#: The paper read literally: no torque limit, no averaging in control, σ = 1, today's loop break.
+LITERAL = Reading()
+
+GRID_VALUES = {
+    "torque_limit": (None, 200.0, 100.0, 50.0, 40.0),
+    "epsilon": (0.0, 0.01, 0.02),
+    "sigma": (0.5, 1.0, 2.0),
+    "loop_break": ("midpoint", "exact"),
+    "integrator": ("runge_kutta3", "runge_kutta5"),
+    "success": ("default", "tight"),
+    "teacher": ("first", "median"),
+}
+
+
+def grid(name: str) -> list[Reading]:
+    """``"quick"``: the literal reading and one change of each unstated parameter at a time (11
+    readings); ``"full"``: every combination (720)."""
+    if name == "full":
+        keys = list(GRID_VALUES)
+        return [Reading(**dict(zip(keys, values))) for values in itertools.product(*GRID_VALUES.values())]
+    if name == "quick":
+        readings = [LITERAL]
+        for key, value in (("torque_limit", 50.0), ("torque_limit", 200.0), ("epsilon", 0.02),
+                           ("sigma", 0.5), ("sigma", 2.0), ("loop_break", "exact"),
+                           ("integrator", "runge_kutta5"), ("success", "tight"), ("teacher", "median")):
+            readings.append(replace(LITERAL, **{key: value}))
+        readings.append(replace(LITERAL, torque_limit=50.0, epsilon=0.02))
+        return readings
+    raise InvalidParameterError("grid", f"grid must be 'quick' or 'full', got {name!r}.")
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """How many trials per cell and from which seeds; the teacher candidates."""
+
+    trials: int = 30
+    seed: int = 0
+    candidates: int = 10
+    duration: float = 30.0
+
+    def __post_init__(self):
+        check_int("trials", self.trials, minimum=1)
+        check_seed("seed", self.seed)
+        check_int("candidates", self.candidates, minimum=1)
+
+
+def _trial(modules, x0, seed, reading: Reading, prior=None) -> BatchTrial:
+    return BatchTrial(modules=modules, x0=x0, seed=seed, sigma=reading.sigma, epsilon=reading.epsilon,
+                      torque_limit=reading.torque_limit, prior=prior)
+
+
+def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
+    return run_batch(trials, tables, success=reading.region(), duration=settings.duration,
+                     simulator=default_simulator(scheme=reading.integrator), loop_break=reading.loop_break, **kw)
+
+
+def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tuple[Teacher, dict]:
+    """The torque-cost-R candidates from π/6 under the reading; the first that succeeds and stays, or
+    the one of median time to goal among those that do."""
+    start = (math.pi / 6, 0.0, 0.0, 0.0)
+    seeds = [10_000 + s for s in range(settings.candidates)]
+    runs = _batch([_trial(modules[R], start, s, reading) for s in seeds], [], reading, settings, states=True)
+    good = [(r.time_to_goal, s, r) for s, r in zip(seeds, runs) if r.success and r.stays]
+    if not good:
+        raise RuntimeError(f"no R = {R:g} teacher candidate swung up and stayed under {reading}")
+    if reading.teacher == "median":
+        good.sort(key=lambda g: (g[0], g[1]))
+        time, seed, run = good[(len(good) - 1) // 2]
+    else:
+        time, seed, run = good[0]
+    dt = 0.01
+    teacher = Teacher(t=np.arange(len(run.states)) * dt, x=run.states, source=f"<study teacher, seed {seed}>")
+    return teacher, {"R": R, "seed": seed, "time_to_goal": time, "successful_candidates": len(good)}
+
+
+def _rate(results) -> dict:
+    n, k = len(results), sum(r.success for r in results)
+    low, high = wilson_interval(k, n)
+    times = [r.time_to_goal for r in results if r.success]
+    return {"successes": k, "trials": n, "rate": k / n, "ci": [low, high],
+            "mean_time": float(np.mean(times)) if times else None}
+
+
+def _z(a: dict, b: dict) -> float:
+    """The two-proportion z of a's rate over b's."""
+    p = (a["successes"] + b["successes"]) / (a["trials"] + b["trials"])
+    if p in (0.0, 1.0):
+        return 0.0
+    return (a["rate"] - b["rate"]) / math.sqrt(p * (1 - p) * (1 / a["trials"] + 1 / b["trials"]))
+
+
+def run_reading(reading: Reading, settings: StudySettings) -> dict:
+    """One reading: its runs and the scored claims (a JSON-ready dict)."""
+    spec = plant_spec("acrobot")
+    costs = sorted(set(PAPER_R_VALUES) | set(FIG6_R))
+    modules = {R: tuple(spec.modules(R)) for R in costs}
+    teacher, teacher_info = _teacher(reading, settings, modules, 0.001)  # Fig. 8's teacher
+    fig7_teacher, fig7_info = _teacher(reading, settings, modules, 0.002)  # Fig. 7's (Sec. 3.3.1)
+    tables = [observe(teacher, config=ObserveConfig(R=R), modules=modules[R]).log_lam for R in PAPER_R_VALUES]
+    tables.append(observe(fig7_teacher, config=ObserveConfig(R=0.002), modules=modules[0.002]).log_lam)
+    learner = (math.pi / 12, 0.0, 0.0, 0.0)
+    seeds = [settings.seed + j for j in range(settings.trials)]
+    trials, cells = [], []
+    for i, R in enumerate(PAPER_R_VALUES):
+        for imitation in (False, True):
+            cells.append(("fig8", R, imitation))
+            trials += [_trial(modules[R], learner, s, reading, prior=i if imitation else None) for s in seeds]
+    for R in FIG6_R:
+        cells.append(("fig6", R, False))
+        trials += [_trial(modules[R], (math.pi / 6, 0.0, 0.0, 0.0), s, reading) for s in seeds]
+    cells.append(("fig7", 0.002, True))
+    trials += [_trial(modules[0.002], learner, s, reading, prior=len(PAPER_R_VALUES)) for s in seeds]
+    results = _batch(trials, tables, reading, settings, symbols=True)
+    by_cell = {cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)}
+    fig8 = {(R, imitation): _rate(by_cell[("fig8", R, imitation)])
+            for R in PAPER_R_VALUES for imitation in (False, True)}
+    claims = []
+
+    def claim(id_, holds, **numbers):
+        claims.append({"id": id_, "holds": bool(holds), **numbers})
+
+    for R in (0.01, 0.005):
+        alone = fig8[(R, False)]
+        claim(f"fails-alone-{R:g}", alone["successes"] == 0, rate=alone["rate"], ci=alone["ci"])
+    rescued = [fig8[(R, True)] for R in (0.005, 0.01)]
+    claim("imitation-rescues", all(r["rate"] >= 0.5 for r in rescued),
+          rates=[r["rate"] for r in rescued], ci=[r["ci"] for r in rescued])
+    z = {R: _z(fig8[(R, True)], fig8[(R, False)]) for R in PAPER_R_VALUES}
+    claim("imitation-raises-rate", all(v > -1.96 for v in z.values()),
+          z={f"{R:g}": round(v, 3) for R, v in z.items()},
+          rates={f"{R:g}": [fig8[(R, False)]["rate"], fig8[(R, True)]["rate"]] for R in PAPER_R_VALUES})
+    faster = {}
+    for R in PAPER_R_VALUES:
+        alone, imitating = fig8[(R, False)]["mean_time"], fig8[(R, True)]["mean_time"]
+        faster[f"{R:g}"] = (imitating is not None) and (alone is None or imitating < alone)
+    claim("imitation-faster", all(v for R, v in faster.items() if R != "0.0001"), per_R=faster,
+          mean_times={f"{R:g}": [fig8[(R, False)]["mean_time"], fig8[(R, True)]["mean_time"]]
+                      for R in PAPER_R_VALUES})
+    # Fig. 7: R = 0.002 from π/12, alone or imitating the R = 0.002 π/6 teacher: a full turn of link 2
+    # is an excursion of θ2 of 2π or more.
+    turns = {imitation: [r.excursion[1] >= 2 * math.pi for r in by_cell[("fig7" if imitation else "fig8",
+                                                                          0.002, imitation)]]
+             for imitation in (False, True)}
+    alone_turn, imitating_turn = np.mean(turns[False]), np.mean(turns[True])
+    claim("fig7-no-rotation", alone_turn > 0.5 and imitating_turn < 0.5,
+          full_turn_alone=float(alone_turn), full_turn_imitating=float(imitating_turn))
+    pumping = {}
+    for R in FIG6_R:
+        sequences = [r.symbols or "" for r in by_cell[("fig6", R, False)]]
+        pumping[f"{R:g}"] = float(np.mean([s.split("-3")[0].find("2") >= 0 for s in sequences]))
+    claim("fig6-pumping", all(v > 0.5 for v in pumping.values()), pumping_fraction=pumping)
+    return {"params": _params(reading), "claims": claims, "score": sum(c["holds"] for c in claims),
+            "teacher": teacher_info, "fig7_teacher": fig7_info, "fig8": {f"{R:g}/{'with' if imitation else 'without'}": v
+                                              for (R, imitation), v in fig8.items()}}
+
+
+def _params(reading: Reading) -> dict:
+    return asdict(reading)
+
+
+def reading_key(reading: Reading, settings: StudySettings) -> str:
+    text = json.dumps({"reading": asdict(reading), "settings": asdict(settings)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _task(args):
+    reading, settings = args
+    return reading, run_reading(reading, settings)
+
+
+def run_study(
+    readings: list[Reading],
+    settings: StudySettings,
+    out_dir,
+    *,
+    workers: int = 0,
+    scheduler: Optional[str] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> dict:
+    """Runs (or reuses) every reading, storing each as it finishes; returns the study as a dict."""
+    store = Path(out_dir) / "readings"
+    store.mkdir(parents=True, exist_ok=True)
+    done, todo = {}, []
+    for reading in readings:
+        path = store / f"{reading_key(reading, settings)}.json"
+        if path.is_file():
+            done[reading] = json.loads(path.read_text())
+        else:
+            todo.append(reading)
+
+    def finished(reading, result):
+        atomic_write(store / f"{reading_key(reading, settings)}.json", json.dumps(result, indent=1))
+        done[reading] = result
+        if progress is not None:
+            progress(len(done), len(readings))
+
+    workers = workers or os.cpu_count() or 1
+    tasks = [(reading, settings) for reading in todo]
+    if scheduler is not None:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        with Client(scheduler, timeout="30s") as client:
+            for future in dask_completed([client.submit(_task, t, pure=False, retries=2) for t in tasks]):
+                finished(*future.result())
+    elif workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            finished(*_task(task))
+    else:
+        with worker_pool(min(workers, len(tasks))) as pool:
+            for future in as_completed([pool.submit(_task, t) for t in tasks]):
+                finished(*future.result())
+    results = [done[r] for r in readings]
+    best = max(results, key=lambda r: (r["score"], -readings.index(Reading(**r["params"]))))
+    return {"settings": asdict(settings), "readings": results, "best": best}
+
+
+def report_markdown(study: dict) -> str:
+    """The table of readings × claims, the best reading, and what no reading reproduces."""
+    ids = list(CLAIMS)
+    head = "| reading | " + " | ".join(ids) + " | score |\n|" + "---|" * (len(ids) + 2) + "\n"
+    rows = []
+    for r in study["readings"]:
+        p = r["params"]
+        name = ", ".join(f"{k}={v}" for k, v in p.items() if v != getattr(LITERAL, k)) or "literal"
+        marks = {c["id"]: ("✓" if c["holds"] else "✗") for c in r["claims"]}
+        rows.append(f"| {name} | " + " | ".join(marks[i] for i in ids) + f" | {r['score']}/{len(ids)} |")
+    never = [i for i in ids if not any(c["holds"] for r in study["readings"] for c in r["claims"] if c["id"] == i)]
+    best = study["best"]["params"]
+    lines = ["# Reproduction study", "", f"{study['settings']['trials']} trials per cell; claims:", ""]
+    lines += [f"- `{i}`: {text}" for i, text in CLAIMS.items()]
+    lines += ["", head + "\n".join(rows), "", f"Best reading: {best} (score {study['best']['score']}).", ""]
+    lines.append("No reading reproduces: " + (", ".join(f"`{i}`" for i in never) if never else "(none)") + ".")
+    return "\n".join(lines) + "\n"
+
+
+def figure_study(study: dict) -> Figure:
+    """Which claims hold under which reading: a readings × claims grid."""
+    ids = list(CLAIMS)
+    grid_ = np.array([[next(c["holds"] for c in r["claims"] if c["id"] == i) for i in ids]
+                      for r in study["readings"]], dtype=float)
+    fig = Figure(figsize=(9, 0.35 * len(study["readings"]) + 2))
+    ax = fig.subplots()
+    ax.imshow(grid_, cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    ax.set_xticks(range(len(ids)), ids, rotation=30, ha="right", fontsize=8)
+    names = [", ".join(f"{k}={v}" for k, v in r["params"].items() if v != getattr(LITERAL, k)) or "literal"
+             for r in study["readings"]]
+    ax.set_yticks(range(len(names)), names, fontsize=7)
+    ax.set_title("claims that hold (green) per reading")
+    fig.tight_layout()
+    return fig
