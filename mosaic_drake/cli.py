@@ -174,7 +174,8 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_view_options(swing, "swingup")
 
     obs = sub.add_parser("observe", help="recognize a teacher's movement with one's own modules")
-    obs.add_argument("teacher", metavar="FILE.npz", help="a teacher file (t, x, optional u, lam)")
+    obs.add_argument("teacher", metavar="FILE",
+                     help="a teacher file: .npz (t, x, optional u, lam) or .csv (t and the plant's state names)")
     _plant_option(obs)
     _config_option(obs, "ObserveConfig")
     obs.add_argument("--R", type=_finite_float, default=None,
@@ -203,7 +204,11 @@ def _build_parser() -> argparse.ArgumentParser:
     dia.add_argument("--out", default="diagrams", help="where NAME.dot and NAME.svg go; default diagrams/")
 
     imi = sub.add_parser("imitate", help="swing up with a teacher's recognized λ as the prior")
-    imi.add_argument("--teacher", metavar="FILE.npz", required=True, help="a teacher file")
+    imi.add_argument("--teacher", metavar="FILE", required=True,
+                     help="a teacher file: .npz (t, x, optional u, lam) or .csv (t and the plant's state names)")
+    imi.add_argument("--prior", choices=["time", "symbolic"], default="time",
+                     help="time: λ_obs(t) at the same t (the paper's, default); symbolic: a belief that follows "
+                          "the recognized symbol sequence")
     _add_swingup_options(imi)
     _add_view_options(imi, "imitate")
 
@@ -218,6 +223,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--engine", choices=["batched", "per-trial"], default=None,
                     help="batched: each batch of trials is one Drake system (default); per-trial: one "
                          "diagram per trial, the reference")
+    sw.add_argument("--prior", choices=["time", "symbolic"], default=None,
+                    help="how imitation feeds the observation back; default time (the paper's)")
     sw.add_argument("--batch-size", type=int, default=None,
                     help="the most trials per batch; default 0 = split evenly over the workers (≤ 1000)")
     sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
@@ -234,6 +241,8 @@ def _build_parser() -> argparse.ArgumentParser:
     st.add_argument("--trials", type=int, default=None,
                     help="trials per cell; default 50 (quick) or 200 (full)")
     st.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
+    st.add_argument("--prior", choices=["time", "symbolic"], default="time",
+                    help="how imitation feeds the observation back; default time (the paper's)")
     st.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
     st.add_argument("--scheduler", metavar="ADDRESS", default=None,
                     help="run the readings on a dask.distributed cluster; default local processes")
@@ -343,7 +352,7 @@ def _write_views(args, plot, html, meshcat, make_figure, title, spec: PlantSpec)
 def _cmd_observe(args) -> int:
     config = _config(ObserveConfig, args, dict(plant=args.plant, R=args.R, sigma=args.sigma,
                                                epsilon=args.epsilon))
-    teacher = load_teacher(args.teacher)
+    teacher = load_teacher(args.teacher, plant=config.plant)
     _check_writable("--plot", args.plot)
     observation = observe(teacher, config=config)
     if args.plot:
@@ -361,14 +370,14 @@ def _cmd_observe(args) -> int:
 
 def _cmd_imitate(args) -> int:
     config = _swingup_config(args, learner=True)
-    teacher = load_teacher(args.teacher)
+    teacher = load_teacher(args.teacher, plant=config.plant)
     plot, html = _view_targets(args, "imitate")
     if not config.plant_spec().drawn:
         if args.meshcat or args.html:
             raise _UsageError(f"mosaic-drake imitate: --meshcat and --html cannot draw the {config.plant}.")
         html = None
     meshcat = _open_meshcat(args, html, config.plant_spec())
-    result = imitate(teacher, config=config, meshcat=meshcat, record=bool(html),
+    result = imitate(teacher, config=config, prior=args.prior, meshcat=meshcat, record=bool(html),
                      realtime_rate=1.0 if args.meshcat else 0.0)
     run = result.swingup
     if args.json:
@@ -387,7 +396,7 @@ def _cmd_imitate(args) -> int:
 def _cmd_sweep(args) -> int:
     config = _config(SweepConfig, args, dict(
         plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed,
-        engine=args.engine, batch_size=args.batch_size))
+        engine=args.engine, batch_size=args.batch_size, prior=args.prior))
     for name in ("sweep.csv", "sweep.json", "sweep.png", "trials.csv"):
         _check_writable("--out", f"{args.out}/{name}")
     if args.scheduler is not None:
@@ -493,7 +502,7 @@ def _interrupted(status: int) -> int:
 def _cmd_study(args) -> int:
     readings = grid(args.grid)
     trials = args.trials if args.trials is not None else (50 if args.grid == "quick" else 200)
-    settings = StudySettings(trials=trials, seed=args.seed)
+    settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior)
     out = Path(args.out)
     for name in ("study.json", "report.md", "study.png", "readings/x.json"):
         _check_writable("--out", str(out / name))

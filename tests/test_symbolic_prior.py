@@ -206,10 +206,10 @@ def test_the_schedule_merges_short_runs_into_the_previous_run_and_collapses_repe
     # core/symbols.py's neighbour rule gives the short 2 to the longer neighbour (the 3s) instead.
     runs = runs_of_dominant(dominant, DT)
     assert [r.module for r in runs] == [1, 3, 4] and runs[0].duration == pytest.approx(0.20)
-    # A short first run has no previous run: it goes to the next.
+    # A short first run has no previous run: it is kept (the module of the teacher's start).
     symbols, durations = symbolic_schedule(_log_lam([2] * 3 + [1] * 20 + [4] * 12), DT)
-    np.testing.assert_array_equal(symbols, [1, 4])
-    np.testing.assert_allclose(durations, [0.23, 0.12])
+    np.testing.assert_array_equal(symbols, [2, 1, 4])
+    np.testing.assert_allclose(durations, [0.03, 0.20, 0.12])
     np.testing.assert_allclose(advance_probabilities([0.01, 0.05, 0.3], DT), [0.5, 0.2, 0.0])
     belief = SymbolicBelief.from_observation(_log_lam(dominant), dt=DT)
     np.testing.assert_array_equal(belief.symbols, [1, 3, 4])

@@ -48,8 +48,12 @@ def symbolic_schedule(log_lam_obs, dt: float, min_duration: float = 0.1) -> tupl
     of an observation's log λ_obs, shape (ticks, modules), one row per tick of ``dt``.
 
     Rule (DESIGN.md): argmax per tick (ties to the lowest module), runs, each run shorter than
-    ``min_duration`` merged into the previous run (the first run, having none, into the next), repeats
-    collapsed; so A(0.5 s)-B(0.05 s)-A(0.5 s) is A(1.05 s). D_j sums the ticks a symbol was given.
+    ``min_duration`` merged into the previous run, repeats collapsed; so A(0.5 s)-B(0.05 s)-A(0.5 s) is
+    A(1.05 s). The first run has no previous one and is kept however short: it is the module of the
+    teacher's start, where a learner at rest begins too (merging it into the next run dropped module 1
+    from the acrobot teacher's schedule at R = 0.0001 and 0.005, and the learner, held off its own
+    module 1 by the prior's 1e-300 floor, failed more often: README, "Imitation by symbols"). D_j sums
+    the ticks a symbol was given.
     """
     log_lam = np.asarray(log_lam_obs, dtype=float)
     if log_lam.ndim != 2 or log_lam.shape[0] < 1 or log_lam.shape[1] < 1:
@@ -65,19 +69,14 @@ def symbolic_schedule(log_lam_obs, dt: float, min_duration: float = 0.1) -> tupl
     lengths = np.diff(np.concatenate([starts, [dominant.size]]))
     min_ticks = min_duration / dt - 1e-9
     kept: list[list[int]] = []  # [module, ticks]
-    carry = 0  # ticks of a short first run, given to the next kept run
     for module, ticks in zip(dominant[starts].tolist(), lengths.tolist()):
-        if ticks < min_ticks:
-            if kept:
-                kept[-1][1] += ticks
-            else:
-                carry += ticks
+        if ticks < min_ticks and kept:
+            kept[-1][1] += ticks
             continue
         if kept and kept[-1][0] == module:
             kept[-1][1] += ticks
         else:
-            kept.append([module, ticks + carry])
-            carry = 0
+            kept.append([module, ticks])
     if not kept:  # every run was short: the whole record is one symbol, its first
         kept = [[int(dominant[0]), int(dominant.size)]]
     symbols = np.array([m for m, _ in kept], dtype=int)

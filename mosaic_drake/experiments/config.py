@@ -39,6 +39,9 @@ from .pool import max_workers
 #: Drake's fixed-step explicit Runge–Kutta schemes (error control off, fixed step).
 INTEGRATORS = ("runge_kutta2", "runge_kutta3", "runge_kutta5")
 
+#: How imitation feeds the observation back: at the same t (the paper's) or following the symbols.
+PRIORS = ("time", "symbolic")
+
 #: The sweep's engines: all trials of a batch in one system, or one diagram per trial.
 ENGINES = ("batched", "per-trial")
 
@@ -343,6 +346,8 @@ class SweepConfig(Config):
             reference; its noise is Drake's ``RandomSource``, so the two agree in statistics, not bitwise).
         batch_size: with the batched engine, the most trials per batch (one task); 0: the trials split
             evenly over the workers, at most 1000 per batch.
+        prior: how imitation feeds the observation back: ``"time"`` (λ_obs(t) at the same t, the
+            paper's) or ``"symbolic"`` (a belief that follows the recognized sequence, DESIGN.md).
     """
 
     plant: str = "acrobot"
@@ -359,6 +364,7 @@ class SweepConfig(Config):
     epsilon_obs: float = 0.02
     engine: str = "batched"
     batch_size: int = 0
+    prior: str = "time"
 
     def __post_init__(self):
         spec = plant_spec(self.plant)
@@ -383,6 +389,8 @@ class SweepConfig(Config):
         check_seed("seed + trials", self.seed + self.trials - 1)
         check_int("workers", self.workers, minimum=0, maximum=max_workers())
         check_int("batch_size", self.batch_size, minimum=0, maximum=100_000)
+        if self.prior not in PRIORS:
+            raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
         object.__setattr__(self, "learner_initial_state",
                            _start("learner_initial_state", spec, self.learner_initial_state))
         object.__setattr__(self, "teacher_initial_state",

@@ -11,10 +11,11 @@ from typing import Optional
 import numpy as np
 
 from ..core.errors import InvalidParameterError
+from ..core.symbolic import SymbolicBelief
 from ..core.symbols import symbol_sequence
 from ..io.teacher import TeacherFileError, as_teacher
 from ..plants import plant_spec
-from .config import ObserveConfig, SwingUpConfig
+from .config import PRIORS, ObserveConfig, SwingUpConfig
 from .observe import Observation, observe
 from .swingup import SwingUpResult, SwingUpRunner
 
@@ -46,16 +47,30 @@ class ImitationResult:
         return out
 
 
+def imitation_prior(observation: Observation, kind: str, *, dt: float, sigma: float, min_symbol_duration: float):
+    """The prior of imitation from ``observation``: a log trajectory (``"time"``) or a
+    :class:`~mosaic_drake.core.symbolic.SymbolicBelief` (``"symbolic"``)."""
+    if kind == "time":
+        return observation.prior_trajectory()
+    if kind == "symbolic":
+        return SymbolicBelief.from_observation(observation.log_lam, dt=dt, sigma=sigma,
+                                               min_duration=min_symbol_duration)
+    raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {kind!r}.")
+
+
 def imitate(
     teacher,
     *,
     config: Optional[SwingUpConfig] = None,
     observe_config: Optional[ObserveConfig] = None,
+    prior: str = "time",
     meshcat=None,
     record: bool = False,
     realtime_rate: float = 0.0,
 ) -> ImitationResult:
-    """Observes ``teacher`` with the learner's modules, then swings up with λ_obs as the prior.
+    """Observes ``teacher`` with the learner's modules, then swings up with λ_obs as the prior:
+    ``prior="time"`` feeds λ_obs(t) at the same t (the paper's), ``"symbolic"`` a belief that follows
+    the recognized sequence.
 
     With a ``meshcat``, the learner is drawn with the teacher as a ghost beside it; ``record`` and
     ``realtime_rate`` are passed to :meth:`~mosaic_drake.experiments.swingup.SwingUpRunner.run`.
@@ -63,6 +78,8 @@ def imitate(
     config = learner_config() if config is None else config
     if not isinstance(config, SwingUpConfig):
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
+    if prior not in PRIORS:
+        raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {prior!r}.")
     spec = config.plant_spec()
     teacher = as_teacher(teacher, spec)
     if not config.success.inside(teacher.x, spec).any():
@@ -72,8 +89,9 @@ def imitate(
     if observe_config is None:
         observe_config = ObserveConfig(plant=config.plant, R=config.R, dt=config.dt)
     observation = observe(teacher, config=observe_config)
-    runner = SwingUpRunner(config, prior=observation.prior_trajectory(), meshcat=meshcat,
-                           ghost=teacher if meshcat is not None else None)
+    belief = imitation_prior(observation, prior, dt=config.dt, sigma=config.sigma,
+                             min_symbol_duration=config.min_symbol_duration)
+    runner = SwingUpRunner(config, prior=belief, meshcat=meshcat, ghost=teacher if meshcat is not None else None)
     swingup = runner.run(record=record, realtime_rate=realtime_rate)
     teacher_symbols = None
     if teacher.lam is not None:

@@ -22,7 +22,7 @@ from ..core.errors import InvalidParameterError
 from ..core.modules import Module, check_modules
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
-from ..io.teacher import Teacher, TeacherFileError, as_teacher
+from ..io.teacher import Teacher, TeacherFileError, as_teacher, resample_to_tick
 from ..systems.controller import AddMosaicObserver, MosaicObserver
 from .config import ObserveConfig
 
@@ -129,7 +129,7 @@ def observe(
     if not isinstance(config, ObserveConfig):
         raise InvalidParameterError("config", f"config must be an ObserveConfig, got {type(config).__name__}.")
     spec = config.plant_spec()
-    teacher = as_teacher(teacher, spec)
+    teacher = resample_to_tick(as_teacher(teacher, spec), config.dt)  # any grid; refused when far too coarse
     modules = check_modules(spec.modules(config.R) if modules is None else modules)
     if modules[0].num_states != teacher.x.shape[1]:
         raise TeacherFileError(

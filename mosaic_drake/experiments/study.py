@@ -31,7 +31,8 @@ from ..io.teacher import Teacher
 from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
-from .config import PAPER_R_VALUES, ObserveConfig, SuccessRegion, default_simulator
+from ..core.symbolic import symbolic_schedule
+from .config import PAPER_R_VALUES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
 from .pool import worker_pool
 from .sweep import wilson_interval
@@ -107,16 +108,21 @@ class StudySettings:
     seed: int = 0
     candidates: int = 10
     duration: float = 30.0
+    prior: str = "time"
 
     def __post_init__(self):
+        if self.prior not in PRIORS:
+            raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
         check_int("trials", self.trials, minimum=1)
         check_seed("seed", self.seed)
         check_int("candidates", self.candidates, minimum=1)
 
 
-def _trial(modules, x0, seed, reading: Reading, prior=None) -> BatchTrial:
+def _trial(modules, x0, seed, reading: Reading, prior=None, schedules=None) -> BatchTrial:
+    """A trial; ``prior`` indexes the log-prior tables, or, given ``schedules``, their schedules."""
+    schedule = None if prior is None or schedules is None else schedules[prior]
     return BatchTrial(modules=modules, x0=x0, seed=seed, sigma=reading.sigma, epsilon=reading.epsilon,
-                      torque_limit=reading.torque_limit, prior=prior)
+                      torque_limit=reading.torque_limit, prior=None if schedule else prior, schedule=schedule)
 
 
 def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
@@ -168,18 +174,23 @@ def run_reading(reading: Reading, settings: StudySettings) -> dict:
     fig7_teacher, fig7_info = _teacher(reading, settings, modules, 0.002)  # Fig. 7's (Sec. 3.3.1)
     tables = [observe(teacher, config=ObserveConfig(R=R), modules=modules[R]).log_lam for R in PAPER_R_VALUES]
     tables.append(observe(fig7_teacher, config=ObserveConfig(R=0.002), modules=modules[0.002]).log_lam)
+    schedules = None
+    if settings.prior == "symbolic":
+        schedules = [tuple(tuple(v.tolist()) for v in symbolic_schedule(table, 0.01)) for table in tables]
     learner = (math.pi / 12, 0.0, 0.0, 0.0)
     seeds = [settings.seed + j for j in range(settings.trials)]
     trials, cells = [], []
     for i, R in enumerate(PAPER_R_VALUES):
         for imitation in (False, True):
             cells.append(("fig8", R, imitation))
-            trials += [_trial(modules[R], learner, s, reading, prior=i if imitation else None) for s in seeds]
+            trials += [_trial(modules[R], learner, s, reading, prior=i if imitation else None,
+                              schedules=schedules) for s in seeds]
     for R in FIG6_R:
         cells.append(("fig6", R, False))
         trials += [_trial(modules[R], (math.pi / 6, 0.0, 0.0, 0.0), s, reading) for s in seeds]
     cells.append(("fig7", 0.002, True))
-    trials += [_trial(modules[0.002], learner, s, reading, prior=len(PAPER_R_VALUES)) for s in seeds]
+    trials += [_trial(modules[0.002], learner, s, reading, prior=len(PAPER_R_VALUES), schedules=schedules)
+               for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
     by_cell = {cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)}
     fig8 = {(R, imitation): _rate(by_cell[("fig8", R, imitation)])

@@ -29,6 +29,7 @@ from ..io.teacher import Teacher
 from ..viz.plots import figure_fig8, figure_png
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
+from ..core.symbolic import SymbolicBelief, symbolic_schedule
 from .observe import observe, prior_from_samples
 from .pool import worker_pool
 from .swingup import SwingUpRunner
@@ -124,10 +125,11 @@ _RUNNERS: dict = {}  # per process: one diagram per (learner config, prior), reu
 
 
 def _runner_key(config: SweepConfig, R: float, prior) -> tuple:
+    """prior: None, ("time", (breaks, values)) or ("symbolic", (symbols, durations))."""
     digest = None
     if prior is not None:
-        digest = hashlib.sha256(np.ascontiguousarray(prior[0]).tobytes()
-                                + np.ascontiguousarray(prior[1]).tobytes()).hexdigest()
+        digest = prior[0] + hashlib.sha256(np.ascontiguousarray(prior[1][0]).tobytes()
+                                           + np.ascontiguousarray(prior[1][1]).tobytes()).hexdigest()
     return (config_json(config.learner(R)), digest)
 
 
@@ -144,8 +146,14 @@ def _run_task(task) -> list[TrialOutcome]:
     key = _runner_key(config, R, prior)
     try:
         if key not in _RUNNERS:
-            prior_traj = None if prior is None else prior_from_samples(*prior)
-            _RUNNERS[key] = SwingUpRunner(config.learner(R), prior=prior_traj)
+            learner = config.learner(R)
+            belief = None
+            if prior is not None and prior[0] == "time":
+                belief = prior_from_samples(*prior[1])
+            elif prior is not None:
+                belief = SymbolicBelief(prior[1][0], prior[1][1], config.plant_spec().num_modules,
+                                        dt=learner.dt, sigma=learner.sigma)
+            _RUNNERS[key] = SwingUpRunner(learner, prior=belief)
         runner = _RUNNERS[key]
     except Exception as exc:  # the cell cannot even be built: every trial fails with the reason
         message = f"{type(exc).__name__}: {exc}"
@@ -177,12 +185,13 @@ def choose_teacher(config: SweepConfig):
 
 def _run_batch_task(task) -> list[TrialOutcome]:
     """A batch of (R, imitation, seed) trials on the batched engine, in one system."""
-    config, cells, modules, tables = task
+    config, cells, modules, tables, schedules = task
     learner = config.learner(config.R_values[0])
     trials = [BatchTrial(modules=modules[R], x0=tuple(learner.initial()), seed=seed,
                          sigma=learner.sigma, epsilon=learner.epsilon, torque_limit=learner.torque_limit,
-                         prior=config.R_values.index(R) if imitation else None, noise_std=learner.noise_std
-                         if learner.noise else 0.0)
+                         prior=config.R_values.index(R) if imitation and schedules is None else None,
+                         schedule=schedules[R] if imitation and schedules is not None else None,
+                         noise_std=learner.noise_std if learner.noise else 0.0)
               for R, imitation, seed in cells]
     results = run_batch(trials, [tables[R] for R in config.R_values], plant=config.plant,
                         success=learner.success, dt=learner.dt, duration=config.duration,
@@ -196,7 +205,7 @@ def _run_batch_task(task) -> list[TrialOutcome]:
 MAX_BATCH = 1000
 
 
-def _batched_tasks(config: SweepConfig, tables: dict, workers: int) -> list:
+def _batched_tasks(config: SweepConfig, tables: dict, workers: int, schedules: Optional[dict]) -> list:
     spec = config.plant_spec()
     modules = {R: tuple(spec.modules(R)) for R in config.R_values}
     cells = [(R, imitation, config.seed + j) for R in config.R_values for imitation in (False, True)
@@ -205,7 +214,7 @@ def _batched_tasks(config: SweepConfig, tables: dict, workers: int) -> list:
         size = config.batch_size
     else:
         size = math.ceil(len(cells) / max(workers, math.ceil(len(cells) / MAX_BATCH)))
-    return [(config, cells[i:i + size], modules, tables) for i in range(0, len(cells), size)]
+    return [(config, cells[i:i + size], modules, tables, schedules) for i in range(0, len(cells), size)]
 
 
 def _execute(tasks, function, workers: int, scheduler, on_done) -> None:
@@ -266,7 +275,11 @@ def run_sweep(
     priors, tables, recognized = {}, {}, {}
     for R in config.R_values:
         observation = observe(teacher, config=config.observer(R))
-        priors[R] = observation.prior_samples()
+        priors[R] = ("time", observation.prior_samples())
+        if config.prior == "symbolic":
+            learner = config.learner(R)
+            schedule = symbolic_schedule(observation.log_lam, learner.dt, learner.min_symbol_duration)
+            priors[R] = ("symbolic", tuple(tuple(v.tolist()) for v in schedule))
         tables[R] = observation.log_lam
         recognized[R] = observation.symbols
 
@@ -279,7 +292,8 @@ def run_sweep(
         ]
         function, cells_of = _run_task, lambda task: [(task[1], task[2], s) for s in task[4]]
     else:
-        tasks = _batched_tasks(config, tables, workers)
+        schedules = {R: p[1] for R, p in priors.items()} if config.prior == "symbolic" else None
+        tasks = _batched_tasks(config, tables, workers, schedules)
         function, cells_of = _run_batch_task, lambda task: task[1]
     outcomes: list[TrialOutcome] = []
     bar = _progress(config.trials * len(config.R_values) * 2, progress)

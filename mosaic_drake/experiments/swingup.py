@@ -31,11 +31,13 @@ from ..core.errors import (
 )
 from ..core.modules import Module, check_modules
 from ..core.responsibility import log_responsibility
+from ..core.symbolic import SymbolicBelief
 from ..core.symbols import symbol_sequence
 from ..plants import PlantSpec
 from ..systems.controller import AddMosaicController, MosaicController
 from ..systems.learner import ModuleLearner
 from ..systems.noise import AddTorqueNoise, TorqueNoise
+from ..systems.symbolic_prior import SymbolicPrior
 from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
 from .config import SwingUpConfig
 
@@ -118,8 +120,14 @@ class SwingUpDiagram:
 
 
 def _check_prior(prior, n: int) -> None:
+    if isinstance(prior, SymbolicBelief):
+        if prior.num_modules != n:
+            raise InvalidParameterError("prior", f"prior must be over {n} modules, got {prior.num_modules}.")
+        return
     if not isinstance(prior, Trajectory):
-        raise InvalidParameterError("prior", f"prior must be a Drake Trajectory, got {type(prior).__name__}.")
+        raise InvalidParameterError(
+            "prior", f"prior must be a Drake Trajectory (time-indexed) or a SymbolicBelief, got "
+            f"{type(prior).__name__}.")
     if prior.rows() != n or prior.cols() != 1:
         raise InvalidParameterError(
             "prior", f"prior must be a trajectory of {n} values, got {prior.rows()}x{prior.cols()}.")
@@ -139,7 +147,9 @@ def MakeSwingUpDiagram(
     Args:
         prior: a trajectory of log λ̂(t) (e.g. :meth:`~mosaic_drake.experiments.observe.Observation.prior_trajectory`)
             fed to the mixer's ``log_prior`` port by a ``TrajectorySource`` (imitation, Eq. 4 in the log
-            domain); Drake's ``PiecewisePolynomial`` holds its last value after its end.
+            domain); Drake's ``PiecewisePolynomial`` holds its last value after its end. Or a
+            :class:`~mosaic_drake.core.symbolic.SymbolicBelief` (imitation by symbols): a
+            :class:`~mosaic_drake.systems.symbolic_prior.SymbolicPrior` then feeds the port.
         learner: a :class:`~mosaic_drake.core.learning.ResponsibilityWeightedRLS` that learns the forward
             models online while the controller runs.
         meshcat: draw the plant and its λ bars there (the plant must be drawable).
@@ -172,7 +182,12 @@ def MakeSwingUpDiagram(
     )
     mixer = controller.mixer
     prior_source = None
-    if prior is not None:
+    if isinstance(prior, SymbolicBelief):  # the prior follows the recognized sequence (DESIGN.md)
+        prior_source = builder.AddNamedSystem("symbolic_prior", SymbolicPrior(
+            prior.symbols, prior.durations, prior.num_modules, dt=config.dt, sigma=config.sigma))
+        builder.Connect(mixer.GetOutputPort("prediction_errors"), prior_source.GetInputPort("prediction_errors"))
+        builder.Connect(prior_source.GetOutputPort("log_prior"), mixer.GetInputPort("log_prior"))
+    elif prior is not None:  # the prior at the same t as the teacher (the paper's)
         prior_source = builder.AddNamedSystem("prior_responsibility", TrajectorySource(prior))
         builder.Connect(prior_source.get_output_port(), mixer.GetInputPort("log_prior"))
     # One logger on [x; λ; u; E; u_applied]: each VectorLogSink costs a publish event per tick.
@@ -318,7 +333,9 @@ class SwingUpRunner:
         config = replace(config, initial_state=[float(v) for v in x0], seed=int(seed))
         errors = data["errors"][1:ticks + 1]
         log_prior = None
-        if self._prior is not None:
+        if isinstance(self._prior, SymbolicBelief):  # the prior each tick had, before its E entered
+            log_prior = self._prior.run(errors)[0] if ticks else None
+        elif self._prior is not None:
             log_prior = np.array([self._prior.value(k * config.dt)[:, 0] for k in range(ticks)])
         return SwingUpResult(
             config=config,

@@ -39,6 +39,7 @@ from pydrake.systems.framework import LeafSystem
 
 from ..core.errors import InvalidParameterError, check_finite_array, check_positive, check_seed
 from ..core.modules import check_modules
+from ..core.symbolic import PRIOR_FLOOR, SymbolicBelief
 
 #: How the errors measure ẋ (see :class:`BatchedMosaic`).
 LOOP_BREAKS = ("midpoint", "exact")
@@ -63,6 +64,9 @@ class BatchTrial:
         x0: its initial state. seed: its noise seed.
         sigma, epsilon, torque_limit: Eqs. 4 and 7 and the |u| limit (None: none).
         prior: index into the batch's log-prior tables, or None (uniform).
+        schedule: instead of a table, imitation by symbols: (symbols s_1..s_m as 1-based modules,
+            durations D_j [s]) from :func:`~mosaic_drake.core.symbolic.symbolic_schedule`; the trial
+            then keeps a belief over the positions, as :class:`~mosaic_drake.core.symbolic.SymbolicBelief`.
         noise_std: the noise's standard deviation [N·m]; None: √dt (the paper's N(0, dt)); 0: none.
     """
 
@@ -74,6 +78,7 @@ class BatchTrial:
     torque_limit: Optional[float] = None
     prior: Optional[int] = None
     noise_std: Optional[float] = None
+    schedule: Optional[tuple] = None
 
 
 class BatchSpec:
@@ -128,6 +133,13 @@ class BatchSpec:
         self.prior_index = np.array([none if t.prior is None else int(t.prior) for t in trials], dtype=np.intp)
         if np.any((self.prior_index < 0) | (self.prior_index > none)):
             raise InvalidParameterError("prior", f"a trial's prior must index one of the {none} tables.")
+        self.beliefs = {}  # trial → SymbolicBelief (checked schedules)
+        for j, t in enumerate(trials):
+            if t.schedule is not None:
+                if t.prior is not None:
+                    raise InvalidParameterError("schedule", "a trial takes a prior table or a schedule, not both.")
+                symbols, durations = t.schedule
+                self.beliefs[j] = SymbolicBelief(symbols, durations, n, dt=dt, sigma=float(self.sigma[j]))
 
 
 class _Tick:
@@ -146,12 +158,13 @@ class _Tick:
         self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE = range(nx + 2 + n, nx + 7 + n)
         self.EXCURSION = nx + 7 + n
         self.F = self.EXCURSION + len(spec.angle_indices)
+        self._symbolic_setup(spec)
         eps = spec.epsilon
         self.decay = np.where(eps > 0, np.exp(-dt / np.where(eps > 0, eps, 1.0)), 0.0)
         self.use_decay = bool(np.any(eps > 0))
         self.inv2s2 = 1.0 / (2.0 * spec.sigma ** 2)
         self.has_limit = bool(np.any(np.isfinite(spec.torque_limit)))
-        self.use_prior = bool(np.any(spec.prior_index != len(spec.prior_tables) - 1))
+        self.use_prior = bool(np.any(spec.prior_index != len(spec.prior_tables) - 1) or spec.beliefs)
         self.prior = np.ascontiguousarray(np.transpose(spec.prior_tables, (1, 2, 0)))  # (T, n, tables)
         self.noise = np.empty((ticks + 1, N))
         for j in range(N):
@@ -173,6 +186,91 @@ class _Tick:
         self.xi = [[float(spec.xi[i, j, 0]) if np.all(spec.xi[i, j] == spec.xi[i, j, 0])
                     else np.ascontiguousarray(spec.xi[i, j]) for j in range(nx)] for i in range(n)]
 
+    def _symbolic_setup(self, spec: BatchSpec) -> None:
+        """The trials that imitate by symbols: their schedules padded to M positions, and the rows
+        of S that hold each one's log-belief ℓ (M), argmax position and ticks on it."""
+        self.sym = np.array(sorted(spec.beliefs), dtype=np.intp)
+        if not self.sym.size:
+            return
+        beliefs = [spec.beliefs[j] for j in self.sym]
+        M, Ns = max(b.num_positions for b in beliefs), len(beliefs)
+        self.M = M
+        self.sym_module = np.full((M, Ns), -1)
+        self.log_stay = np.zeros((M, Ns))
+        self.log_move = np.full((M, Ns), -np.inf)
+        self.limit = np.full((M, Ns), np.inf)
+        self.last = np.array([b.num_positions - 1 for b in beliefs])
+        for c, b in enumerate(beliefs):
+            m = b.num_positions
+            self.sym_module[:m, c] = b.symbols - 1
+            self.log_stay[:m, c] = b._log_stay
+            self.log_move[:m - 1, c] = b._log_move
+            self.limit[:m - 1, c] = b._limit[:m - 1]  # the last position absorbs: no fallback there
+        self.BELIEF = self.F
+        self.POSITION, self.ON = self.F + M, self.F + M + 1
+        self.F += M + 2
+
+    def _symbolic_prior(self, S):
+        """Steps 1–2 for the symbolic trials: ℓ⁻ = predict(ℓ) and log λ̂ (n, Ns), before E_k."""
+        ell = S[self.BELIEF:self.BELIEF + self.M][:, self.sym]
+        predicted = ell + self.log_stay
+        predicted[1:] = np.logaddexp(predicted[1:], ell[:-1] + self.log_move[:-1])
+        top = predicted[0].copy()
+        for j in range(1, self.M):
+            top = np.maximum(top, predicted[j])
+        w = np.exp(predicted - top)
+        total = w[0].copy()
+        for j in range(1, self.M):
+            total += w[j]
+        mass = np.zeros((self.n, len(self.sym)))
+        for j in range(self.M):  # Σ_j softmax(ℓ⁻)_j·[s_j = i], j in order
+            for i in range(self.n):
+                mass[i] += np.where(self.sym_module[j] == i, w[j] / total, 0.0)
+        mass = np.maximum(mass, PRIOR_FLOOR)
+        z = mass[0].copy()
+        for i in range(1, self.n):
+            z += mass[i]
+        return predicted, np.log(mass) - np.log(z)
+
+    def _symbolic_update(self, S, S_new, predicted, e, frozen) -> None:
+        """Steps 3–4: ℓ = normalize(ℓ⁻ − E_{s_j}/2σ²), then the clock fallback; frozen trials keep theirs."""
+        cols, M = self.sym, self.M
+        err = np.zeros((M, len(cols)))
+        for j in range(M):
+            index = np.maximum(self.sym_module[j], 0)
+            err[j] = e[index, cols]
+        alive = np.isfinite(predicted)
+        smallest = np.where(alive[0], err[0], np.inf)
+        for j in range(1, M):
+            smallest = np.minimum(smallest, np.where(alive[j], err[j], np.inf))
+        ell = predicted - (err - smallest) * self.inv2s2[cols]
+        top = ell[0].copy()
+        for j in range(1, M):
+            top = np.maximum(top, ell[j])
+        total = np.exp(ell[0] - top)
+        for j in range(1, M):
+            total += np.exp(ell[j] - top)
+        ell = ell - (top + np.log(total))
+        position = np.argmax(ell, axis=0)
+        held = S[self.POSITION, cols].astype(int)
+        on = np.where(position == held, S[self.ON, cols] + 1, 1.0)
+        limit = self.limit[position, np.arange(len(cols))]
+        shift = (position < self.last) & (on > limit)
+        if shift.any():
+            moved = np.full_like(ell, -np.inf)
+            moved[1:] = ell[:-1]
+            c = np.arange(len(cols))
+            moved[self.last, c] = np.logaddexp(ell[self.last - 1, c], ell[self.last, c])
+            beyond = np.arange(M)[:, None] > self.last[None, :]
+            moved[beyond] = -np.inf
+            ell = np.where(shift, moved, ell)
+            position = np.where(shift, np.argmax(ell, axis=0), position)
+            on = np.where(shift, 0.0, on)
+        keep = frozen[cols]
+        S_new[self.BELIEF:self.BELIEF + M, cols] = np.where(keep, S[self.BELIEF:self.BELIEF + M, cols], ell)
+        S_new[self.POSITION, cols] = np.where(keep, S[self.POSITION, cols], position)
+        S_new[self.ON, cols] = np.where(keep, S[self.ON, cols], on)
+
     def derivative(self, x, u):
         return self.plant.derivative(x, u[None, :])
 
@@ -181,6 +279,8 @@ class _Tick:
         x0 = self.spec.x0
         S[:self.nx] = x0 - self.dt * self.derivative(x0, np.zeros(self.N))
         S[self.FIRST] = S[self.FTICK] = -1
+        if self.sym.size:  # ℓ one-hot at position 1
+            S[self.BELIEF + 1:self.BELIEF + self.M, self.sym] = -np.inf
         return S
 
     def _differences(self, x):
@@ -246,6 +346,8 @@ class _Tick:
                 e = self.decay * S[self.E:self.E + n] + (1.0 - self.decay) * e
             if self.use_prior:
                 log_prior = self.prior[min(k, len(self.prior) - 1)][:, spec.prior_index]
+                if self.sym.size:
+                    predicted, log_prior[:, self.sym] = self._symbolic_prior(S)
                 best = np.where(np.isfinite(log_prior), e, np.inf).min(axis=0)
                 z = log_prior - (e - best) * self.inv2s2
                 z -= z.max(axis=0)
@@ -277,6 +379,8 @@ class _Tick:
                 frozen = frozen | bad_u
                 u = np.where(frozen, 0.0, u)
                 e = np.where(frozen, S[self.E:self.E + n], e)
+            if self.sym.size:
+                self._symbolic_update(S, S_new, predicted, e, frozen)
             applied = np.where(frozen, 0.0, u + self.noise[k])
             S_new[:nx] = x
             S_new[self.UPREV] = u
