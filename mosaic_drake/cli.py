@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import signal
@@ -18,9 +19,10 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from pydrake.common.yaml import yaml_load
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, MeshcatParams
 
-from .core.errors import MosaicError
+from .core.errors import MosaicError, check_int
+from .experiments.pool import max_workers
 from .experiments.config import ObserveConfig, SweepConfig, SwingUpConfig, load_config
 from .experiments.diagrams import write_diagrams
 from .experiments.imitate import imitate
@@ -28,9 +30,9 @@ from .experiments.learn import LearnConfig, run_learning
 from .experiments.observe import observe
 from .experiments.study import StudySettings, figure_study, grid, report_markdown, run_study
 from .experiments.sweep import TrialsFile, run_sweep, write_sweep
-from .io.files import atomic_write
+from .io.files import atomic_write, check_outputs
 from .experiments.swingup import SwingUpRunner
-from .io.teacher import Teacher, load_teacher, save_teacher
+from .io.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
 from .plants import PLANTS, PlantSpec, plant_spec
 from .viz.meshcat import legend_html, legend_text, write_recording
 from .viz.plots import figure_imitation, figure_observation, figure_swingup, save_figure
@@ -106,40 +108,55 @@ def _add_view_options(p: argparse.ArgumentParser, name: str) -> None:
                    help=f"write {name}.png and {name}.html into DIR (default without --json: mosaic-output)")
     p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (prints the URL)")
     p.add_argument("--wait", action="store_true", help="with --meshcat: wait for a browser to connect")
+    p.add_argument("--meshcat-host", default="localhost",
+                   help="the interface Meshcat's server binds to; default localhost (use 0.0.0.0 or * to "
+                        "serve other machines)")
+
+
+def _explicit(flag: str, value):
+    """An explicitly given path flag: refused when empty (writing nothing and saying nothing)."""
+    if value is not None and not str(value).strip():
+        raise _UsageError(f"mosaic-drake: {flag} must name a file or folder, got an empty path.")
+    return value
 
 
 def _view_targets(args, name: str):
-    """(plot path, html path): explicit flags win; else --out DIR, or ./mosaic-output without --json.
-
-    Both are checked before anything runs, so a bad path fails at once, not after the simulation.
-    """
-    out = args.out if args.out is not None else (None if args.json else "mosaic-output")
-    plot = args.plot or (f"{out}/{name}.png" if out else None)
-    html = args.html or (f"{out}/{name}.html" if out else None)
-    for flag, path in (("--plot", plot), ("--html", html)):
-        _check_writable(flag, path)
+    """(plot path, html path): explicit flags win; else --out DIR, or ./mosaic-output without --json."""
+    if args.wait and not args.meshcat:
+        raise _UsageError("mosaic-drake: --wait waits for a browser on the live view; give --meshcat too.")
+    out = _explicit("--out", args.out)
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise _UsageError(f"mosaic-drake: --out {out} is a file; give a folder (it is created if new).")
+    out = out if out is not None else (None if args.json else "mosaic-output")
+    plot = _explicit("--plot", args.plot) or (f"{out}/{name}.png" if out else None)
+    html = _explicit("--html", args.html) or (f"{out}/{name}.html" if out else None)
     return plot, html
 
 
-def _check_writable(flag: str, path) -> None:
-    """Raises a usage error unless ``path`` could be written as a file."""
-    if not path:
-        return
-    target = Path(path)
-    if target.is_dir():
-        raise _UsageError(f"mosaic-drake: {flag} {path} is a folder; give a file name.")
-    parent = target.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
-        raise _UsageError(f"mosaic-drake: {flag} {path}: cannot create files under {parent}.")
+def _check_outputs(outputs: dict, inputs: dict) -> None:
+    """Every output writable, none on an input or another output, before anything runs."""
+    check_outputs({flag: path for flag, path in outputs.items() if path is not None},
+                  {flag: path for flag, path in inputs.items() if path is not None})
 
 
 def _open_meshcat(args, html, spec: PlantSpec):
-    """A Meshcat when one is needed (live view or a recording), else None."""
+    """A Meshcat when one is needed (live view or a recording), else None.
+
+    Drake's Meshcat always serves (a recording needs one too); it binds to ``--meshcat-host``
+    (localhost unless told otherwise), and only a live view announces it.
+    """
     if not (args.meshcat or html):
         return None
-    meshcat = Meshcat()
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    if not args.meshcat:
+        drake_log.setLevel(logging.WARNING)  # a recording's server is not the user's business
+    try:
+        meshcat = Meshcat(MeshcatParams(host=args.meshcat_host))
+    except RuntimeError as exc:
+        raise _UsageError(f"mosaic-drake: --meshcat-host {args.meshcat_host}: {exc}") from None
+    finally:
+        drake_log.setLevel(level)
     if args.meshcat:
         out = sys.stderr if args.json else sys.stdout
         print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
@@ -313,12 +330,15 @@ def _swingup_config(args, learner: bool = False) -> SwingUpConfig:
 
 def _cmd_swingup(args) -> int:
     config = _swingup_config(args)
-    _check_writable("--save", args.save)
+    save = _explicit("--save", args.save)
+    if save is not None and Path(save).suffix.lower() not in (".npz", ".csv"):
+        raise _UsageError(f"mosaic-drake: --save {save}: a teacher file ends in .npz or .csv.")
     plot, html = _view_targets(args, "swingup")
     if not config.plant_spec().drawn:
         if args.meshcat or args.html:
             raise _UsageError(f"mosaic-drake swingup: --meshcat and --html cannot draw the {config.plant}.")
         html = None
+    _check_outputs({"--save": save, "--plot": plot, "--html": html}, {"--config": args.config})
     meshcat = _open_meshcat(args, html, config.plant_spec())
     runner = SwingUpRunner(config, meshcat=meshcat)
     result = runner.run(record=bool(html), realtime_rate=1.0 if args.meshcat else 0.0)
@@ -330,7 +350,10 @@ def _cmd_swingup(args) -> int:
         print(f"Symbol sequence: {result.symbols}")
         print(f"Peak torque: {result.peak_torque:.1f} N·m")
     if args.save:
-        _say(args, f"Saved the run as a teacher: {save_teacher(args.save, Teacher.from_result(result))}")
+        teacher = Teacher.from_result(result)
+        written = (save_teacher_csv(save, teacher, config.plant) if save.lower().endswith(".csv")
+                   else save_teacher(save, teacher))
+        _say(args, f"Saved the run as a teacher: {written}")
     _write_views(args, plot, html, meshcat, lambda: figure_swingup(result), "MOSAIC swing-up",
                  config.plant_spec())
     return 0
@@ -353,7 +376,7 @@ def _cmd_observe(args) -> int:
     config = _config(ObserveConfig, args, dict(plant=args.plant, R=args.R, sigma=args.sigma,
                                                epsilon=args.epsilon))
     teacher = load_teacher(args.teacher, plant=config.plant)
-    _check_writable("--plot", args.plot)
+    _check_outputs({"--plot": _explicit("--plot", args.plot)}, {"FILE": args.teacher, "--config": args.config})
     observation = observe(teacher, config=config)
     if args.plot:
         _say(args, f"Wrote the plot: {save_figure(figure_observation(teacher, observation), args.plot)}")
@@ -376,6 +399,7 @@ def _cmd_imitate(args) -> int:
         if args.meshcat or args.html:
             raise _UsageError(f"mosaic-drake imitate: --meshcat and --html cannot draw the {config.plant}.")
         html = None
+    _check_outputs({"--plot": plot, "--html": html}, {"--teacher": args.teacher, "--config": args.config})
     meshcat = _open_meshcat(args, html, config.plant_spec())
     result = imitate(teacher, config=config, prior=args.prior, meshcat=meshcat, record=bool(html),
                      realtime_rate=1.0 if args.meshcat else 0.0)
@@ -397,8 +421,10 @@ def _cmd_sweep(args) -> int:
     config = _config(SweepConfig, args, dict(
         plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed,
         engine=args.engine, batch_size=args.batch_size, prior=args.prior))
-    for name in ("sweep.csv", "sweep.json", "sweep.png", "trials.csv"):
-        _check_writable("--out", f"{args.out}/{name}")
+    _explicit("--out", args.out)
+    _check_outputs({f"--out ({name})": f"{args.out}/{name}" for name in
+                    ("sweep.csv", "sweep.json", "sweep.png", "trials.csv", "trials.csv.partial")},
+                   {"--config": args.config})
     if args.scheduler is not None:
         try:
             import distributed  # noqa: F401
@@ -460,7 +486,9 @@ def _cmd_learn(args) -> int:
 
 
 def _cmd_diagrams(args) -> int:
-    _check_writable("--out", f"{args.out}/swingup.dot")
+    _explicit("--out", args.out)
+    _check_outputs({f"--out ({name}.{ext})": f"{args.out}/{name}.{ext}" for name in ("swingup", "observer",
+                    "imitation") for ext in ("dot", "svg")}, {})
     for path in write_diagrams(args.out):
         print(f"Wrote {path}")
     return 0
@@ -503,9 +531,11 @@ def _cmd_study(args) -> int:
     readings = grid(args.grid)
     trials = args.trials if args.trials is not None else (50 if args.grid == "quick" else 200)
     settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior)
-    out = Path(args.out)
-    for name in ("study.json", "report.md", "study.png", "readings/x.json"):
-        _check_writable("--out", str(out / name))
+    out = Path(_explicit("--out", args.out))
+    _check_outputs({f"--out ({name})": str(out / name) for name in ("study.json", "report.md", "study.png",
+                                                                   "readings/x.json")}, {})
+    if args.workers is not None:
+        check_int("--workers", args.workers, minimum=0, maximum=max_workers())
     if args.scheduler is not None:
         try:
             import distributed  # noqa: F401
@@ -538,13 +568,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of ``mosaic-drake``; returns the exit status."""
     parser = _build_parser()
     _INTERRUPT.clear()
+    for stream in (sys.stdout, sys.stderr):  # a terminal that is not UTF-8 gets θ and · replaced
+        if stream is not None and hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="replace")
+    if sys.stdout is None:  # started with its standard output closed: nothing it prints would arrive
+        print("mosaic-drake: error: standard output is closed; nothing could be reported.", file=sys.stderr)
+        return 2
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = parser.parse_args(argv)
         commands = {"swingup": _cmd_swingup, "modules": _cmd_modules, "observe": _cmd_observe,
                     "imitate": _cmd_imitate, "sweep": _cmd_sweep, "diagrams": _cmd_diagrams,
                     "learn": _cmd_learn, "study": _cmd_study}
-        return commands[args.command](args)
+        status = commands[args.command](args)
+        sys.stdout.flush()
+        return status
+    except BrokenPipeError:  # the reader went away: what was printed did not arrive
+        sys.stderr.write("mosaic-drake: error: standard output was closed before the output was written.\n")
+        return 2
     except KeyboardInterrupt:
         return _interrupted(130)
     except _Terminated:

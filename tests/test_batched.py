@@ -57,7 +57,7 @@ def test_a_trial_is_bitwise_the_same_alone_anywhere_in_any_batch(table):
 def test_a_diverging_trial_fails_alone_and_changes_no_other_by_a_bit(table):
     rng = np.random.default_rng(2)
     trials = _trials(20, rng)
-    blowing = BatchTrial(modules=MODULES[0.002], x0=(0.1, 0.0, 1e5, -1e5), seed=3)
+    blowing = BatchTrial(modules=MODULES[0.002], x0=(0.1, 0.0, 999.0, -999.0), seed=3)
     nan_prior = np.vstack([table[:5], np.full((5, 4), -np.inf)])  # every module excluded from tick 5
     poisoned = BatchTrial(modules=MODULES[0.002], x0=(0.3, 0.0, 0.0, 0.0), seed=4, prior=1)
     with_bad = run_batch(trials[:10] + [blowing, poisoned] + trials[10:], [table, nan_prior], duration=4.0)
@@ -179,3 +179,31 @@ def test_a_sweep_on_a_dask_cluster_equals_the_local_sweep_even_when_a_worker_die
     assert killed and procs[1].wait(timeout=30) is not None
     assert remote.cells == local.cells
     assert remote.trials == local.trials
+
+
+def test_the_batched_symbolic_prior_is_the_core_rule_tick_by_tick():
+    # Drive the engine's tick with a recorded movement and compare its belief with SymbolicBelief's,
+    # run on the very errors the engine computed (the prior before E_k, E_k used once, the fallback).
+    from mosaic_drake import SwingUpRunner
+    from mosaic_drake.core.symbolic import SymbolicBelief
+    from mosaic_drake.systems.batched import _Tick
+
+    run = SwingUpRunner(SwingUpConfig(R=0.002, duration=4.0)).run(seed=1)
+    schedule = ((1, 3, 4), (0.3, 0.2, 1.0))
+    trials = [BatchTrial(modules=MODULES[0.002], x0=tuple(run.x[0]), seed=0, schedule=schedule),
+              BatchTrial(modules=MODULES[0.0005], x0=tuple(run.x[0]), seed=1)]  # a trial without one
+    spec = BatchedMosaic(trials, [], plant=ACROBOT, success=SuccessRegion(), dt=0.01, ticks=400).spec
+    core = _Tick(spec, ACROBOT, SuccessRegion(), 0.01, 400, 1e6, False)
+    S = core.initial()
+    errors, beliefs = [], []
+    for k in range(len(run.x)):
+        S_new = np.empty_like(S)
+        core.tick(k, np.repeat(run.x[k][:, None], 2, axis=1), S, S_new)
+        S = S_new
+        errors.append(S[core.E:core.E + 4, 0].copy())
+        beliefs.append(S[core.BELIEF:core.BELIEF + 3, 0].copy())
+    reference = SymbolicBelief(*schedule, 4, dt=0.01, sigma=1.0)
+    _, states = reference.run(np.array(errors))
+    for k, (ours, theirs) in enumerate(zip(beliefs, states)):
+        np.testing.assert_allclose(ours, theirs.log_belief, rtol=1e-9, atol=1e-9, err_msg=f"tick {k}")
+    assert len({s.position for s in states}) == 3  # it moved through the whole sequence

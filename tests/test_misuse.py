@@ -20,11 +20,17 @@ from mosaic_drake.io.teacher import Teacher, TeacherFileError, load_teacher
 
 @pytest.mark.parametrize(
     "errors, sigma, prior, expected",
-    [([1e308, 1e308], 1e-3, None, [0.5, 0.5]), ([1e300, 1e300], 1e-10, None, [0.5, 0.5]),
-     ([1e300, 0.0, 5.0], 1e-10, [1.0, 0.0, 1.0], [0.0, 0.0, 1.0])],
+    [([1e308, 1e308], 1e-3, None, [0.5, 0.5]), ([1e300, 1e300], 1e-3, None, [0.5, 0.5]),
+     ([1e300, 0.0, 5.0], 1e-3, [1.0, 0.0, 1.0], [0.0, 0.0, 1.0])],
 )
 def test_responsibility_never_gives_nan(errors, sigma, prior, expected):
     np.testing.assert_allclose(responsibility(errors, sigma, prior), expected)
+
+
+@pytest.mark.parametrize("sigma", [1e-10, 1e-300, 1e300])
+def test_a_meaningless_sigma_is_refused_not_divided_by(sigma):
+    with pytest.raises(InvalidParameterError, match="sigma"):
+        responsibility([0.0, 1.0], sigma)
 
 
 @pytest.mark.parametrize("seed", [2**32, -1, 1.5, float("nan"), "a", None, True])
@@ -105,8 +111,8 @@ def test_teacher_edge_cases(tmp_path):
 @pytest.mark.parametrize(
     "args, words",
     [(["swingup", "--duration", "2", "--plot", "{tmp}"], "folder"),
-     (["swingup", "--duration", "2", "--out", "{tmp}/file"], "cannot create"),
-     (["sweep", "--trials", "1", "--R-values", "0.01", "--out", "{tmp}/file"], "cannot create"),
+     (["swingup", "--duration", "2", "--out", "{tmp}/file"], "is a file"),
+     (["sweep", "--trials", "1", "--R-values", "0.01", "--out", "{tmp}/file"], "not a folder"),
      (["swingup", "--plant", "pendulum", "--theta2", "1"], "one joint")],
 )
 def test_unwritable_outputs_fail_before_running(tmp_path, args, words):

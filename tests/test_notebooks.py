@@ -18,6 +18,7 @@ SHORT = {
     "03_imitation": "duration = 8.0\nlearner_R_values = [0.002]",
     "04_sweep": "R_values = [0.002, 0.01]\ntrials = 2\nworkers = 1",
     "05_learning": "episodes = 2\nduration = 5.0",
+    "06_symbolic_imitation": "trials = 3\nR_values = [0.005]\nstarts = [math.pi / 12]\nteacher_names = [\"paper\", \"slower2.5\"]",
 }
 
 

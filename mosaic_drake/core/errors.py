@@ -7,6 +7,7 @@ misuse reads as one full sentence (cf. python-control's ``control/exception.py``
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -111,3 +112,68 @@ def check_symmetric(name: str, matrix: np.ndarray, *, tol: float = 1e-10) -> Non
     scale = max(1.0, float(np.max(np.abs(matrix))) if matrix.size else 1.0)
     if not np.allclose(matrix, matrix.T, atol=tol * scale, rtol=0.0):
         raise InvalidParameterError(name, f"{name} must be symmetric, got {matrix.tolist()!r}.")
+
+
+#: Resource limits with their defaults; each is overridable on purpose through the environment
+#: variable ``MOSAIC_DRAKE_<NAME>`` (e.g. ``MOSAIC_DRAKE_MAX_TICKS=5000000``).
+LIMITS = {
+    "max_ticks": 1_000_000,  # ticks per run and per teacher (10⁴ s at dt = 0.01 s)
+    "max_trials": 10_000_000,  # trials per sweep or study
+    "max_episodes": 10_000,  # learning episodes
+    "max_teacher_bytes": 512 * 2**20,  # a teacher file, and its arrays once uncompressed
+    "max_teacher_samples": 2_000_000,  # samples (rows) of a teacher
+}
+
+
+def limit(name: str) -> int:
+    """The resource limit ``name`` (see :data:`LIMITS`), from the environment when set there."""
+    variable = f"MOSAIC_DRAKE_{name.upper()}"
+    text = os.environ.get(variable)
+    if text is None:
+        return LIMITS[name]
+    try:
+        value = int(float(text))
+    except ValueError:
+        raise InvalidParameterError(variable, f"{variable} must be an integer, got {text!r}.") from None
+    if value < 1:
+        raise InvalidParameterError(variable, f"{variable} must be at least 1, got {value}.")
+    return value
+
+
+def check_range(name: str, value, low: float, high: float, *, unit: str = "") -> float:
+    """Returns ``value`` as a float after checking low <= value <= high (and finite)."""
+    number = check_positive(name, value, allow_zero=low <= 0.0) if low >= 0 else _finite(name, value)
+    if not low <= number <= high:
+        raise InvalidParameterError(
+            name, f"{name} must lie in [{low:g}, {high:g}]{unit}, got {value!r}.")
+    return number
+
+
+def _finite(name: str, value) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(name, f"{name} must be a number, got {value!r}.") from None
+    if not math.isfinite(number):
+        raise InvalidParameterError(name, f"{name} must be finite, got {value!r}.")
+    return number
+
+
+#: Sane ranges of the method's parameters: beyond them the arithmetic is meaningless (σ = 1e-300 is a
+#: division by zero, an angle of 1e20 rad has no digits left below 2π).
+SIGMA_RANGE = (1e-3, 1e3)
+EPSILON_RANGE = (0.0, 1e3)  # s
+DT_RANGE = (1e-4, 1.0)  # s
+STATE_RANGE = 1e3  # |x_j| of a start
+TEACHER_STATE_RANGE = 1e6  # |x_j| of a teacher's sample
+
+
+def check_ticks(name: str, duration: float, dt: float) -> int:
+    """The ticks of a run of ``duration`` s at tick ``dt``, within :func:`limit` ("max_ticks")."""
+    ticks = duration / dt
+    most = limit("max_ticks")
+    if ticks > most:
+        raise InvalidParameterError(
+            name, f"{name} of {duration:g} s at dt = {dt:g} s is {ticks:.3g} ticks; at most {most} "
+            f"(MOSAIC_DRAKE_MAX_TICKS) are allowed.")
+    return int(round(ticks))

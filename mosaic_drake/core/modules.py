@@ -22,7 +22,14 @@ from pydrake.systems.controllers import LinearQuadraticRegulator
 from pydrake.systems.framework import Context, InputPortIndex, OutputPortSelection, System
 from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
-from .errors import InvalidParameterError, MosaicError, check_finite_array, check_int, check_symmetric
+from .errors import (
+    InvalidParameterError,
+    MosaicError,
+    check_finite_array,
+    check_int,
+    check_positive,
+    check_symmetric,
+)
 
 
 class ControllerSynthesisError(MosaicError, ValueError):
@@ -126,6 +133,15 @@ def check_modules(modules) -> tuple[Module, ...]:
 #: The range of cost entries handed to Drake's LQR: beyond it the Riccati solve loses every digit, and
 #: near 1e308 Drake's own symmetry check overflows and aborts the process.
 COST_RANGE = (1e-12, 1e12)
+
+
+def check_cost(name: str, value) -> float:
+    """A scalar torque cost R within :data:`COST_RANGE`."""
+    value = check_positive(name, value)
+    low, high = COST_RANGE
+    if not low <= value <= high:
+        raise InvalidParameterError(name, f"{name} must lie in [{low:g}, {high:g}], got {value!r}.")
+    return value
 
 
 def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:

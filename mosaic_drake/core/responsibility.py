@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .errors import InvalidParameterError, check_finite_array, check_positive
+from .errors import SIGMA_RANGE, InvalidParameterError, check_finite_array, check_positive, check_range
 
 
 def _softmax(logits: np.ndarray) -> np.ndarray:
@@ -95,7 +95,7 @@ def responsibility(errors, sigma: float, prior=None, *, log_prior=None) -> np.nd
     E = check_finite_array("errors", errors, (None,))
     if E.size == 0:
         raise InvalidParameterError("errors", "errors must hold at least one module's error.")
-    sigma = check_positive("sigma", sigma)
+    sigma = check_range("sigma", sigma, *SIGMA_RANGE)
     if prior is not None and log_prior is not None:
         raise InvalidParameterError("prior", "give prior or log_prior, not both.")
     if log_prior is not None:

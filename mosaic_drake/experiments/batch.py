@@ -13,6 +13,7 @@ from typing import Optional, Sequence
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
+from ..core.errors import DT_RANGE, check_positive, check_range, check_ticks
 from ..core.symbols import symbols_from_dominant
 from ..plants import plant_spec
 from ..systems.batched import FAILURES, BatchedMosaic, BatchTrial
@@ -62,7 +63,8 @@ def run_batch(
             :class:`~mosaic_drake.systems.batched.BatchedMosaic`.
     """
     spec = plant_spec(plant)
-    ticks = int(round(duration / dt))
+    dt = check_range("dt", dt, *DT_RANGE, unit=" s")
+    ticks = check_ticks("duration", check_positive("duration", duration), dt)
     system = BatchedMosaic(trials, prior_tables, plant=spec, success=success, dt=dt, ticks=ticks,
                            record_dominant=symbols, record_states=states, loop_break=loop_break)
     sim = Simulator(system)

@@ -31,8 +31,21 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
-from ..core.errors import InvalidParameterError, check_finite_array, check_int, check_positive, check_seed
-from ..core.modules import wrap_angles
+from ..core.errors import (
+    DT_RANGE,
+    EPSILON_RANGE,
+    SIGMA_RANGE,
+    STATE_RANGE,
+    InvalidParameterError,
+    check_finite_array,
+    check_int,
+    check_positive,
+    check_range,
+    check_seed,
+    check_ticks,
+    limit,
+)
+from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
 from .pool import max_workers
 
@@ -250,24 +263,24 @@ class SwingUpConfig(Config):
         spec = self.plant_spec()
         if self.R is None:
             object.__setattr__(self, "R", spec.default_R)
-        object.__setattr__(self, "R", check_positive("R", self.R))
-        check_positive("sigma", self.sigma)
-        check_positive("epsilon", self.epsilon, allow_zero=True)
-        check_positive("dt", self.dt)
+        object.__setattr__(self, "R", check_cost("R", self.R))
+        check_range("sigma", self.sigma, *SIGMA_RANGE)
+        check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
+        check_range("dt", self.dt, *DT_RANGE, unit=" s")
         check_positive("duration", self.duration)
         if self.duration < self.dt:
             raise InvalidParameterError(
                 "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}.")
+        check_ticks("duration", self.duration, self.dt)
         if self.initial_state is not None:
-            x0 = check_finite_array("initial_state", self.initial_state, (spec.num_states,))
-            object.__setattr__(self, "initial_state", tuple(float(v) for v in x0))
+            object.__setattr__(self, "initial_state", _start("initial_state", spec, self.initial_state))
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
         object.__setattr__(self, "seed", check_seed("seed", self.seed))
         if self.torque_limit is not None:
-            check_positive("torque_limit", self.torque_limit)
+            check_range("torque_limit", self.torque_limit, 1e-9, 1e9)
         if self.noise_std is not None:
-            check_positive("noise_std", self.noise_std)
+            check_range("noise_std", self.noise_std, 1e-12, 1e6)
         _check_simulator(self.simulator, self.dt)
         object.__setattr__(self, "simulator", copy.deepcopy(self.simulator))  # not the caller's object
         if not isinstance(self.success, SuccessRegion):
@@ -309,10 +322,10 @@ class ObserveConfig(Config):
 
     def __post_init__(self):
         spec = plant_spec(self.plant)
-        object.__setattr__(self, "R", check_positive("R", spec.default_R if self.R is None else self.R))
-        check_positive("sigma", self.sigma)
-        check_positive("epsilon", self.epsilon, allow_zero=True)
-        check_positive("dt", self.dt)
+        object.__setattr__(self, "R", check_cost("R", spec.default_R if self.R is None else self.R))
+        check_range("sigma", self.sigma, *SIGMA_RANGE)
+        check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
+        check_range("dt", self.dt, *DT_RANGE, unit=" s")
         check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
 
     def plant_spec(self) -> PlantSpec:
@@ -322,7 +335,12 @@ class ObserveConfig(Config):
 def _start(name: str, spec: PlantSpec, state) -> Optional[tuple[float, ...]]:
     if state is None:
         return None
-    return tuple(float(v) for v in check_finite_array(name, state, (spec.num_states,)))
+    x0 = check_finite_array(name, state, (spec.num_states,))
+    if np.any(np.abs(x0) > STATE_RANGE):
+        raise InvalidParameterError(
+            name, f"{name} entries must lie within ±{STATE_RANGE:g} ({', '.join(spec.state_names)}), got "
+            f"{x0.tolist()!r}.")
+    return tuple(float(v) for v in x0)
 
 
 @dataclass(frozen=True)
@@ -379,11 +397,12 @@ class SweepConfig(Config):
             raise InvalidParameterError("R_values", f"R_values must be a list of numbers, got {self.R_values!r}.") from None
         if not values:
             raise InvalidParameterError("R_values", "R_values must hold at least one R.")
-        values = tuple(check_positive("R_values", R) for R in values)
+        values = tuple(check_cost("R_values", R) for R in values)
         if len(set(values)) != len(values):
             raise InvalidParameterError("R_values", f"R_values must be distinct, got {list(values)!r}.")
         object.__setattr__(self, "R_values", values)
-        object.__setattr__(self, "trials", check_int("trials", self.trials, minimum=1))
+        object.__setattr__(self, "trials", check_int(
+            "trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // (2 * len(values)))))
         check_int("teacher_candidates", self.teacher_candidates, minimum=1)
         check_seed("seed", self.seed)
         check_seed("seed + trials", self.seed + self.trials - 1)
@@ -396,10 +415,11 @@ class SweepConfig(Config):
         object.__setattr__(self, "teacher_initial_state",
                            _start("teacher_initial_state", spec, self.teacher_initial_state))
         check_positive("duration", self.duration)
+        check_ticks("duration", self.duration, 0.01)
         if self.teacher_R is not None:
-            check_positive("teacher_R", self.teacher_R)
-        check_positive("sigma_obs", self.sigma_obs)
-        check_positive("epsilon_obs", self.epsilon_obs, allow_zero=True)
+            check_cost("teacher_R", self.teacher_R)
+        check_range("sigma_obs", self.sigma_obs, *SIGMA_RANGE)
+        check_range("epsilon_obs", self.epsilon_obs, *EPSILON_RANGE, unit=" s")
 
     def plant_spec(self) -> PlantSpec:
         return plant_spec(self.plant)

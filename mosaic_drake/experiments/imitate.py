@@ -16,7 +16,7 @@ from ..core.symbols import symbol_sequence
 from ..io.teacher import TeacherFileError, as_teacher
 from ..plants import plant_spec
 from .config import PRIORS, ObserveConfig, SwingUpConfig
-from .observe import Observation, observe
+from .observe import Observation, check_teacher_span, observe
 from .swingup import SwingUpResult, SwingUpRunner
 
 
@@ -81,7 +81,7 @@ def imitate(
     if prior not in PRIORS:
         raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {prior!r}.")
     spec = config.plant_spec()
-    teacher = as_teacher(teacher, spec)
+    teacher = check_teacher_span(as_teacher(teacher, spec), config.dt)
     if not config.success.inside(teacher.x, spec).any():
         raise TeacherFileError(
             f"Teacher {teacher.source}: never reaches the swing-up region; a teacher must be a "

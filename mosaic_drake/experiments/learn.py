@@ -31,6 +31,8 @@ from ..core.errors import (
     check_int,
     check_positive,
     check_seed,
+    check_ticks,
+    limit,
 )
 from ..core.learning import (
     ResponsibilityWeightedRLS,
@@ -41,6 +43,7 @@ from ..core.learning import (
     perturb_modules,
     resynthesize,
 )
+from ..core.modules import check_cost
 from ..plants import plant_spec
 from .config import Config, SwingUpConfig
 from .swingup import SwingUpRunner
@@ -87,13 +90,14 @@ class LearnConfig(Config):
         def set_(name, value):
             object.__setattr__(self, name, value)
 
-        set_("episodes", check_int("episodes", self.episodes, minimum=1))
+        set_("episodes", check_int("episodes", self.episodes, minimum=1, maximum=limit("max_episodes")))
         set_("perturb", check_perturb(self.perturb))
         set_("seed", check_seed("seed", self.seed))
         check_seed("seed + episodes", self.seed + self.episodes - 1)
         if self.R is not None:
-            set_("R", check_positive("R", self.R))
+            set_("R", check_cost("R", self.R))
         set_("duration", check_positive("duration", self.duration))
+        check_ticks("duration", self.duration, 0.01)
         set_("exploration_std", check_positive("exploration_std", self.exploration_std))
         set_("forgetting", check_forgetting(self.forgetting))
         if self.torque_limit is not None:

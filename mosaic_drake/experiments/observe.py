@@ -18,7 +18,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
-from ..core.errors import InvalidParameterError
+from ..core.errors import InvalidParameterError, check_ticks
 from ..core.modules import Module, check_modules
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
@@ -86,6 +86,15 @@ def prior_from_samples(breaks, values) -> PiecewisePolynomial:
     return PiecewisePolynomial.ZeroOrderHold(breaks, values)
 
 
+def check_teacher_span(teacher: Teacher, dt: float) -> Teacher:
+    """The teacher, after checking its replay at tick ``dt`` stays within the ticks limit."""
+    try:
+        check_ticks("teacher", teacher.duration, dt)
+    except InvalidParameterError as exc:
+        raise TeacherFileError(f"Teacher {teacher.source}: spans {teacher.duration:g} s: {exc}") from None
+    return teacher
+
+
 def _teacher_lambda_at(teacher: Teacher, times: np.ndarray) -> np.ndarray:
     """The teacher's own λ at ``times`` (zero-order hold on its samples)."""
     index = np.clip(np.searchsorted(teacher.t, times + 1e-9, side="right") - 1, 0, teacher.t.size - 1)
@@ -129,7 +138,7 @@ def observe(
     if not isinstance(config, ObserveConfig):
         raise InvalidParameterError("config", f"config must be an ObserveConfig, got {type(config).__name__}.")
     spec = config.plant_spec()
-    teacher = resample_to_tick(as_teacher(teacher, spec), config.dt)  # any grid; refused when far too coarse
+    teacher = resample_to_tick(check_teacher_span(as_teacher(teacher, spec), config.dt), config.dt)
     modules = check_modules(spec.modules(config.R) if modules is None else modules)
     if modules[0].num_states != teacher.x.shape[1]:
         raise TeacherFileError(

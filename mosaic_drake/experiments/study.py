@@ -25,7 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..core.errors import InvalidParameterError, check_int, check_seed
+from ..core.errors import InvalidParameterError, check_int, check_seed, limit
 from ..io.files import atomic_write
 from ..io.teacher import Teacher
 from ..plants import plant_spec
@@ -113,7 +113,7 @@ class StudySettings:
     def __post_init__(self):
         if self.prior not in PRIORS:
             raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
-        check_int("trials", self.trials, minimum=1)
+        check_int("trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // 20))
         check_seed("seed", self.seed)
         check_int("candidates", self.candidates, minimum=1)
 

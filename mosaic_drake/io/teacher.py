@@ -51,7 +51,7 @@ from typing import Optional
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
-from ..core.errors import InvalidParameterError, MosaicError, check_positive
+from ..core.errors import TEACHER_STATE_RANGE, InvalidParameterError, MosaicError, check_positive, limit
 from ..plants import PlantSpec, plant_spec
 from .files import atomic_write
 
@@ -113,6 +113,13 @@ def _validate(name, t, x, u, lam, log_lam=None) -> None:
         fail(f"'lam' must have shape ({n}, modules), got {lam.shape}.")
     if lam is not None and np.any(lam < 0):
         fail("'lam' holds negative responsibilities.")
+    if lam is not None and np.any(np.abs(lam.sum(axis=1) - 1.0) > 1e-6):
+        row = int(np.argmax(np.abs(lam.sum(axis=1) - 1.0) > 1e-6))
+        fail(f"'lam' rows must be probability vectors (sum 1); row {row} sums to {lam[row].sum():g}.")
+    if n > limit("max_teacher_samples"):
+        fail(f"has {n} samples; the limit is {limit('max_teacher_samples')} (MOSAIC_DRAKE_MAX_TEACHER_SAMPLES).")
+    if np.any(np.abs(x) > TEACHER_STATE_RANGE):
+        fail(f"'x' holds states beyond ±{TEACHER_STATE_RANGE:g}.")
     if log_lam is not None and (log_lam.ndim != 2 or log_lam.shape[0] != n or log_lam.shape[1] < 1
                                 or (lam is not None and log_lam.shape != lam.shape)):
         fail(f"'log_lam' must have shape ({n}, modules) like 'lam', got {log_lam.shape}.")
@@ -147,6 +154,10 @@ def load_teacher(path, plant="acrobot") -> Teacher:
     spec = _as_plant(plant)
     if not path.is_file():
         raise TeacherFileError(f"Teacher {path}: no such file.")
+    most = limit("max_teacher_bytes")
+    size = path.stat().st_size
+    if size > most:
+        raise TeacherFileError(f"Teacher {path}: is {size} bytes; the limit is {most} (MOSAIC_DRAKE_MAX_TEACHER_BYTES).")
     with open(path, "rb") as f:
         magic = f.read(4)
     if magic != b"PK\x03\x04":
@@ -156,6 +167,7 @@ def load_teacher(path, plant="acrobot") -> Teacher:
             raise TeacherFileError(f"Teacher {path}: not an .npz archive (expected a zip of .npy arrays).")
         raise TeacherFileError(
             f"Teacher {path}: not an .npz archive (a zip of .npy arrays) nor a .csv file (by its suffix).")
+    _check_archive(path, most)
     try:
         with np.load(path, allow_pickle=False) as archive:
             names = set(archive.files)
@@ -199,8 +211,39 @@ def load_teacher(path, plant="acrobot") -> Teacher:
     )
 
 
+def _check_archive(path: Path, most: int) -> None:
+    """Before anything is inflated: every member an .npy array whose header declares a numeric shape
+    that, with every other member's, fits in ``most`` bytes (and no member's own size says more)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            members = archive.infolist()
+            if sum(m.file_size for m in members) > most:
+                raise TeacherFileError(
+                    f"Teacher {path}: its arrays would take {sum(m.file_size for m in members)} bytes "
+                    f"uncompressed; the limit is {most} (MOSAIC_DRAKE_MAX_TEACHER_BYTES).")
+            for member in members:
+                if not member.filename.endswith(".npy"):
+                    raise TeacherFileError(f"Teacher {path}: member {member.filename!r} is not an .npy array.")
+                with archive.open(member) as f:
+                    version = np.lib.format.read_magic(f)
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(f, max_header_size=100_000)
+                need = float(np.prod(shape, dtype=float)) * dtype.itemsize
+                if need > member.file_size:
+                    raise TeacherFileError(
+                        f"Teacher {path}: member {member.filename!r} declares shape {shape} "
+                        f"({need:.3g} bytes) but holds {member.file_size} bytes.")
+    except TeacherFileError:
+        raise
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise TeacherFileError(f"Teacher {path}: not an .npz archive of .npy arrays ({exc}).") from exc
+
+
 def save_teacher(path, teacher: Teacher) -> Path:
     """Writes ``teacher`` to ``path`` (.npz), atomically (a temporary file, then a rename)."""
+    if path is None or str(path).strip() == "":
+        raise InvalidParameterError("path", "path must name a file, got an empty path.")
     path = Path(path)
     if path.suffix != ".npz":
         path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
@@ -241,7 +284,7 @@ def as_teacher(teacher, plant=None) -> Teacher:
 
 
 #: The largest teacher CSV read unless told otherwise [bytes].
-MAX_CSV_BYTES = 200 * 2**20
+MAX_CSV_BYTES = 200 * 2**20  # besides MOSAIC_DRAKE_MAX_TEACHER_BYTES
 
 
 def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Teacher:
@@ -251,10 +294,16 @@ def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Te
     size = path.stat().st_size
     if size > max_bytes:
         fail(f"is {size} bytes; the limit for a teacher CSV is {max_bytes} (MAX_CSV_BYTES).")
+    most = limit("max_teacher_samples")
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
-            lines = [(number, row) for number, row in enumerate(csv.reader(f), start=1)
-                     if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")]
+            lines = []
+            for number, row in enumerate(csv.reader(f), start=1):
+                if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#"):
+                    lines.append((number, row))
+                    if len(lines) > most + 1:  # the header and the samples
+                        fail(f"has more than {most} samples; the limit is {most} "
+                             "(MOSAIC_DRAKE_MAX_TEACHER_SAMPLES).")
     except UnicodeDecodeError as exc:
         fail(f"not UTF-8 text ({exc}).")
     except csv.Error as exc:

@@ -37,7 +37,17 @@ from typing import Optional, Sequence
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from ..core.errors import InvalidParameterError, check_finite_array, check_positive, check_seed
+from ..core.errors import (
+    DT_RANGE,
+    EPSILON_RANGE,
+    SIGMA_RANGE,
+    STATE_RANGE,
+    InvalidParameterError,
+    check_finite_array,
+    check_positive,
+    check_range,
+    check_seed,
+)
 from ..core.modules import check_modules
 from ..core.symbolic import PRIOR_FLOOR, SymbolicBelief
 
@@ -112,13 +122,15 @@ class BatchSpec:
                               np.array([m.K[0] for m in modules]))
             self.xi[..., j], self.A[..., j], self.B[..., j], self.c[..., j], self.K[..., j] = cache[key]
         self.x0 = np.array([check_finite_array("x0", t.x0, (nx,)) for t in trials]).T.copy()
+        if np.any(np.abs(self.x0) > STATE_RANGE):
+            raise InvalidParameterError("x0", f"every start's entries must lie within ±{STATE_RANGE:g}.")
         self.seed = [check_seed("seed", t.seed) for t in trials]
-        self.sigma = np.array([check_positive("sigma", t.sigma) for t in trials])
-        self.epsilon = np.array([check_positive("epsilon", t.epsilon, allow_zero=True) for t in trials])
+        self.sigma = np.array([check_range("sigma", t.sigma, *SIGMA_RANGE) for t in trials])
+        self.epsilon = np.array([check_range("epsilon", t.epsilon, *EPSILON_RANGE) for t in trials])
         self.torque_limit = np.array([np.inf if t.torque_limit is None else
                                       check_positive("torque_limit", t.torque_limit) for t in trials])
         self.noise_std = np.array([math.sqrt(dt) if t.noise_std is None else
-                                   check_positive("noise_std", t.noise_std, allow_zero=True) for t in trials])
+                                   check_range("noise_std", t.noise_std, 0.0, 1e6) for t in trials])
         tables = [np.asarray(p, dtype=float) for p in prior_tables]
         for p in tables:
             if p.ndim != 2 or p.shape[1] != n or len(p) == 0 or np.any(np.isnan(p)) or np.any(p == np.inf):
@@ -454,7 +466,7 @@ class BatchedMosaic(LeafSystem):
         super().__init__()
         if plant.derivative is None:
             raise InvalidParameterError("plant", f"the {plant.name} declares no vectorized derivative.")
-        self.dt = check_positive("dt", dt)
+        self.dt = check_range("dt", dt, *DT_RANGE, unit=" s")
         self.spec = BatchSpec(trials, prior_tables, self.dt)
         if self.spec.nx != plant.num_states:
             raise InvalidParameterError("modules", f"the modules have {self.spec.nx} states, the "

@@ -11,7 +11,16 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..core.errors import InvalidParameterError, SimulationFailedError, check_int, check_positive
+from ..core.errors import (
+    DT_RANGE,
+    EPSILON_RANGE,
+    SIGMA_RANGE,
+    InvalidParameterError,
+    SimulationFailedError,
+    check_int,
+    check_positive,
+    check_range,
+)
 from ..core.responsibility import brief_average_decay, check_log_prior
 
 
@@ -59,9 +68,9 @@ class ResponsibilityMixer(LeafSystem):
         self.n = check_int("num_modules", num_modules, minimum=1)
         self.nx = check_int("num_states", num_states, minimum=1)
         self.nu = check_int("num_inputs", num_inputs, minimum=1)
-        self.dt = check_positive("dt", dt)
-        self.sigma = check_positive("sigma", sigma)
-        self.epsilon = check_positive("epsilon", epsilon, allow_zero=True)
+        self.dt = check_range("dt", dt, *DT_RANGE, unit=" s")
+        self.sigma = check_range("sigma", sigma, *SIGMA_RANGE)
+        self.epsilon = check_range("epsilon", epsilon, *EPSILON_RANGE, unit=" s")
         self.torque_limit = None if torque_limit is None else check_positive("torque_limit", torque_limit)
         self.use_prior = bool(use_prior)
         self._decay = brief_average_decay(self.dt, self.epsilon)

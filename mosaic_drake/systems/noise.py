@@ -9,7 +9,7 @@ from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Context, DiagramBuilder, InputPort
 from pydrake.systems.primitives import Adder, Gain, RandomSource
 
-from ..core.errors import check_positive, check_seed
+from ..core.errors import check_positive, check_range, check_seed
 from .wiring import check_wiring
 
 
@@ -48,7 +48,7 @@ def AddTorqueNoise(
     check_wiring(builder, inputs={"torque_input": torque_input},
                  names=("torque_noise", "torque_noise_scale", "torque_plus_noise"))
     dt = check_positive("dt", dt)
-    std = math.sqrt(dt) if std is None else check_positive("std", std)
+    std = math.sqrt(dt) if std is None else check_range("std", std, 1e-12, 1e6)
     size = torque_input.size()
     source = builder.AddNamedSystem(
         "torque_noise", RandomSource(RandomDistribution.kGaussian, size, sampling_interval_sec=dt)

@@ -1,0 +1,842 @@
+"""A catalogue of hostile inputs (issue 13): the CLI, the Python API, files, outputs, resources,
+numeric extremes, silent nonsense, encodings, the network and --help.
+
+Every case asserts the clean behaviour of the input policy (README, DESIGN.md "Inputs, outputs and
+resources"): a CLI refusal exits 2 with ONE line on stderr naming the parameter and no traceback; an
+API refusal raises InvalidParameterError (or TeacherFileError) naming it; nothing the user had is
+changed (bytes, mtime, file type). Where the right answer is a sensible result, that is asserted.
+
+Everything that could hang, fork or abort runs in a subprocess (its own session, an address-space
+limit, a timeout), so a hang or a C++ abort is a failing case, not a stuck or dead suite.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import resource
+import signal
+import stat
+import subprocess
+import sys
+import textwrap
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+PY = sys.executable
+TIMEOUT = 120  # s: for commands that do real work
+REFUSAL_TIMEOUT = 30  # s: a refusal comes before any work, so this only catches hangs
+MEMORY_LIMIT = 4 * 2**30  # bytes of address space per child: a memory blow-up fails, not the machine
+
+
+# --- helpers -------------------------------------------------------------------------------------
+
+def _limits():
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+
+
+class Run:
+    def __init__(self, returncode, stdout, stderr, elapsed):
+        self.returncode, self.stdout, self.stderr, self.elapsed = returncode, stdout, stderr, elapsed
+
+    def __repr__(self):
+        return f"<exit {self.returncode}; stderr {self.stderr[-600:]!r}; stdout {self.stdout[-300:]!r}>"
+
+
+def run(argv, cwd, *, env=None, timeout=REFUSAL_TIMEOUT, stdout=subprocess.PIPE, prefix=None) -> Run:
+    """Runs ``argv`` in its own session with a memory limit; on timeout kills that session and fails."""
+    full = (prefix or [PY, "-m", "mosaic_drake"]) + [str(a) for a in argv]
+    start = time.monotonic()
+    proc = subprocess.Popen(full, cwd=cwd, env=env, stdout=stdout, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_limits, text=True,
+                            errors="replace")
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail(f"hung: {' '.join(full[2:])} ran over {timeout} s and was killed")
+    return Run(proc.returncode, out or "", err or "", time.monotonic() - start)
+
+
+def lines(text):
+    return [line for line in text.splitlines() if line.strip()]
+
+
+def _names(stderr, words):
+    low = stderr.lower()
+    for word in words:
+        options = word if isinstance(word, tuple) else (word,)
+        assert any(o.lower() in low for o in options), f"stderr does not name {options}: {stderr!r}"
+
+
+def assert_refused(r: Run, *words):
+    assert "Traceback" not in r.stderr, r
+    assert r.returncode == 2, r
+    assert len(lines(r.stderr)) == 1, f"want one line on stderr: {r}"
+    _names(r.stderr, words)
+
+
+def snapshot(root: Path) -> dict:
+    """Every entry under ``root``: its type, mtime and (regular files) bytes."""
+    state = {}
+    for p in sorted(root.rglob("*")):
+        st = os.lstat(p)
+        kind = stat.S_IFMT(st.st_mode)
+        data = p.read_bytes() if stat.S_ISREG(st.st_mode) else None
+        state[str(p.relative_to(root))] = (kind, st.st_mtime_ns, data)
+    return state
+
+
+def assert_unchanged(before: dict, after: dict, *, allow_new=False):
+    for name, (kind, mtime, data) in before.items():
+        assert name in after, f"{name} was removed"
+        k2, m2, d2 = after[name]
+        assert k2 == kind, f"{name} changed type {stat.filemode(kind)} -> {stat.filemode(k2)}"
+        assert d2 == data, f"{name} was rewritten"
+        assert m2 == mtime, f"{name} was touched"
+    if not allow_new:
+        assert set(after) == set(before), f"new files: {sorted(set(after) - set(before))}"
+
+
+# --- shared inputs -------------------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def teacher_file(tmp_path_factory):
+    """A successful swing-up saved as a teacher (t, x, u, lam, config), made once."""
+    folder = tmp_path_factory.mktemp("teacher")
+    r = run(["swingup", "--duration", "15", "--save", "t.npz", "--json"], folder, timeout=TIMEOUT)
+    assert r.returncode == 0 and json.loads(r.stdout)["success"], r
+    return folder / "t.npz"
+
+
+@pytest.fixture
+def work(tmp_path, teacher_file):
+    """tmp_path holding t.npz (the teacher), t.csv, s.yaml, a folder d/ and a regular file f.txt."""
+    (tmp_path / "t.npz").write_bytes(teacher_file.read_bytes())
+    with np.load(teacher_file) as a:
+        rows = np.column_stack([a["t"], a["x"]])
+    (tmp_path / "t.csv").write_text("t,theta1,theta2,theta1dot,theta2dot\n"
+                                    + "\n".join(",".join(repr(float(v)) for v in row) for row in rows[:300]) + "\n")
+    (tmp_path / "s.yaml").write_text("R: 0.002\nduration: 1\n")
+    (tmp_path / "d").mkdir()
+    (tmp_path / "f.txt").write_text("keep me\n")
+    return tmp_path
+
+
+def _npz_bytes(**arrays):
+    import io
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _small_teacher(n=200, dt=0.01, lam=None):
+    t = np.arange(n) * dt
+    x = np.column_stack([np.pi / 6 + 0.1 * np.sin(t), 0.1 * np.cos(t), np.zeros(n), np.zeros(n)])
+    out = dict(t=t, x=x)
+    if lam is not None:
+        out["lam"] = lam
+    return out
+
+
+def _npy_header(shape, dtype="<f8"):
+    header = "{'descr': '%s', 'fortran_order': False, 'shape': %r, }" % (dtype, tuple(shape))
+    header = header + " " * (63 - (len(header) + 10) % 64) + "\n"
+    return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode()
+
+
+def _make_bomb(path: Path, rows: int):
+    """A compressed npz whose x.npy member expands to rows·4·8 bytes (zeros), written in chunks."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+        z.writestr("t.npy", _npz_member(np.arange(2.0)))
+        with z.open("x.npy", "w", force_zip64=True) as f:
+            f.write(_npy_header((rows, 4)))
+            chunk = bytes(2**24)
+            left = rows * 32
+            while left > 0:
+                f.write(chunk[:min(left, len(chunk))])
+                left -= len(chunk)
+
+
+def _npz_member(array):
+    import io
+    b = io.BytesIO()
+    np.save(b, array)
+    return b.getvalue()
+
+
+def _declared_size_lie(path: Path):
+    """A small stored npz whose central directory says x.npy is ~4 GB uncompressed."""
+    data = _npz_bytes(**_small_teacher(10))
+    path.write_bytes(data)
+    raw = bytearray(data)
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo("x.npy")
+    # the central directory entry's "uncompressed size" field (offset 24 from its signature)
+    cd = raw.find(b"PK\x01\x02", 0)
+    while cd >= 0:
+        name_len = int.from_bytes(raw[cd + 28:cd + 30], "little")
+        name = bytes(raw[cd + 46:cd + 46 + name_len])
+        if name == info.filename.encode():
+            raw[cd + 24:cd + 28] = (0xFFFFFFF0).to_bytes(4, "little")
+        cd = raw.find(b"PK\x01\x02", cd + 4)
+    # and the local header's (offset 22)
+    raw[info.header_offset + 22:info.header_offset + 26] = (0xFFFFFFF0).to_bytes(4, "little")
+    path.write_bytes(bytes(raw))
+
+
+@pytest.fixture(scope="session")
+def big_files(tmp_path_factory):
+    """The expensive hostile files, made once: a >1 GB zip bomb and a CSV of 10⁷ rows."""
+    folder = tmp_path_factory.mktemp("big")
+    _make_bomb(folder / "bomb.npz", 2**25 + 2**21)  # 1.13 GB of zeros, ~1 MB on disk
+    with open(folder / "rows.csv", "w") as f:
+        f.write("t,theta1,theta2,theta1dot,theta2dot\n")
+        block = 10**6
+        for start in range(0, 10**7, block):
+            f.write("".join(f"{i},0,0,0,0\n" for i in range(start, start + block)))
+    return folder
+
+
+def hostile_file(kind: str, folder: Path, big: Path | None = None) -> Path:
+    """Writes the hostile teacher file ``kind`` into ``folder``; returns its path."""
+    p = folder / ("h.csv" if kind.startswith("csv") else "h.npz")
+    if kind == "random-bytes":
+        p.write_bytes(os.urandom(4096))
+    elif kind == "empty":
+        p.write_bytes(b"")
+    elif kind == "truncated":
+        data = _npz_bytes(**_small_teacher())
+        p.write_bytes(data[: len(data) // 2])
+    elif kind == "zip-not-npy":
+        with zipfile.ZipFile(p, "w") as z:
+            z.writestr("t.npy", b"hello")
+            z.writestr("x.npy", b"world")
+    elif kind == "pickled-object":
+        arrays = _small_teacher()
+        x = np.empty(arrays["x"].shape, dtype=object)
+        x[...] = 0.0
+        np.savez(p, t=arrays["t"], x=x)
+    elif kind == "huge-declared-shape":
+        with zipfile.ZipFile(p, "w") as z:
+            z.writestr("t.npy", _npz_member(np.arange(2.0)))
+            z.writestr("x.npy", _npy_header((10**12, 4)) + bytes(64))
+    elif kind == "declared-size-lie":
+        _declared_size_lie(p)
+    elif kind == "zip-bomb":
+        p = big / "bomb.npz"
+    elif kind == "csv-10M-rows":
+        p = big / "rows.csv"
+    elif kind == "nan":
+        arrays = _small_teacher()
+        arrays["x"][5, 0] = np.nan
+        np.savez(p, **arrays)
+    elif kind == "t-decreasing":
+        arrays = _small_teacher()
+        arrays["t"][10] = 0.0
+        np.savez(p, **arrays)
+    elif kind == "missing-x":
+        np.savez(p, t=np.arange(10.0))
+    elif kind == "complex-x":
+        arrays = _small_teacher()
+        np.savez(p, t=arrays["t"], x=arrays["x"].astype(complex))
+    elif kind == "spans-1e6-s":
+        t = np.linspace(0.0, 1e6, 10)
+        np.savez(p, t=t, x=np.tile([np.pi / 6, 0, 0, 0], (10, 1)))
+    elif kind == "x-1e300":
+        arrays = _small_teacher()
+        arrays["x"][50:, 2] = 1e300
+        np.savez(p, **arrays)
+    elif kind == "csv-nan":
+        p.write_text("t,theta1,theta2,theta1dot,theta2dot\n0,0,0,0,0\n0.01,nan,0,0,0\n")
+    elif kind == "csv-binary":
+        p.write_bytes(b"\xff\xfe\x00\x01" * 1000)
+    elif kind == "csv-spans-1e6-s":
+        p.write_text("t,theta1,theta2,theta1dot,theta2dot\n"
+                     + "".join(f"{float(v)!r},0.5,0,0,0\n" for v in np.linspace(0, 1e6, 10)))
+    elif kind == "directory":
+        p.mkdir()
+    else:
+        raise AssertionError(kind)
+    return p
+
+
+FILE_KINDS = ["random-bytes", "empty", "truncated", "zip-not-npy", "pickled-object", "huge-declared-shape",
+              "declared-size-lie", "zip-bomb", "csv-10M-rows", "nan", "t-decreasing", "missing-x",
+              "complex-x", "spans-1e6-s", "csv-nan", "csv-binary", "csv-spans-1e6-s", "directory"]
+#: what the refusal must also say, beyond the file's name
+FILE_WORDS = {"zip-bomb": (("uncompress", "expand", "size", "limit"),),
+              "declared-size-lie": (("uncompress", "expand", "size", "limit"),),
+              "csv-10M-rows": (("size", "limit", "rows", "bytes", "samples"),),
+              "spans-1e6-s": (("tick", "duration", "limit", "long"),),
+              "csv-spans-1e6-s": (("tick", "duration", "limit", "long"),)}
+
+
+# --- 1. the CLI: refusals ------------------------------------------------------------------------
+
+CLI_REFUSALS = [
+    # numeric extremes
+    ("swingup-R-1e308", ["swingup", "--R", "1e308"], ["R"]),
+    ("swingup-R-1e-300", ["swingup", "--R", "1e-300"], ["R"]),
+    ("swingup-R-negative", ["swingup", "--R", "-1"], ["R"]),
+    ("swingup-R-nan", ["swingup", "--R", "nan"], ["R"]),
+    ("swingup-R-inf", ["swingup", "--R", "inf"], ["R"]),
+    ("swingup-sigma-1e-300", ["swingup", "--sigma", "1e-300"], ["sigma"]),
+    ("swingup-sigma-1e300", ["swingup", "--sigma", "1e300"], ["sigma"]),
+    ("swingup-sigma-0", ["swingup", "--sigma", "0"], ["sigma"]),
+    ("swingup-epsilon-1e300", ["swingup", "--epsilon", "1e300"], ["epsilon"]),
+    ("swingup-epsilon-negative", ["swingup", "--epsilon", "-1"], ["epsilon"]),
+    ("swingup-theta1-1e20", ["swingup", "--theta1", "1e20"], [("theta1", "initial_state")]),
+    ("swingup-theta1-minus-inf", ["swingup", "--theta1", "-inf"], ["theta1"]),
+    ("swingup-initial-state-1e20", ["swingup", "--initial-state", "1e20,0,0,0"], [("initial", "theta1")]),
+    ("swingup-initial-state-short", ["swingup", "--initial-state", "0,0,0"], ["initial"]),
+    ("swingup-torque-limit-0", ["swingup", "--torque-limit", "0"], ["torque"]),
+    ("swingup-seed-negative", ["swingup", "--seed", "-1"], ["seed"]),
+    ("swingup-seed-2**40", ["swingup", "--seed", str(2**40)], ["seed"]),
+    ("swingup-seed-float", ["swingup", "--seed", "1.5"], ["seed"]),
+    ("swingup-unknown-flag", ["swingup", "--bogus"], ["--bogus"]),
+    ("no-command", [], [("command", "required")]),
+    # resources
+    ("swingup-duration-1e9", ["swingup", "--duration", "1e9"], ["duration"]),
+    ("swingup-duration-0", ["swingup", "--duration", "0"], ["duration"]),
+    ("swingup-config-dt-1e-9", ["swingup", "--config", "{tmp}/dt.yaml"], [("dt", "tick")]),
+    ("swingup-config-duration-1e9", ["swingup", "--config", "{tmp}/long.yaml"], ["duration"]),
+    ("swingup-config-R-1e308", ["swingup", "--config", "{tmp}/R.yaml"], ["R"]),
+    ("swingup-config-unknown-key", ["swingup", "--config", "{tmp}/unknown.yaml"], ["bogus_key"]),
+    ("swingup-config-python-tag", ["swingup", "--config", "{tmp}/tag.yaml"], ["config"]),
+    ("swingup-config-missing", ["swingup", "--config", "{tmp}/nope.yaml"], ["config"]),
+    ("swingup-config-is-folder", ["swingup", "--config", "{tmp}/d"], ["config"]),
+    ("learn-duration-1e9", ["learn", "--duration", "1e9"], ["duration"]),
+    ("learn-episodes-1e9", ["learn", "--episodes", str(10**9)], ["episodes"]),
+    ("learn-episodes-0", ["learn", "--episodes", "0"], ["episodes"]),
+    ("learn-perturb-1e300", ["learn", "--perturb", "1e300"], ["perturb"]),
+    ("learn-both-torque-limits", ["learn", "--torque-limit", "5", "--no-torque-limit"], ["torque-limit"]),
+    ("sweep-workers-10000", ["sweep", "--workers", "10000", "--no-progress"], ["workers"]),
+    ("sweep-workers-negative", ["sweep", "--workers", "-1", "--no-progress"], ["workers"]),
+    ("sweep-trials-1e9", ["sweep", "--trials", str(10**9), "--no-progress"], ["trials"]),
+    ("sweep-trials-0", ["sweep", "--trials", "0", "--no-progress"], ["trials"]),
+    ("sweep-batch-size-negative", ["sweep", "--batch-size", "-1", "--no-progress"], ["batch"]),
+    ("sweep-config-duration-1e9", ["sweep", "--config", "{tmp}/long.yaml", "--no-progress"], ["duration"]),
+    ("sweep-R-values-1e308", ["sweep", "--R-values", "1e308", "--no-progress"], ["R"]),
+    ("sweep-R-values-1e-300", ["sweep", "--R-values", "1e-300", "--no-progress"], ["R"]),
+    ("sweep-seed-overflow", ["sweep", "--seed", str(2**32 - 1), "--trials", "2", "--no-progress"], ["seed"]),
+    ("study-trials-1e9", ["study", "--trials", str(10**9), "--no-progress"], ["trials"]),
+    ("study-workers-10000", ["study", "--workers", "10000", "--no-progress"], ["workers"]),
+    ("study-trials-0", ["study", "--trials", "0", "--no-progress"], ["trials"]),
+    ("modules-R-1e308", ["modules", "--R", "1e308"], ["R"]),
+    ("modules-R-1e-300", ["modules", "--R", "1e-300"], ["R"]),
+    ("modules-R-0", ["modules", "--R", "0"], ["R"]),
+    # observe / imitate with a teacher
+    ("observe-missing-teacher", ["observe", "{tmp}/nope.npz"], ["nope.npz"]),
+    ("observe-R-1e308", ["observe", "t.npz", "--R", "1e308"], ["R"]),
+    ("observe-sigma-1e-300", ["observe", "t.npz", "--sigma", "1e-300"], ["sigma"]),
+    ("observe-sigma-1e300", ["observe", "t.npz", "--sigma", "1e300"], ["sigma"]),
+    ("observe-epsilon-1e300", ["observe", "t.npz", "--epsilon", "1e300"], ["epsilon"]),
+    ("observe-R-nan", ["observe", "t.npz", "--R", "nan"], ["R"]),
+    ("imitate-duration-1e9", ["imitate", "--teacher", "t.npz", "--duration", "1e9"], ["duration"]),
+    ("imitate-R-1e308", ["imitate", "--teacher", "t.npz", "--R", "1e308"], ["R"]),
+    ("imitate-sigma-1e-300", ["imitate", "--teacher", "t.npz", "--sigma", "1e-300"], ["sigma"]),
+    # silent nonsense
+    ("sweep-duplicate-R", ["sweep", "--R-values", "0.001,0.001", "--no-progress"], [("R-values", "R_values")]),
+    ("sweep-duplicate-R-spelt-apart", ["sweep", "--R-values", "1e-3,0.0010", "--no-progress"],
+     [("R-values", "R_values")]),
+    ("swingup-wait-without-meshcat", ["swingup", "--wait"], ["--wait"]),
+    ("swingup-json-wait-without-meshcat", ["swingup", "--json", "--wait", "--duration", "1"], ["--wait"]),
+    ("imitate-wait-without-meshcat", ["imitate", "--teacher", "t.npz", "--wait"], ["--wait"]),
+    ("swingup-out-empty", ["swingup", "--out", ""], ["--out"]),
+    ("swingup-plot-empty", ["swingup", "--json", "--plot", ""], ["--plot"]),
+    ("swingup-html-empty", ["swingup", "--json", "--html", ""], ["--html"]),
+    ("swingup-save-empty", ["swingup", "--json", "--save", ""], ["--save"]),
+    ("sweep-out-empty", ["sweep", "--out", "", "--no-progress"], ["--out"]),
+    ("diagrams-out-empty", ["diagrams", "--out", ""], ["--out"]),
+    ("study-out-empty", ["study", "--out", "", "--no-progress"], ["--out"]),
+]
+
+CONFIG_FILES = {
+    "dt.yaml": "dt: 1.0e-9\nsimulator: {integration_scheme: runge_kutta3, max_step_size: 1.0e-9, "
+               "use_error_control: false}\n",
+    "long.yaml": "duration: 1.0e+9\n",
+    "R.yaml": "R: 1.0e+308\n",
+    "unknown.yaml": "bogus_key: 1\n",
+    "tag.yaml": "!!python/object/apply:os.system ['touch pwned']\n",
+}
+
+
+@pytest.mark.parametrize("argv, words", [c[1:] for c in CLI_REFUSALS], ids=[c[0] for c in CLI_REFUSALS])
+def test_cli_refuses(work, argv, words):
+    for name, text in CONFIG_FILES.items():
+        (work / name).write_text(text)
+    before = snapshot(work)
+    r = run([a.replace("{tmp}", str(work)) for a in argv], work)
+    assert_refused(r, *words)
+    assert_unchanged(before, snapshot(work))
+
+
+# --- 2. files: hostile teachers through the CLI and the API -----------------------------------
+
+@pytest.mark.parametrize("kind", FILE_KINDS)
+def test_cli_refuses_hostile_teacher(work, big_files, kind):
+    path = hostile_file(kind, work, big_files)
+    before = snapshot(work)
+    r = run(["observe", path, "--json"], work)
+    assert_refused(r, path.name, *FILE_WORDS.get(kind, ()))
+    assert_unchanged(before, snapshot(work))
+
+
+@pytest.mark.parametrize("kind", ["spans-1e6-s", "zip-bomb", "pickled-object"])
+def test_cli_imitate_refuses_hostile_teacher(work, big_files, kind):
+    path = hostile_file(kind, work, big_files)
+    r = run(["imitate", "--teacher", path, "--json"], work)
+    assert_refused(r, path.name, *FILE_WORDS.get(kind, ()))
+
+
+API_PRELUDE = """
+import json, os, sys, traceback
+import numpy as np
+from mosaic_drake import *
+from mosaic_drake.io.teacher import TeacherFileError, Teacher
+from mosaic_drake.experiments.batch import run_batch
+from mosaic_drake.systems.batched import BatchTrial
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.analysis import SimulatorConfig
+TMP = os.environ["HOSTILE_TMP"]
+def case():
+{body}
+try:
+    value = case()
+    print(json.dumps({{"ok": True, "value": value}}, default=repr))
+except BaseException as exc:
+    print(json.dumps({{"ok": False, "type": type(exc).__name__,
+                      "kinds": [k.__name__ for k in type(exc).__mro__],
+                      "parameter": getattr(exc, "parameter", None), "message": str(exc)}}))
+"""
+
+
+def api(body: str, cwd: Path, timeout=REFUSAL_TIMEOUT) -> dict:
+    code = API_PRELUDE.format(body=textwrap.indent(textwrap.dedent(body), "    "))
+    env = dict(os.environ, HOSTILE_TMP=str(cwd))
+    r = run(["-c", code], cwd, env=env, timeout=timeout, prefix=[PY])
+    out = lines(r.stdout)
+    assert r.returncode == 0 and out, f"the API case crashed the interpreter: {r}"
+    return json.loads(out[-1])
+
+
+def assert_api_refused(result: dict, word, kinds=("InvalidParameterError",)):
+    assert not result["ok"], f"accepted: {result}"
+    assert any(k in result["kinds"] for k in kinds), f"wanted {kinds}, got {result['type']}: {result['message']}"
+    options = word if isinstance(word, tuple) else (word,)
+    text = f"{result['parameter']} {result['message']}".lower()
+    assert any(o.lower() in text for o in options), f"does not name {options}: {result}"
+
+
+@pytest.mark.parametrize("kind", FILE_KINDS)
+def test_api_load_teacher_refuses(work, big_files, kind):
+    path = hostile_file(kind, work, big_files)
+    before = snapshot(work)
+    if kind in ("spans-1e6-s", "csv-spans-1e6-s"):  # loading is fine; observing it must not run 10⁸ ticks
+        body = f"return observe(load_teacher({str(path)!r})).duration"
+    else:
+        body = f"return repr(load_teacher({str(path)!r}))[:80]"
+    result = api(body, work)
+    assert_api_refused(result, (path.name,), kinds=("TeacherFileError", "InvalidParameterError"))
+    for extra in FILE_WORDS.get(kind, ()):
+        assert any(e in result["message"].lower() for e in extra), result
+    assert_unchanged(before, snapshot(work))
+
+
+def test_zip_bomb_is_refused_before_loading(work, big_files):
+    """The members' declared sizes are checked first: refusing takes well under the time to inflate."""
+    start = time.monotonic()
+    result = api(f"return load_teacher({str(big_files / 'bomb.npz')!r}).x.shape", work)
+    assert_api_refused(result, ("uncompress", "expand", "size"), kinds=("TeacherFileError",))
+    assert time.monotonic() - start < 5.0
+
+
+# --- 3. outputs ----------------------------------------------------------------------------------
+
+def _null_device(folder: Path) -> Path:
+    """A character device like /dev/null, but in tmp_path (the suite may run as root, which could
+    otherwise replace the real /dev/null)."""
+    node = folder / "null"
+    try:
+        os.mknod(node, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    except PermissionError:
+        return Path("/dev/null")
+    return node
+
+
+OUTPUT_CASES = [
+    ("observe-plot-onto-teacher", ["observe", "t.npz", "--plot", "t.npz"], ["--plot"]),
+    ("observe-plot-onto-teacher-respelt", ["observe", "t.npz", "--plot", "d/../t.npz"], ["--plot"]),
+    ("observe-plot-onto-csv-teacher", ["observe", "t.csv", "--plot", "t.csv"], ["--plot"]),
+    ("observe-plot-onto-config", ["observe", "t.npz", "--config", "o.yaml", "--plot", "o.yaml"], ["--plot"]),
+    ("imitate-plot-onto-teacher", ["imitate", "--teacher", "t.npz", "--plot", "t.npz"], ["--plot"]),
+    ("imitate-html-onto-teacher", ["imitate", "--teacher", "t.npz", "--html", "t.npz"], ["--html"]),
+    ("swingup-save-onto-config", ["swingup", "--config", "s.yaml", "--save", "s.yaml"], ["--save"]),
+    ("swingup-plot-onto-config", ["swingup", "--config", "s.yaml", "--plot", "s.yaml"], ["--plot"]),
+    ("swingup-plot-and-html-one-path", ["swingup", "--plot", "a.png", "--html", "a.png"], [("--plot", "--html")]),
+    ("swingup-save-and-plot-one-path", ["swingup", "--json", "--save", "a.npz", "--plot", "a.npz"],
+     [("--save", "--plot")]),
+    ("swingup-plot-and-out-default-clash", ["swingup", "--out", "d", "--plot", "d/swingup.html"],
+     [("--plot", "--html", "--out")]),
+    ("swingup-plot-null-device", ["swingup", "--json", "--plot", "{null}"], ["--plot"]),
+    ("swingup-html-null-device", ["swingup", "--json", "--html", "{null}"], ["--html"]),
+    ("swingup-save-null-device", ["swingup", "--json", "--save", "{null}"], ["--save"]),
+    ("swingup-plot-fifo", ["swingup", "--json", "--plot", "fifo"], ["--plot"]),
+    ("swingup-html-fifo", ["swingup", "--json", "--html", "fifo"], ["--html"]),
+    ("observe-plot-fifo", ["observe", "t.npz", "--plot", "fifo"], ["--plot"]),
+    ("swingup-plot-is-folder", ["swingup", "--json", "--plot", "d"], ["--plot"]),
+    ("swingup-save-is-folder", ["swingup", "--json", "--save", "d"], ["--save"]),
+    ("swingup-out-is-file", ["swingup", "--out", "f.txt"], ["--out"]),
+    ("sweep-out-is-file", ["sweep", "--out", "f.txt", "--no-progress"], ["--out"]),
+    ("diagrams-out-is-file", ["diagrams", "--out", "f.txt"], ["--out"]),
+    ("swingup-plot-under-a-file", ["swingup", "--json", "--plot", "f.txt/x.png"], ["--plot"]),
+    ("swingup-html-unwritable-folder", ["swingup", "--json", "--html", "/proc/hostile/x.html"], ["--html"]),
+    ("swingup-save-unwritable-folder", ["swingup", "--json", "--save", "/proc/hostile/x.npz"], ["--save"]),
+]
+
+
+@pytest.mark.parametrize("argv, words", [c[1:] for c in OUTPUT_CASES], ids=[c[0] for c in OUTPUT_CASES])
+def test_outputs_never_destroy(work, argv, words):
+    (work / "o.yaml").write_text("R: 0.002\n")
+    os.mkfifo(work / "fifo")
+    null = _null_device(work)
+    null_kind = stat.S_IFMT(os.stat(null).st_mode)
+    before = snapshot(work)
+    r = run([a.replace("{null}", str(null)) for a in argv], work)
+    assert_refused(r, *words)
+    assert_unchanged(before, snapshot(work))
+    assert stat.S_IFMT(os.stat(null).st_mode) == null_kind == stat.S_IFCHR
+
+
+def test_a_refused_output_leaves_the_previous_file(work):
+    """An existing plot survives a run whose other output cannot be written."""
+    (work / "a.png").write_bytes(b"previous")
+    before = snapshot(work)
+    r = run(["swingup", "--duration", "1", "--plot", "a.png", "--html", "/proc/hostile/x.html"], work)
+    assert_refused(r, "--html")
+    assert_unchanged(before, snapshot(work))
+
+
+# --- 4. the Python API ---------------------------------------------------------------------------
+
+MODS = "acrobot_modules(0.002)"
+API_CASES = [
+    ("SwingUpConfig-R-1e308", "SwingUpConfig(R=1e308)", "R"),
+    ("SwingUpConfig-R-1e-300", "SwingUpConfig(R=1e-300)", "R"),
+    ("SwingUpConfig-sigma-1e-300", "SwingUpConfig(sigma=1e-300)", "sigma"),
+    ("SwingUpConfig-sigma-1e300", "SwingUpConfig(sigma=1e300)", "sigma"),
+    ("SwingUpConfig-epsilon-1e300", "SwingUpConfig(epsilon=1e300)", "epsilon"),
+    ("SwingUpConfig-duration-1e9", "SwingUpConfig(duration=1e9)", "duration"),
+    ("SwingUpConfig-dt-1e-9", "SwingUpConfig(dt=1e-9, simulator=SimulatorConfig(integration_scheme="
+     "'runge_kutta3', max_step_size=1e-9, use_error_control=False))", ("dt", "tick")),
+    ("SwingUpConfig-theta1-1e20", "SwingUpConfig(initial_state=[1e20, 0, 0, 0])", "initial_state"),
+    ("SwingUpConfig-R-string", "SwingUpConfig(R='0.002; rm -rf')", "R"),
+    ("ObserveConfig-R-1e308", "ObserveConfig(R=1e308)", "R"),
+    ("ObserveConfig-sigma-1e-300", "ObserveConfig(sigma=1e-300)", "sigma"),
+    ("ObserveConfig-sigma-1e300", "ObserveConfig(sigma=1e300)", "sigma"),
+    ("ObserveConfig-epsilon-1e300", "ObserveConfig(epsilon=1e300)", "epsilon"),
+    ("SweepConfig-duplicate-R", "SweepConfig(R_values=[0.001, 0.001])", "R_values"),
+    ("SweepConfig-workers-10000", "SweepConfig(workers=10000)", "workers"),
+    ("SweepConfig-trials-1e9", "SweepConfig(trials=10**9)", "trials"),
+    ("SweepConfig-R-1e308", "SweepConfig(R_values=[1e308])", "R"),
+    ("SweepConfig-duration-1e9", "SweepConfig(duration=1e9)", "duration"),
+    ("LearnConfig-episodes-1e9", "LearnConfig(episodes=10**9)", "episodes"),
+    ("LearnConfig-duration-1e9", "LearnConfig(duration=1e9)", "duration"),
+    ("LearnConfig-perturb-1e300", "LearnConfig(perturb=1e300)", "perturb"),
+    ("load_config-tiny-dt", "load_config(SwingUpConfig, data='dt: 1.0e-9\\nsimulator: {max_step_size: 1.0e-9}')",
+     ("dt", "tick")),
+    ("load_config-R-nan", "load_config(SwingUpConfig, data='R: .nan')", "R"),
+    ("load_config-duration-1e9", "load_config(SwingUpConfig, data='duration: 1.0e+9')", "duration"),
+    ("load_config-python-tag", "load_config(SwingUpConfig, data=\"!!python/object/apply:os.system ['touch pwned']\")",
+     "config"),
+    ("load_config-malformed", "load_config(SwingUpConfig, data='R: [')", "config"),
+    ("observe-long-teacher", "observe(Teacher(t=np.linspace(0, 1e6, 10), x=np.tile([0.5, 0, 0, 0], (10, 1))))",
+     ("duration", "tick")),
+    ("imitate-long-teacher", "imitate(Teacher(t=np.linspace(0, 1e6, 10), x=np.tile([3.14, 0, 0, 0], (10, 1))))",
+     ("duration", "tick")),
+    ("imitate-config-duration-1e9", "imitate(os.path.join(TMP, 't.npz'), config=learner_config(duration=1e9))",
+     "duration"),
+    ("run_sweep-trials-1e9", "run_sweep(SweepConfig(trials=10**9), progress=False)", "trials"),
+    ("run_sweep-workers-10000", "run_sweep(SweepConfig(workers=10000, trials=1), progress=False)", "workers"),
+    ("build_modules-R-1e308", "plant = AcrobotPlant()\nreturn len(build_modules(plant, ACROBOT_EQUILIBRIA, "
+     "[np.eye(4)] * 4, 1e308))", "R"),
+    ("build_modules-R-1e-300", "plant = AcrobotPlant()\nreturn len(build_modules(plant, ACROBOT_EQUILIBRIA, "
+     "[np.eye(4)] * 4, 1e-300))", "R"),
+    ("build_modules-points-nan", "plant = AcrobotPlant()\nreturn len(build_modules(plant, [[np.nan, 0, 0, 0]], "
+     "[np.eye(4)], 0.002))", "operating_points"),
+    ("responsibility-prior-all-zero", "responsibility([0.0, 1.0], 1.0, prior=[0.0, 0.0])", "prior"),
+    ("responsibility-errors-empty", "responsibility([], 1.0)", "errors"),
+    ("responsibility-errors-nan", "responsibility([np.nan, 1.0], 1.0)", "errors"),
+    ("responsibility-sigma-0", "responsibility([0.0, 1.0], 0.0)", "sigma"),
+    ("AddMosaicController-sigma-1e-300", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
+     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, sigma=1e-300)", "sigma"),
+    ("AddMosaicController-sigma-1e300", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
+     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, sigma=1e300)", "sigma"),
+    ("AddMosaicController-epsilon-1e300", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
+     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, epsilon=1e300)",
+     "epsilon"),
+    ("AddMosaicController-no-modules", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
+     "plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules=[])", "modules"),
+    ("AddMosaicController-dt-nan", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
+     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, dt=float('nan'))", "dt"),
+    ("AddMosaicModule-dt-0", f"AddMosaicModule(DiagramBuilder(), {MODS}[0], dt=0.0)", "dt"),
+    ("AddMosaicModule-mode-bogus", f"AddMosaicModule(DiagramBuilder(), {MODS}[0], dt=0.01, mode='bogus')", "mode"),
+    ("AddTorqueNoise-std-negative", "b = DiagramBuilder(); p = AddAcrobot(b)\n"
+     "AddTorqueNoise(b, torque_input=p.get_input_port(), std=-1.0)", "std"),
+    ("AddTorqueNoise-std-1e300", "b = DiagramBuilder(); p = AddAcrobot(b)\n"
+     "AddTorqueNoise(b, torque_input=p.get_input_port(), std=1e300)", "std"),
+    ("run_batch-duration-1e9", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(0.5, 0, 0, 0), seed=0)], "
+     "duration=1e9)", "duration"),
+    ("run_batch-dt-1e-9", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(0.5, 0, 0, 0), seed=0)], "
+     "dt=1e-9, duration=1.0)", ("dt", "tick")),
+    ("run_batch-sigma-1e-300", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(0.5, 0, 0, 0), seed=0, "
+     "sigma=1e-300)], duration=0.5)", "sigma"),
+    ("run_batch-x0-1e20", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(1e20, 0, 0, 0), seed=0)], "
+     "duration=0.5)", "x0"),
+    ("run_batch-no-trials", "run_batch([], duration=0.5)", "trials"),
+    ("save_teacher-empty-path", "save_teacher('', Teacher(t=np.arange(3.0), x=np.zeros((3, 4))))",
+     ("path", "teacher")),
+    ("save_teacher-onto-fifo", "os.mkfifo(os.path.join(TMP, 'p.npz'))\n"
+     "save_teacher(os.path.join(TMP, 'p.npz'), Teacher(t=np.arange(3.0), x=np.zeros((3, 4))))", "p.npz"),
+    ("load_teacher-plant-bogus", "load_teacher(os.path.join(TMP, 't.npz'), plant='bogus')", "plant"),
+]
+
+
+@pytest.mark.parametrize("body, word", [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES])
+def test_api_refuses(work, body, word):
+    body = body if "return" in body else "\n".join(body.split("\n")[:-1] + ["return repr(" + body.split("\n")[-1] + ")"])
+    before = snapshot(work)
+    result = api(body.replace("AcrobotPlant()", "__import__('pydrake.examples', fromlist=['x']).AcrobotPlant()"),
+                 work)
+    assert_api_refused(result, word, kinds=("InvalidParameterError", "TeacherFileError"))
+    after = snapshot(work)
+    after.pop("p.npz", None)  # the FIFO this case made itself
+    assert_unchanged(before, after)
+    if "p.npz" in os.listdir(work):
+        assert stat.S_ISFIFO(os.lstat(work / "p.npz").st_mode), "save_teacher replaced the FIFO"
+
+
+SENSIBLE_API = [
+    ("responsibility-sigma-1e-300-is-a-probability",
+     "lam = responsibility([0.0, 1.0], 1e-300)\nreturn [float(v) for v in lam]"),
+    ("responsibility-sigma-1e300-is-a-probability",
+     "lam = responsibility([0.0, 1.0], 1e300)\nreturn [float(v) for v in lam]"),
+    ("responsibility-errors-1e308-is-a-probability",
+     "lam = responsibility([1e308, 1e308, 0.0], 1e-3)\nreturn [float(v) for v in lam]"),
+    ("responsibility-prior-1e308-is-a-probability",
+     "lam = responsibility([0.0, 1.0], 1.0, prior=[1e308, 1e308])\nreturn [float(v) for v in lam]"),
+]
+
+
+@pytest.mark.parametrize("body", [c[1] for c in SENSIBLE_API], ids=[c[0] for c in SENSIBLE_API])
+def test_api_sensible_or_refused(work, body):
+    """Either a clean refusal naming sigma/errors/prior, or a finite probability vector."""
+    result = api(body, work)
+    if not result["ok"]:
+        assert_api_refused(result, ("sigma", "errors", "prior"))
+        return
+    lam = np.array(result["value"])
+    assert np.all(np.isfinite(lam)) and np.all(lam >= 0) and abs(lam.sum() - 1) < 1e-12, lam
+
+
+# --- 5. silent nonsense: results that must not be made up ---------------------------------------
+
+@pytest.mark.parametrize("lam", ["rows-sum-to-5", "rows-sum-to-0.1", "ones"])
+def test_non_probability_lam_gets_no_agreement(work, lam):
+    n = 300
+    arrays = _small_teacher(n)
+    base = np.zeros((n, 4))
+    base[:, 0] = 1.0
+    arrays["lam"] = {"rows-sum-to-5": 5 * base, "rows-sum-to-0.1": 0.1 * base, "ones": np.ones((n, 4))}[lam]
+    np.savez(work / "bad.npz", **arrays)
+    before = snapshot(work)
+    r = run(["observe", "bad.npz", "--json"], work)
+    assert "Traceback" not in r.stderr, r
+    if r.returncode == 2:
+        assert_refused(r, "lam")
+    else:
+        assert r.returncode == 0, r
+        assert json.loads(r.stdout).get("agreement") is None, f"an agreement for a λ that is no probability: {r}"
+    assert_unchanged(before, snapshot(work))
+
+
+def test_teacher_of_huge_states_gives_no_nan(work):
+    path = hostile_file("x-1e300", work)
+    r = run(["observe", path, "--json"], work)
+    assert "Traceback" not in r.stderr, r
+    if r.returncode == 2:
+        assert_refused(r, path.name)
+    else:
+        assert r.returncode == 0 and "NaN" not in r.stdout and "Infinity" not in r.stdout, r
+
+
+# --- 6. a closed stdout ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv", [["modules", "--json"], ["swingup", "--duration", "1", "--json"],
+                                  ["modules"]], ids=["modules-json", "swingup-json", "modules-text"])
+@pytest.mark.parametrize("how", ["fd-closed", "pipe-read-end-closed"])
+def test_closed_stdout_is_not_success(tmp_path, argv, how):
+    if how == "fd-closed":
+        r = run(argv, tmp_path, stdout=None,
+                prefix=["sh", "-c", 'exec "$@" >&-', "sh", PY, "-m", "mosaic_drake"])
+    else:
+        full = [PY, "-m", "mosaic_drake", *argv]
+        proc = subprocess.Popen(full, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                start_new_session=True, preexec_fn=_limits)
+        proc.stdout.close()  # before the child writes anything
+        try:
+            err = proc.stderr.read().decode(errors="replace")
+            proc.wait(timeout=TIMEOUT)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail("hung")
+        r = Run(proc.returncode, "", err, 0)
+    assert r.returncode != 0, f"success reported with nowhere to write: {r}"
+    assert "Traceback" not in r.stderr, r
+    assert len(lines(r.stderr)) <= 1, r
+
+
+# --- 7. encodings ---------------------------------------------------------------------------------
+
+def _c_env(ioencoding):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONIOENCODING", "PYTHONUTF8")}
+    env.update(LANG="C", LC_ALL="C")
+    if ioencoding:
+        env["PYTHONIOENCODING"] = ioencoding
+    return env
+
+
+ENCODING_CASES = [
+    ("swingup", ["swingup", "--duration", "1", "--out", "o"], 0),
+    ("swingup-help", ["swingup", "--help"], 0),
+    ("sweep-help", ["sweep", "--help"], 0),
+    ("learn-help", ["learn", "--help"], 0),
+    ("observe", ["observe", "t.npz"], 0),
+    ("modules", ["modules"], 0),
+    ("learn", ["learn", "--episodes", "1", "--duration", "1"], 0),
+    ("refusal", ["swingup", "--R", "-1"], 2),
+]
+
+
+@pytest.mark.parametrize("encoding", ["ascii", None], ids=["PYTHONIOENCODING=ascii", "C-locale"])
+@pytest.mark.parametrize("argv, status", [c[1:] for c in ENCODING_CASES], ids=[c[0] for c in ENCODING_CASES])
+def test_non_utf8_terminal(work, argv, status, encoding):
+    r = run(argv, work, env=_c_env(encoding), timeout=TIMEOUT)
+    assert "UnicodeEncodeError" not in r.stderr and "Traceback" not in r.stderr, r
+    assert r.returncode == status, r
+    if status == 2:
+        assert len(lines(r.stderr)) == 1, r
+
+
+# --- 8. the network -------------------------------------------------------------------------------
+
+def _listening(pid: int) -> list[str]:
+    """Local addresses (hex, as in /proc/net/tcp) of LISTEN sockets held by ``pid``."""
+    inodes = set()
+    try:
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    except OSError:
+        return []
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            rows = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            parts = row.split()
+            if len(parts) > 9 and parts[3] == "0A" and parts[9] in inodes:
+                found.append(parts[1])
+    return found
+
+
+def _watch_ports(argv, cwd):
+    proc = subprocess.Popen([PY, "-m", "mosaic_drake", *argv], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True, preexec_fn=_limits)
+    seen = set()
+    deadline = time.monotonic() + TIMEOUT
+    while proc.poll() is None:
+        seen.update(_listening(proc.pid))
+        if time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail("hung")
+        time.sleep(0.02)
+    out, err = proc.communicate()
+    return proc.returncode, seen, err.decode(errors="replace")
+
+
+@pytest.mark.parametrize("argv", [
+    ["swingup", "--duration", "3", "--html", "x.html", "--json"],
+    ["swingup", "--duration", "3"],
+    ["imitate", "--teacher", "t.npz", "--duration", "3", "--html", "x.html"],
+], ids=["swingup-html", "swingup-default-outputs", "imitate-html"])
+def test_no_port_beyond_localhost_without_a_live_viewer(work, argv):
+    # A recording needs Drake's Meshcat, which always serves (pydrake has no server-less Meshcat): it
+    # must bind to the loopback interface only, and say nothing about it.
+    status, seen, err = _watch_ports(argv, work)
+    assert status == 0, err
+    loopback = ("0100007F", "00000000000000000000000001000000", "0000000000000000FFFF00000100007F")
+    assert all(addr.split(":")[0] in loopback for addr in seen), f"listens beyond localhost: {sorted(seen)}"
+    assert "listening" not in err.lower()
+
+
+def test_live_viewer_binds_localhost_only(work):
+    status, seen, err = _watch_ports(["swingup", "--duration", "2", "--meshcat", "--json"], work)
+    assert status == 0, err
+    assert seen, "no listening socket seen for --meshcat"
+    loopback = ("0100007F", "00000000000000000000000001000000", "0000000000000000FFFF00000100007F")
+    assert all(addr.split(":")[0] in loopback for addr in seen), f"listens beyond localhost: {sorted(seen)}"
+
+
+# --- 9. --help shows every default ---------------------------------------------------------------
+
+#: options that have no default to show (a file to read or write)
+NO_DEFAULT = {"-h", "--help", "--config", "--plot", "--html", "--save", "--teacher"}
+
+
+def _options(help_text: str) -> dict:
+    """{option: its help text} from an argparse --help page."""
+    entries, current = {}, None
+    section = False
+    for line in help_text.splitlines():
+        if line.rstrip().endswith(":") and not line.startswith(" "):
+            section = line.startswith("options") or line.startswith("optional arguments")
+            current = None
+            continue
+        if not section:
+            continue
+        stripped = line.strip()
+        if line.startswith("  -") and not line.startswith("        "):
+            head, _, rest = stripped.partition("  ")
+            flag = head.split(",")[-1].split()[0]
+            takes_value = len(head.split(",")[-1].split()) > 1
+            current = flag
+            entries[flag] = [takes_value, rest.strip()]
+        elif current:
+            entries[current][1] += " " + stripped
+    return entries
+
+
+@pytest.mark.parametrize("command", ["swingup", "observe", "imitate", "sweep", "learn", "modules", "diagrams",
+                                     "study"])
+def test_help_shows_every_default(tmp_path, command):
+    r = run([command, "--help"], tmp_path, env=dict(os.environ, COLUMNS="200"))
+    assert r.returncode == 0, r
+    options = _options(r.stdout)
+    assert options, r.stdout
+    missing = [flag for flag, (takes_value, text) in options.items()
+               if takes_value and flag not in NO_DEFAULT and "default" not in text.lower()]
+    assert not missing, f"{command} --help shows no default for {missing}"
