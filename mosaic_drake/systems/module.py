@@ -1,7 +1,7 @@
 """One MOSAIC module as one Drake system: its forward model (Eq. 14) and its LQR controller (Eq. 13).
 
 :func:`AddMosaicModule` adds module i to the caller's builder as one named ``Diagram``, ``module_i``,
-holding two short chains of Drake's C++ primitives (no Python runs in them during a step):
+of Drake's C++ primitives (no Python runs in it during a step), computing:
 
 * the **forward model** ẋ̂_i = c_i + A_i·wrap(m − x_i) + B_i·u at the midpoint m = ½(x_k + x_{k−1})
   of the tick just ended, and its residual r_i = ẋ̂_i − ẋ against the measured derivative
