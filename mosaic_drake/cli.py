@@ -447,13 +447,13 @@ def _cmd_sweep(args) -> int:
                           "teacher_seed": result.teacher_seed, "config": config.to_dict()}))
         return 0
     print(f"Teacher: R = {config.teacher().R:g}, seed {result.teacher_seed}, symbols {result.teacher_symbols}")
-    print(f"{'R':>8} {'imitation':>9} {'success':>9} {'95% CI':>13} {'mean t':>7} {'stays':>6} "
+    print(f"{'R':>8} {'imitation':>9} {'success':>9} {'95% CI':>13} {'mean t':>7} {'stay %':>6} "
           f"{'peak u':>7} {'failed':>6}")
     for c in result.cells:
         mean = f"{c.mean_time:7.2f}" if c.mean_time is not None else "      -"
         peak = f"{c.peak_torque_median:7.0f}" if c.peak_torque_median is not None else "      -"
         print(f"{c.R:8g} {str(c.imitation):>9} {c.successes:4d}/{c.trials:<4d} "
-              f"[{c.ci_low:4.2f}, {c.ci_high:4.2f}] {mean} {c.stays_rate:6.2f} {peak} {c.failures:6d}")
+              f"[{c.ci_low:4.2f}, {c.ci_high:4.2f}] {mean} {100 * c.stays_rate:6.0f} {peak} {c.failures:6d}")
     print(f"{len(result.trials)} trials in {result.elapsed:.1f} s; wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 

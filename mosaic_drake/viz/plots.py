@@ -104,6 +104,8 @@ def figure_swingup(result, *, title: str = "", prior=None) -> Figure:
         end = min(result.t[-1], result.time_to_goal + 5.0)
         for ax in (b, c, d):
             ax.set_xlim(0.0, end)
+            if end < result.t[-1]:
+                ax.set_xlabel(f"t [s] (to the goal + 5 s of {result.t[-1] + result.config.dt:g} s)")
     outcome = f"goal at {result.time_to_goal:.2f} s" if result.success else "goal not reached"
     fig.suptitle(title or f"MOSAIC swing-up of the {result.config.plant}, R = {result.config.R:g}: {outcome}; "
                           f"symbols {result.symbols}")
@@ -132,8 +134,8 @@ def figure_imitation(imitation) -> Figure:
     outcome = f"goal at {run.time_to_goal:.2f} s" if run.success else "goal not reached"
     return figure_swingup(
         run, prior=imitation.observation.lam,
-        title=f"Imitation, R = {run.config.R:g} from x0 = {[round(v, 3) for v in run.config.initial_state]}: {outcome}; "
-              f"symbols {run.symbols} (teacher {imitation.teacher_symbols}, recognized "
+        title=f"Imitation, R = {run.config.R:g} from x0 = {[round(v, 3) for v in run.config.initial_state]}: "
+              f"{outcome}\nsymbols {run.symbols} (teacher {imitation.teacher_symbols}, recognized "
               f"{imitation.recognized_symbols})",
     )
 
