@@ -45,8 +45,12 @@ def table():
 def test_a_trial_is_bitwise_the_same_alone_anywhere_in_any_batch(table):
     rng = np.random.default_rng(1)
     trials = _trials(60, rng)
+    for j in (3, 17, 40):  # some imitate by symbols, with schedules of different lengths
+        trials[j] = BatchTrial(modules=trials[j].modules, x0=trials[j].x0, seed=trials[j].seed,
+                               schedule=((1, 3, 4), (0.2, 0.3, 1.0)) if j == 3 else
+                               ((1,), (1.0,)) if j == 17 else ((1, 2, 1, 3, 4), (0.2, 0.2, 0.2, 0.3, 1.0)))
     full = run_batch(trials, [table], duration=6.0)
-    for j in (0, 7, 31, 59):
+    for j in (0, 3, 7, 17, 31, 40, 59):
         assert run_batch([trials[j]], [table], duration=6.0)[0] == full[j]
     order = rng.permutation(60)[:25]
     part = run_batch([trials[j] for j in order], [table], duration=6.0)

@@ -370,7 +370,7 @@ class _Tick:
             for i in range(1, n):
                 total += w[i]
             lam = w / total
-            dk = self._differences(x)
+            dk = d if self.exact else self._differences(x)  # the exact break predicts at x_k too
             ui = None
             for j, kj in self.K_cols:  # K_i·wrap(x − x_i), j in order; u_i is its negative
                 ui = kj * dk[:, j] if ui is None else ui + kj * dk[:, j]
@@ -428,7 +428,8 @@ class _Tick:
             run = np.where(inside, S[self.RUN] + 1, 0.0)
         return dict(final_state=x.T.copy(), first_tick=first.astype(int), run_at_end=run.astype(int),
                     peak_torque=S[self.PEAK].copy(), failure_tick=S[self.FTICK].astype(int),
-                    failure=S[self.FCODE].astype(int), excursion=S[self.EXCURSION:].T.copy(),
+                    failure=S[self.FCODE].astype(int),
+                    excursion=S[self.EXCURSION:self.EXCURSION + len(self.spec.angle_indices)].T.copy(),
                     dominant=None if self.dominant is None else self.dominant.T.copy(),
                     states=None if self.states is None else np.transpose(self.states, (2, 0, 1)).copy())
 
