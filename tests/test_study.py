@@ -13,9 +13,15 @@ import pytest
 from mosaic_drake.experiments.study import CLAIMS, LITERAL, StudySettings, grid, run_study
 
 
+def _default_signals():
+    # A test run started in the background of a non-interactive shell inherits an ignored SIGINT
+    # (POSIX), and Python keeps it ignored; the command under test gets the signals a terminal gives.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(args, cwd):
     return subprocess.Popen([sys.executable, "-m", "mosaic_drake", *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
 
 
 def _alive_with(marker: str) -> list[int]:
@@ -91,7 +97,11 @@ def test_a_sweep_stops_at_once_on_a_signal_and_leaves_no_worker(sig, status, tmp
     assert proc.poll() is None
     sent = time.perf_counter()
     proc.send_signal(sig)
-    out, err = proc.communicate(timeout=30)
+    try:
+        out, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()  # and its workers die with it (PR_SET_PDEATHSIG)
+        raise
     assert time.perf_counter() - sent < 3.0
     assert proc.returncode == status, err
     lines = [line for line in err.splitlines() if line.strip()]

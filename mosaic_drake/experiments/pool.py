@@ -50,7 +50,13 @@ def worker_pool(workers: int):
     try:
         yield pool
     except BaseException:
-        processes = list(getattr(pool, "_processes", {}).values())
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        # The queue's feeder thread may be blocked writing tasks to workers that are about to die; on
+        # Python 3.11.2 (Debian's) the executor then joins it forever at exit. Don't join it (it is a
+        # daemon thread).
+        call_queue = getattr(pool, "_call_queue", None)
+        if call_queue is not None:
+            call_queue.cancel_join_thread()
         pool.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             process.kill()
