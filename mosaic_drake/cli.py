@@ -585,6 +585,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return status
     except BrokenPipeError:  # the reader went away: what was printed did not arrive
         sys.stderr.write("mosaic-drake: error: standard output was closed before the output was written.\n")
+        # Python flushes stdout again at exit; point it at /dev/null so that flush has nowhere to fail.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 2
     except KeyboardInterrupt:
         return _interrupted(130)
