@@ -27,7 +27,7 @@ from .errors import (
     MosaicError,
     check_finite_array,
     check_int,
-    check_positive,
+    check_range,
     check_symmetric,
 )
 
@@ -137,11 +137,7 @@ COST_RANGE = (1e-12, 1e12)
 
 def check_cost(name: str, value) -> float:
     """A scalar torque cost R within :data:`COST_RANGE`."""
-    value = check_positive(name, value)
-    low, high = COST_RANGE
-    if not low <= value <= high:
-        raise InvalidParameterError(name, f"{name} must lie in [{low:g}, {high:g}], got {value!r}.")
-    return value
+    return check_range(name, value, *COST_RANGE)
 
 
 def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:

@@ -35,7 +35,7 @@ from ..core.symbolic import symbolic_schedule
 from .config import PAPER_R_VALUES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
 from .pool import worker_pool
-from .sweep import wilson_interval
+from .sweep import summarize
 
 #: The claims of Sec. 3.2.2 and 3.3.2, by id.
 CLAIMS = {
@@ -149,12 +149,11 @@ def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tu
     return teacher, {"R": R, "seed": seed, "time_to_goal": time, "successful_candidates": len(good)}
 
 
-def _rate(results) -> dict:
-    n, k = len(results), sum(r.success for r in results)
-    low, high = wilson_interval(k, n)
-    times = [r.time_to_goal for r in results if r.success]
-    return {"successes": k, "trials": n, "rate": k / n, "ci": [low, high],
-            "mean_time": float(np.mean(times)) if times else None}
+def _rate(results, R: float, imitation: bool) -> dict:
+    """A cell's successes, rate, Wilson interval and mean time to goal (the sweep's summary)."""
+    cell = summarize(R, imitation, results)
+    return {"successes": cell.successes, "trials": cell.trials, "rate": cell.success_rate,
+            "ci": [cell.ci_low, cell.ci_high], "mean_time": cell.mean_time}
 
 
 def _z(a: dict, b: dict) -> float:
@@ -193,7 +192,7 @@ def run_reading(reading: Reading, settings: StudySettings) -> dict:
                for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
     by_cell = {cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)}
-    fig8 = {(R, imitation): _rate(by_cell[("fig8", R, imitation)])
+    fig8 = {(R, imitation): _rate(by_cell[("fig8", R, imitation)], R, imitation)
             for R in PAPER_R_VALUES for imitation in (False, True)}
     claims = []
 

@@ -184,10 +184,7 @@ class _Tick:
         self.dominant = np.zeros((ticks, N), dtype=np.int8) if record_dominant else None
         self.states = np.zeros((ticks, nx, N)) if record_states else None
         self.angles = frozenset(spec.angle_indices)
-        nq = plant.num_positions
-        positions = range(nq) if plant.success_positions is None else plant.success_positions
-        self.success_rows = [(p, float(plant.goal[p]), success.angle) for p in positions] + [
-            (nq + j, float(plant.goal[nq + j]), success.velocity) for j in range(nq)]
+        self.success = success
         nz = lambda a: bool(np.any(a != 0))
         A, B, c, K = spec.A, spec.B, spec.c, spec.K
         self.A_terms = [[(j, np.ascontiguousarray(A[:, r, j])) for j in range(nx) if nz(A[:, r, j])]
@@ -314,13 +311,8 @@ class _Tick:
         return d
 
     def _inside(self, x):
-        inside = np.ones(self.N, dtype=bool)
-        for row, goal, bound in self.success_rows:
-            delta = x[row] - goal
-            if row in self.angles:
-                delta = _wrap(delta)
-            inside &= np.abs(delta) < bound
-        return inside
+        """The success region's own test, per trial (it works row by row: no trial sees another)."""
+        return self.success.inside(x.T, self.plant)
 
     def _broken(self, x):
         bad = np.zeros(self.N, dtype=bool)
@@ -450,8 +442,7 @@ class BatchedMosaic(LeafSystem):
     Args:
         trials: the :class:`BatchTrial` records. prior_tables: log-prior tables (T, n) they index.
         plant: the :class:`~mosaic_drake.plants.base.PlantSpec`; it must offer a ``derivative``.
-        success: the :class:`~mosaic_drake.experiments.config.SuccessRegion` (any object with
-            ``angle`` and ``velocity``).
+        success: the :class:`~mosaic_drake.experiments.config.SuccessRegion` (its ``inside`` decides).
         dt: the tick [s]. ticks: how many ticks the run lasts.
         record_dominant: also keep each trial's dominant module per tick (for symbol sequences).
         record_states: also keep each trial's state per tick (for a teacher; ticks × nx doubles each).
