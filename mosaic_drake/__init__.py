@@ -50,7 +50,8 @@ from .systems.controller import AddMosaicController, AddMosaicObserver, MosaicCo
 from .systems.mixer import ResponsibilityMixer
 from .systems.module import AddForwardModels, AddModuleControllers, AddMosaicModule, MakeMosaicModule, MosaicModule
 from .systems.noise import AddTorqueNoise
-from .viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
+from .viz.meshcat import AddMosaicVisualizer, AddTeacherGhost, write_recording
+from .viz.recording import HtmlRecording, SceneGraphRecorder
 
 __version__ = "0.2.0"
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import math
 import os
 import signal
@@ -35,6 +34,7 @@ from .experiments.swingup import SwingUpRunner
 from .io.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
 from .plants import PLANTS, PlantSpec, plant_spec
 from .viz.meshcat import legend_html, legend_text, write_recording
+from .viz.recording import HtmlRecording
 from .viz.plots import figure_imitation, figure_observation, figure_swingup, save_figure
 
 
@@ -139,32 +139,22 @@ def _check_outputs(outputs: dict, inputs: dict) -> None:
                   {flag: path for flag, path in inputs.items() if path is not None})
 
 
-def _open_meshcat(args, html, spec: PlantSpec):
-    """A Meshcat when one is needed (live view or a recording), else None.
-
-    Drake's Meshcat always serves (a recording needs one too); it binds to ``--meshcat-host``
-    (localhost unless told otherwise), and only a live view announces it.
-    """
-    if not (args.meshcat or html):
-        return None
-    drake_log = logging.getLogger("drake")
-    level = drake_log.level
+def _open_meshcat(args, spec: PlantSpec):
+    """A live Meshcat when ``--meshcat`` asks for one, else None: nothing else opens a port (a
+    recording is an :class:`HtmlRecording`). It binds to ``--meshcat-host``, localhost by default."""
     if not args.meshcat:
-        drake_log.setLevel(logging.WARNING)  # a recording's server is not the user's business
+        return None
     try:
         meshcat = Meshcat(MeshcatParams(host=args.meshcat_host))
     except RuntimeError as exc:
         raise _UsageError(f"mosaic-drake: --meshcat-host {args.meshcat_host}: {exc}") from None
-    finally:
-        drake_log.setLevel(level)
-    if args.meshcat:
-        out = sys.stderr if args.json else sys.stdout
-        print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
-        print(legend_text(spec.num_modules, spec.module_names, spec.name), file=out, flush=True)
-        if args.wait:
-            print("Waiting for a browser to connect ...", file=sys.stderr, flush=True)
-            while meshcat.GetNumActiveConnections() == 0:
-                time.sleep(0.2)
+    out = sys.stderr if args.json else sys.stdout
+    print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
+    print(legend_text(spec.num_modules, spec.module_names, spec.name), file=out, flush=True)
+    if args.wait:
+        print("Waiting for a browser to connect ...", file=sys.stderr, flush=True)
+        while meshcat.GetNumActiveConnections() == 0:
+            time.sleep(0.2)
     return meshcat
 
 
@@ -339,9 +329,10 @@ def _cmd_swingup(args) -> int:
             raise _UsageError(f"mosaic-drake swingup: --meshcat and --html cannot draw the {config.plant}.")
         html = None
     _check_outputs({"--save": save, "--plot": plot, "--html": html}, {"--config": args.config})
-    meshcat = _open_meshcat(args, html, config.plant_spec())
-    runner = SwingUpRunner(config, meshcat=meshcat)
-    result = runner.run(record=bool(html), realtime_rate=1.0 if args.meshcat else 0.0)
+    meshcat = _open_meshcat(args, config.plant_spec())
+    recording = HtmlRecording() if html else None
+    runner = SwingUpRunner(config, meshcat=meshcat, recording=recording)
+    result = runner.run(realtime_rate=1.0 if args.meshcat else 0.0)
     if args.json:
         print(json.dumps(result.summary()))
     else:
@@ -354,7 +345,7 @@ def _cmd_swingup(args) -> int:
         written = (save_teacher_csv(save, teacher, config.plant) if save.lower().endswith(".csv")
                    else save_teacher(save, teacher))
         _say(args, f"Saved the run as a teacher: {written}")
-    _write_views(args, plot, html, meshcat, lambda: figure_swingup(result), "MOSAIC swing-up",
+    _write_views(args, plot, html, recording, lambda: figure_swingup(result), "MOSAIC swing-up",
                  config.plant_spec())
     return 0
 
@@ -365,11 +356,12 @@ def _outcome(run) -> str:
     return f"{goal}; {'stays up' if run.stays else 'does not stay up'}"
 
 
-def _write_views(args, plot, html, meshcat, make_figure, title, spec: PlantSpec) -> None:
+def _write_views(args, plot, html, recording, make_figure, title, spec: PlantSpec) -> None:
     if plot:
         _say(args, f"Wrote the plot: {save_figure(make_figure(), plot)}")
     if html:
-        _say(args, f"Wrote the Meshcat recording: {write_recording(meshcat, html, legend=legend_html(spec.num_modules, title, spec.module_names))}")
+        legend = legend_html(spec.num_modules, title, spec.module_names)
+        _say(args, f"Wrote the Meshcat recording: {write_recording(recording, html, legend=legend)}")
 
 
 def _cmd_observe(args) -> int:
@@ -400,8 +392,9 @@ def _cmd_imitate(args) -> int:
             raise _UsageError(f"mosaic-drake imitate: --meshcat and --html cannot draw the {config.plant}.")
         html = None
     _check_outputs({"--plot": plot, "--html": html}, {"--teacher": args.teacher, "--config": args.config})
-    meshcat = _open_meshcat(args, html, config.plant_spec())
-    result = imitate(teacher, config=config, prior=args.prior, meshcat=meshcat, record=bool(html),
+    meshcat = _open_meshcat(args, config.plant_spec())
+    recording = HtmlRecording() if html else None
+    result = imitate(teacher, config=config, prior=args.prior, meshcat=meshcat, recording=recording,
                      realtime_rate=1.0 if args.meshcat else 0.0)
     run = result.swingup
     if args.json:
@@ -412,7 +405,7 @@ def _cmd_imitate(args) -> int:
         print(f"Teacher's symbols:    {result.teacher_symbols}")
         print(f"Recognized symbols:   {result.recognized_symbols}")
         print(f"Learner's symbols:    {run.symbols}")
-    _write_views(args, plot, html, meshcat, lambda: figure_imitation(result),
+    _write_views(args, plot, html, recording, lambda: figure_imitation(result),
                  "Imitation (left: the teacher)", config.plant_spec())
     return 0
 

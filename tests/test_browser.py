@@ -1,5 +1,5 @@
-"""The Meshcat recording in a real browser: headless Chromium loads it without JavaScript errors
-and draws the acrobot on its canvas. Skips (saying why) without Chromium, except in CI."""
+"""The Meshcat recording in a real browser: headless Chromium loads it without JavaScript errors,
+draws the acrobot in greys, the λ bars in the legend's colours and the teacher as a light ghost. Skips (saying why) without Chromium, except in CI."""
 
 import os
 import shutil
@@ -63,23 +63,64 @@ def test_the_harness_sees_a_javascript_error(chromium, tmp_path):
     assert js_errors(log), "the check for JavaScript errors cannot fail"
 
 
-def test_the_recording_loads_without_errors_and_draws_the_acrobot(chromium, tmp_path):
-    from pydrake.geometry import Meshcat
-
-    from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-    from mosaic_drake.viz.meshcat import legend_html, write_recording
-
-    meshcat = Meshcat()
-    SwingUpRunner(SwingUpConfig(duration=3.0), meshcat=meshcat).run(record=True)
-    page = write_recording(meshcat, tmp_path / "swingup.html", legend=legend_html(4))
-    png = tmp_path / "shot.png"
+def _shot(chromium, tmp_path, page) -> np.ndarray:
+    png = tmp_path / f"{page.stem}.png"
     log = screenshot(chromium, page, png, tmp_path)
     assert not js_errors(log), js_errors(log)
-    rgb = np.asarray(Image.open(png).convert("RGB")).astype(int)
-    rgb[:130, :260] = 255  # leave out the HTML legend: only the WebGL canvas counts
-    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    red_link = np.sum((r > 180) & (g < 90) & (b < 90))
-    blue_link = np.sum((b > 180) & (r < 120) & (g < 90))
-    drawn = np.mean(rgb.sum(axis=-1) < 720)
-    assert red_link > 300 and blue_link > 300, (red_link, blue_link)
-    assert drawn > 0.005, f"only {drawn:.4f} of the canvas is drawn"
+    return np.asarray(Image.open(png).convert("RGB")).astype(int)
+
+
+# Screen columns of the 1000-px-wide shot: the view spans x = -4.6 … 4.0 m, the learner's pivot is at
+# 0 m, the teacher's ghost at -2.4 m, the λ bars from 2.4 m.
+GHOST, LEARNER, BARS = slice(100, 400), slice(400, 760), slice(780, 1000)
+CANVAS = slice(130, 700)  # rows below the HTML legend
+
+
+def _grey(rgb):
+    return (rgb.max(axis=-1) - rgb.min(axis=-1)) < 25
+
+
+def test_the_recording_loads_without_errors_and_draws_the_acrobot(chromium, tmp_path):
+    from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+    from mosaic_drake.viz.meshcat import legend_html, write_recording
+    from mosaic_drake.viz.recording import HtmlRecording
+    from mosaic_drake.viz.style import module_color
+
+    recording = HtmlRecording()
+    SwingUpRunner(SwingUpConfig(duration=3.0), recording=recording).run()
+    rgb = _shot(chromium, tmp_path, write_recording(recording, tmp_path / "swingup.html", legend=legend_html(4)))
+    learner = rgb[CANVAS, LEARNER]
+    dark_links = np.sum(_grey(learner) & (learner.sum(axis=-1) < 400))
+    assert dark_links > 300, f"only {dark_links} dark grey link pixels"
+    # The links take no colour a module could own: nothing left of the bars is saturated.
+    scene = rgb[CANVAS, :780]
+    assert np.sum(~_grey(scene)) == 0, f"{np.sum(~_grey(scene))} coloured pixels left of the bars"
+    colours = np.array([[int(255 * c) for c in module_color(i)] for i in range(1, 5)])
+    # The bars show the legend's colours: the commonest coloured bar pixel is a module colour, exactly
+    # (within rounding), and so is that module's swatch in the legend.
+    bars = rgb[CANVAS, BARS].reshape(-1, 3)
+    coloured = bars[~_grey(bars.reshape(-1, 1, 3)).ravel()]
+    values, counts = np.unique(coloured, axis=0, return_counts=True)
+    top = values[np.argmax(counts)]
+    module = int(np.argmin(np.linalg.norm(colours - top, axis=1)))
+    assert counts.max() > 500 and np.abs(top - colours[module]).max() <= 3, (top, colours[module])
+    legend = rgb[:130, :260].reshape(-1, 3)
+    assert np.any(np.abs(legend - colours[module]).max(axis=1) <= 1), "the legend has no such swatch"
+
+
+def test_the_imitation_recording_draws_the_teacher_as_a_light_ghost(chromium, tmp_path):
+    from mosaic_drake.experiments.imitate import imitate, learner_config
+    from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+    from mosaic_drake.io.teacher import Teacher
+    from mosaic_drake.viz.meshcat import legend_html, write_recording
+    from mosaic_drake.viz.recording import HtmlRecording
+
+    teacher = Teacher.from_result(SwingUpRunner(SwingUpConfig(R=0.001, duration=6.0)).run())
+    recording = HtmlRecording()
+    imitate(teacher, config=learner_config(duration=3.0), recording=recording)
+    rgb = _shot(chromium, tmp_path, write_recording(recording, tmp_path / "imitation.html", legend=legend_html(4)))
+    ghost, learner = rgb[CANVAS, GHOST], rgb[CANVAS, LEARNER]
+    light = lambda part: np.sum(_grey(part) & (part.mean(axis=-1) > 150) & (part.mean(axis=-1) < 245))
+    dark = lambda part: np.sum(_grey(part) & (part.mean(axis=-1) < 130))
+    assert light(ghost) > 200 and dark(ghost) < 0.1 * light(ghost), (light(ghost), dark(ghost))
+    assert dark(learner) > 300 and light(learner) < dark(learner), (light(learner), dark(learner))

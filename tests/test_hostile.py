@@ -783,13 +783,11 @@ def _watch_ports(argv, cwd):
     ["swingup", "--duration", "3"],
     ["imitate", "--teacher", "t.npz", "--duration", "3", "--html", "x.html"],
 ], ids=["swingup-html", "swingup-default-outputs", "imitate-html"])
-def test_no_port_beyond_localhost_without_a_live_viewer(work, argv):
-    # A recording needs Drake's Meshcat, which always serves (pydrake has no server-less Meshcat): it
-    # must bind to the loopback interface only, and say nothing about it.
+def test_no_port_without_a_live_viewer(work, argv):
+    # A recording is written without a server: no listening socket at all, and nothing said about one.
     status, seen, err = _watch_ports(argv, work)
     assert status == 0, err
-    loopback = ("0100007F", "00000000000000000000000001000000", "0000000000000000FFFF00000100007F")
-    assert all(addr.split(":")[0] in loopback for addr in seen), f"listens beyond localhost: {sorted(seen)}"
+    assert not seen, f"a recording opened a port: {sorted(seen)}"
     assert "listening" not in err.lower()
 
 

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from mosaic_drake.viz.plots import figure_swingup
@@ -57,17 +58,20 @@ def test_observe_and_imitate_plots(tmp_path):
     assert (tmp_path / "imi.html").stat().st_size > 100_000
 
 
-def test_imitation_view_has_the_teacher_ghost_and_the_bars():
+@pytest.mark.parametrize("target", ["meshcat", "recording"])
+def test_imitation_view_has_the_teacher_ghost_and_the_bars(target):
     from pydrake.geometry import Meshcat
 
     from mosaic_drake.experiments.imitate import imitate, learner_config
     from mosaic_drake.io.teacher import Teacher
+    from mosaic_drake.viz.recording import HtmlRecording
 
     teacher = Teacher.from_result(SwingUpRunner(SwingUpConfig(R=0.001, duration=3.0)).run())
-    meshcat = Meshcat()
-    imitate(teacher, config=learner_config(duration=3.0), meshcat=meshcat, record=True)
+    view = Meshcat() if target == "meshcat" else HtmlRecording()
+    imitate(teacher, config=learner_config(duration=3.0), **{target: view})
     for path in ("/drake/teacher", "/drake/acrobot", "/responsibility/module_1", "/responsibility/module_4"):
-        assert meshcat.HasPath(path), path
+        assert view.HasPath(path), path
+    assert not view.HasPath("/drake/nothing")
 
 
 def test_the_main_job_writes_its_plot_and_recording(tmp_path):
@@ -82,9 +86,11 @@ def test_the_main_job_writes_its_plot_and_recording(tmp_path):
 def test_watching_a_run_does_not_change_it():
     from pydrake.geometry import Meshcat
 
+    from mosaic_drake.viz.recording import HtmlRecording
+
     config = SwingUpConfig(duration=12.0)
     plain = SwingUpRunner(config).run()
-    watched = SwingUpRunner(config, meshcat=Meshcat()).run(record=True)
+    watched = SwingUpRunner(config, meshcat=Meshcat(), recording=HtmlRecording()).run(record=True)
     np.testing.assert_array_equal(plain.x, watched.x)
 
 

@@ -67,13 +67,15 @@ def imitate(
     meshcat=None,
     record: bool = False,
     realtime_rate: float = 0.0,
+    recording=None,
 ) -> ImitationResult:
     """Observes ``teacher`` with the learner's modules, then swings up with λ_obs as the prior:
     ``prior="time"`` feeds λ_obs(t) at the same t (the paper's), ``"symbolic"`` a belief that follows
     the recognized sequence.
 
-    With a ``meshcat``, the learner is drawn with the teacher as a ghost beside it; ``record`` and
-    ``realtime_rate`` are passed to :meth:`~mosaic_drake.experiments.swingup.SwingUpRunner.run`.
+    With a ``meshcat`` (live) or a ``recording`` (an :class:`~mosaic_drake.viz.recording.HtmlRecording`),
+    the learner is drawn with the teacher as a ghost beside it; ``record`` and ``realtime_rate`` are
+    passed to :meth:`~mosaic_drake.experiments.swingup.SwingUpRunner.run`.
     """
     config = learner_config() if config is None else config
     if not isinstance(config, SwingUpConfig):
@@ -91,7 +93,7 @@ def imitate(
     observation = observe(teacher, config=observe_config)
     belief = imitation_prior(observation, prior, dt=config.dt, sigma=config.sigma,
                              min_symbol_duration=config.min_symbol_duration)
-    runner = SwingUpRunner(config, prior=belief, meshcat=meshcat, ghost=teacher if meshcat is not None else None)
+    runner = SwingUpRunner(config, prior=belief, meshcat=meshcat, recording=recording, ghost=teacher)
     swingup = runner.run(record=record, realtime_rate=realtime_rate)
     teacher_symbols = None
     if teacher.lam is not None:

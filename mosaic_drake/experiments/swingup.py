@@ -39,6 +39,7 @@ from ..systems.learner import ModuleLearner
 from ..systems.noise import AddTorqueNoise, TorqueNoise
 from ..systems.symbolic_prior import SymbolicPrior
 from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
+from ..viz.recording import HtmlRecording
 from .config import SwingUpConfig
 
 @dataclass
@@ -101,7 +102,8 @@ class SwingUpDiagram:
         noise: the torque noise (None without noise). prior_source: the prior's ``TrajectorySource``.
         logger: one ``VectorLogSink`` on [x; λ; u; E; u_applied]; ``slices`` says which columns are which.
         learner: the online :class:`~mosaic_drake.systems.learner.ModuleLearner`, or None.
-        visualizer, ghost: the Meshcat view and the teacher's ghost, or None.
+        visualizer, ghost: the ``meshcat`` view and the teacher's ghost there, or None.
+        recorder, recorder_ghost: the same drawn into ``recording``, or None.
     """
 
     diagram: Diagram
@@ -117,6 +119,12 @@ class SwingUpDiagram:
     learner: Optional[ModuleLearner]
     visualizer: object = None
     ghost: object = None
+    recorder: object = None
+    recorder_ghost: object = None
+
+    @property
+    def ghosts(self) -> tuple:
+        return tuple(g for g in (self.ghost, self.recorder_ghost) if g is not None)
 
 
 def _check_prior(prior, n: int) -> None:
@@ -141,6 +149,7 @@ def MakeSwingUpDiagram(
     learner=None,
     meshcat=None,
     ghost=None,
+    recording=None,
 ) -> SwingUpDiagram:
     """Builds the swing-up diagram of ``config`` (modules: the plant's at ``config.R`` by default).
 
@@ -152,8 +161,11 @@ def MakeSwingUpDiagram(
             :class:`~mosaic_drake.systems.symbolic_prior.SymbolicPrior` then feeds the port.
         learner: a :class:`~mosaic_drake.core.learning.ResponsibilityWeightedRLS` that learns the forward
             models online while the controller runs.
-        meshcat: draw the plant and its λ bars there (the plant must be drawable).
-        ghost: with ``meshcat``, a :class:`~mosaic_drake.io.teacher.Teacher` replayed beside the learner.
+        meshcat: draw the plant and its λ bars there, live (the plant must be drawable): a pydrake
+            ``Meshcat`` (or an :class:`~mosaic_drake.viz.recording.HtmlRecording`).
+        recording: an :class:`~mosaic_drake.viz.recording.HtmlRecording` to draw the run into as well, for
+            a standalone page without a server (:func:`~mosaic_drake.viz.meshcat.write_recording`).
+        ghost: with a view, a :class:`~mosaic_drake.io.teacher.Teacher` replayed beside the learner.
     """
     if not isinstance(config, SwingUpConfig):
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
@@ -165,8 +177,12 @@ def MakeSwingUpDiagram(
             f"got {modules[0].num_states}.")
     if prior is not None:
         _check_prior(prior, len(modules))
-    if meshcat is not None and not spec.drawn:
-        raise InvalidParameterError("meshcat", f"The Meshcat view cannot draw the {spec.name}.")
+    for name, target in (("meshcat", meshcat), ("recording", recording)):
+        if target is not None and not spec.drawn:
+            raise InvalidParameterError(name, f"The Meshcat view cannot draw the {spec.name}.")
+    if recording is not None and not isinstance(recording, HtmlRecording):
+        raise InvalidParameterError(
+            "recording", f"recording must be an HtmlRecording, got {type(recording).__name__}.")
     builder = DiagramBuilder()
     plant = spec.add(builder)
     state = plant.get_output_port(0)
@@ -215,22 +231,30 @@ def MakeSwingUpDiagram(
         builder.Connect(mixer.GetOutputPort("responsibility"), learner_system.GetInputPort("responsibility"))
     logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
     logger.set_name("log")
-    visualizer = view_ghost = None
-    if meshcat is not None:
+    views = {}
+    replay = None
+    if ghost is not None and (meshcat is not None or recording is not None):
+        replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(ghost.state_trajectory()))
+    for name, target in (("meshcat", meshcat), ("recording", recording)):
+        if target is None:
+            continue
         period = 4 * config.dt  # a power-of-two multiple of the tick: no extra steps (see there)
-        visualizer = AddMosaicVisualizer(
-            builder, plant=spec, plant_state=state, meshcat=meshcat,
+        view = AddMosaicVisualizer(
+            builder, plant=spec, plant_state=state, meshcat=target,
             responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
-        if ghost is not None:
-            replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(ghost.state_trajectory()))
+        view_ghost = None
+        if replay is not None:
             view_ghost = AddTeacherGhost(builder, plant=spec, teacher_state=replay.get_output_port(),
-                                         meshcat=meshcat, publish_period=period)
+                                         meshcat=target, publish_period=period)
+        views[name] = (view, view_ghost)
+    (visualizer, view_ghost), (recorder, recorder_ghost) = (
+        views.get(k, (None, None)) for k in ("meshcat", "recording"))
     diagram = builder.Build()
     diagram.set_name("mosaic_swingup")
     return SwingUpDiagram(
         diagram=diagram, config=config, spec=spec, modules=modules, plant=plant, controller=controller,
         noise=noise, prior_source=prior_source, logger=logger, slices=slices, learner=learner_system,
-        visualizer=visualizer, ghost=view_ghost)
+        visualizer=visualizer, ghost=view_ghost, recorder=recorder, recorder_ghost=recorder_ghost)
 
 
 class SwingUpRunner:
@@ -241,9 +265,9 @@ class SwingUpRunner:
     """
 
     def __init__(self, config: SwingUpConfig, modules: Optional[list[Module]] = None, *, prior=None,
-                 meshcat=None, ghost=None, learner=None):
+                 meshcat=None, ghost=None, learner=None, recording=None):
         self.parts = MakeSwingUpDiagram(config, modules, prior=prior, learner=learner, meshcat=meshcat,
-                                        ghost=ghost)
+                                        ghost=ghost, recording=recording)
         self.config = config
         self.spec = self.parts.spec
         self.modules = list(self.parts.modules)
@@ -262,9 +286,9 @@ class SwingUpRunner:
     ) -> SwingUpResult:
         """Simulates one trial from ``initial_state`` (default: the config's) with noise ``seed``.
 
-        With a Meshcat: ``record`` stores the run as Meshcat's recording (publish it, then
-        :func:`~mosaic_drake.viz.meshcat.write_recording`); ``realtime_rate`` = 1 paces the run for a
-        live browser (0: as fast as possible).
+        With a Meshcat: ``record`` stores the run as Meshcat's own recording too (published at the end;
+        an ``HtmlRecording`` records always); ``realtime_rate`` = 1 paces the run for a live browser
+        (0: as fast as possible).
         """
         config = self.config
         x0 = config.initial() if initial_state is None else check_finite_array(
@@ -287,8 +311,8 @@ class SwingUpRunner:
         if record and self.parts.visualizer is not None:
             self.parts.visualizer.StartRecording()
         self.simulator.Initialize()
-        if self.parts.ghost is not None:
-            self.parts.ghost.Restyle()
+        for ghost in self.parts.ghosts:
+            ghost.Restyle()
         try:
             self.simulator.AdvanceTo(self._ticks * config.dt)
         except RuntimeError as exc:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.examples import AcrobotGeometry, AcrobotParams, AcrobotPlant
-from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
+from pydrake.geometry import SceneGraph
 from pydrake.symbolic import Evaluate, Jacobian, Variable, cos
 from pydrake.systems.framework import Context, DiagramBuilder
 
@@ -194,16 +194,12 @@ def _acrobot_params(params: AcrobotParameters) -> AcrobotParams:
     return p
 
 
-def add_acrobot_view(builder, state_port, meshcat, prefix, period, delete_on_init=True,
-                     params: AcrobotParameters = PAPER_ACROBOT) -> MeshcatVisualizer:
-    """Draws an acrobot following ``state_port`` in Meshcat (Drake's ``AcrobotGeometry``)."""
+def add_acrobot_scene(builder, state_port, prefix, params: AcrobotParameters = PAPER_ACROBOT) -> SceneGraph:
+    """Adds a ``SceneGraph`` (``<prefix>_scene_graph``) holding an acrobot that follows ``state_port``
+    (Drake's ``AcrobotGeometry``); a view draws it."""
     scene_graph = builder.AddNamedSystem(f"{prefix}_scene_graph", SceneGraph())
     AcrobotGeometry.AddToBuilder(builder, state_port, _acrobot_params(params), scene_graph)
-    viz_params = MeshcatVisualizerParams()
-    viz_params.prefix = prefix
-    viz_params.publish_period = period
-    viz_params.delete_on_initialization_event = delete_on_init
-    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, viz_params)
+    return scene_graph
 
 
 #: The paper's acrobot as a :class:`~mosaic_drake.plants.base.PlantSpec`.
@@ -223,7 +219,7 @@ PLANT = PlantSpec(
     imitation_start=(np.pi / 12, 0.0, 0.0, 0.0),  # the paper's learner (Sec. 3.3.1)
     teacher_cost=0.001,  # the paper's Fig. 8 teacher
     receptive_field=(0.5, 0.5, 2.0, 2.0),  # [rad, rad, rad/s, rad/s]
-    add_view=add_acrobot_view,
+    add_scene=add_acrobot_scene,
     height=tip_height,
     top=PAPER_ACROBOT.l1 + PAPER_ACROBOT.l2,
     derivative=acrobot_derivative,

@@ -50,8 +50,9 @@ class PlantSpec:
             ``success_angle`` of the goal (wrapped for angles), every velocity below ``success_velocity``.
         success_positions: which positions count (default all).
         receptive_field: the learning experiment's default receptive-field radii in the state (nx).
-        add_view: ``add_view(builder, state_port, meshcat, prefix, period, delete_on_init)`` draws the
-            plant in Meshcat and returns the ``MeshcatVisualizer``; None: the plant is not drawn.
+        add_scene: ``add_scene(builder, state_port, prefix)`` adds a ``SceneGraph`` whose geometry follows
+            ``state_port`` and returns it (the views in ``viz`` draw it, live or into a recording, in
+            their own colours); None: the plant is not drawn.
         view_bounds: the 2-D Meshcat view (xmin, xmax, ymin, ymax) [m] when drawn.
         height: ``height(x)`` the height [m] of the plant's tip above its pivot per row of x, for plots;
             ``top`` its value at the goal.
@@ -78,7 +79,7 @@ class PlantSpec:
     success_velocity: float = 1.5
     success_positions: Optional[tuple[int, ...]] = None
     receptive_field: tuple[float, ...] = ()
-    add_view: Optional[Callable] = None
+    add_scene: Optional[Callable] = None
     view_bounds: tuple[float, float, float, float] = (-4.6, 4.0, -3.0, 3.0)
     height: Optional[Callable[[np.ndarray], np.ndarray]] = None
     top: float = 0.0
@@ -114,7 +115,7 @@ class PlantSpec:
 
     @property
     def drawn(self) -> bool:
-        return self.add_view is not None
+        return self.add_scene is not None
 
     def plant_context(self) -> tuple[System, Context]:
         """The plant (one per spec, kept) and a new context holding its parameters."""

@@ -1,34 +1,47 @@
 """Watching MOSAIC in Meshcat: the plant, its responsibility bars, and a teacher's ghost.
 
-:func:`AddMosaicVisualizer` draws the plant as its :class:`~mosaic_drake.plants.base.PlantSpec` says
-(the acrobot: Drake's ``AcrobotGeometry`` and ``MeshcatVisualizer``, 2-D render mode), and adds a
-:class:`ResponsibilityBars` system that draws λ_1 … λ_n as coloured bars beside it.
-:func:`AddTeacherGhost` adds a second copy replaying a teacher beside it. Both work
-live in a browser (``meshcat.web_url()``) and in a recording saved as one standalone HTML page
-(:func:`write_recording`).
+Every view draws into a *target*: Drake's ``Meshcat`` for a live browser (``meshcat.web_url()``), or an
+:class:`~mosaic_drake.viz.recording.HtmlRecording` for a standalone HTML page written without any
+server (:func:`write_recording`). :func:`AddMosaicVisualizer` draws the plant as its
+:class:`~mosaic_drake.plants.base.PlantSpec`'s ``SceneGraph`` holds it (the acrobot: Drake's
+``AcrobotGeometry``; 2-D render mode) in neutral greys, and adds a :class:`ResponsibilityBars` system
+that draws λ_1 … λ_n as bars in the modules' colours beside it. :func:`AddTeacherGhost` adds a second,
+lighter and see-through copy replaying a teacher beside it.
 """
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Union
 
 import numpy as np
-from pydrake.geometry import Box, Meshcat, MeshcatVisualizer, Rgba
+from pydrake.geometry import (Box, IllustrationProperties, Meshcat, MeshcatVisualizer, MeshcatVisualizerParams,
+                              Rgba, Role, RoleAssign, SceneGraph)
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 
 from ..core.errors import InvalidParameterError, check_positive
 from ..io.files import atomic_write
 from ..plants import PlantSpec
-from .style import module_color
+from .recording import HtmlRecording, SceneGraphRecorder
+from .style import GHOST_COLORS, LEARNER_COLORS, module_color
+
+#: Where a view draws: a live ``Meshcat`` or a server-less :class:`HtmlRecording`.
+Target = Union[Meshcat, HtmlRecording]
 
 _BAR_WIDTH = 0.25  # m
 _BAR_HEIGHT = 1.5  # m at λ = 1
 _BARS_ORIGIN = np.array([2.4, 0.0, -1.9])  # m, the left bar's base, beside the acrobot
 
 
+def _check_target(meshcat) -> Target:
+    if not isinstance(meshcat, (Meshcat, HtmlRecording)):
+        raise InvalidParameterError(
+            "meshcat", f"meshcat must be a pydrake Meshcat or an HtmlRecording, got {type(meshcat).__name__}.")
+    return meshcat
+
+
 class ResponsibilityBars(LeafSystem):
-    """Draws λ as n coloured bars in Meshcat, live and into a recording.
+    """Draws λ as n coloured bars in Meshcat, live or into a recording.
 
     .. pydrake_system::
 
@@ -36,22 +49,24 @@ class ResponsibilityBars(LeafSystem):
         input_ports:
         - responsibility
 
-    A periodic publish (every ``period`` s) scales bar i to height λ_i·1.5 m; while the Meshcat is
-    recording, each update is also stored in the animation at the context's time.
+    A periodic publish (every ``period`` s) scales bar i to height λ_i·1.5 m at the context's time (a
+    key frame of an :class:`HtmlRecording`, or of a live Meshcat's recording while it records). In a
+    recording the bars are unshaded, so they show exactly the legend's colours.
     """
 
-    def __init__(self, meshcat: Meshcat, num_modules: int, *, period: float = 0.04,
+    def __init__(self, meshcat: Target, num_modules: int, *, period: float = 0.04,
                  path: str = "/responsibility"):
         super().__init__()
-        self._meshcat = meshcat
+        self._meshcat = _check_target(meshcat)
         self._n = int(num_modules)
         self._path = path
         self._lam = self.DeclareVectorInputPort("responsibility", self._n)
         self.DeclarePeriodicPublishEvent(check_positive("period", period), 0.0, self._publish)
         self.DeclareInitializationPublishEvent(self._publish)
+        flat = {"lit": False} if isinstance(meshcat, HtmlRecording) else {}
         for i in range(self._n):
             r, g, b = module_color(i + 1)
-            meshcat.SetObject(self._bar(i), Box(_BAR_WIDTH, 0.05, 1.0), Rgba(r, g, b, 1.0))
+            meshcat.SetObject(self._bar(i), Box(_BAR_WIDTH, 0.05, 1.0), Rgba(r, g, b, 1.0), **flat)
             base = Box(_BAR_WIDTH, 0.05, 0.02)
             meshcat.SetObject(f"{path}/base_{i + 1}", base, Rgba(0.2, 0.2, 0.2, 1.0))
             meshcat.SetTransform(f"{path}/base_{i + 1}", RigidTransform(self._x(i) + [0, 0, -0.01]))
@@ -73,33 +88,36 @@ class ResponsibilityBars(LeafSystem):
 
 @dataclass(frozen=True)
 class TeacherGhost:
-    """The teacher's acrobot :func:`AddTeacherGhost` added."""
+    """The teacher's plant :func:`AddTeacherGhost` added."""
 
-    meshcat: Meshcat
-    visualizer: MeshcatVisualizer
+    meshcat: Target
+    visualizer: Union[MeshcatVisualizer, SceneGraphRecorder]
     offset: float
     opacity: float
     path: str = "/drake/teacher"
 
     def Restyle(self) -> None:
-        """Re-applies the offset and opacity (call after the geometry exists, e.g. after Initialize)."""
+        """Re-applies the offset (call after the geometry exists, e.g. after Initialize: a live view
+        deletes and redraws it there)."""
         self.meshcat.SetTransform(self.path, RigidTransform([self.offset, 0.0, 0.0]))
-        self.meshcat.SetProperty(self.path, "modulated_opacity", self.opacity)
 
 
 @dataclass(frozen=True)
 class MosaicVisualizer:
     """The systems :func:`AddMosaicVisualizer` added."""
 
-    meshcat: Meshcat
-    visualizer: MeshcatVisualizer
+    meshcat: Target
+    visualizer: Union[MeshcatVisualizer, SceneGraphRecorder]
     bars: Optional[ResponsibilityBars]
 
     def StartRecording(self) -> None:
-        self.visualizer.StartRecording(set_transforms_while_recording=False)
+        """A live Meshcat starts its own recording; an :class:`HtmlRecording` always records."""
+        if isinstance(self.visualizer, MeshcatVisualizer):
+            self.visualizer.StartRecording(set_transforms_while_recording=False)
 
     def PublishRecording(self) -> None:
-        self.visualizer.PublishRecording()
+        if isinstance(self.visualizer, MeshcatVisualizer):
+            self.visualizer.PublishRecording()
 
 
 def _check_drawn(plant: PlantSpec) -> None:
@@ -107,16 +125,48 @@ def _check_drawn(plant: PlantSpec) -> None:
         raise InvalidParameterError("plant", f"plant must be a drawable PlantSpec, got {plant!r}.")
 
 
+def _recolor(scene_graph: SceneGraph, colors: tuple[Rgba, Rgba]) -> None:
+    """Gives the scene's illustration geometry the view's colours: ``colors[0]`` for what is fixed to
+    the world (a base, a rail), ``colors[1]`` for what moves (the links)."""
+    inspector = scene_graph.model_inspector()
+    world = inspector.world_frame_id()
+    sources = {inspector.GetName(s): s for s in inspector.GetAllSourceIds()}
+    for gid in inspector.GetAllGeometryIds(Role.kIllustration):
+        props = IllustrationProperties(inspector.GetIllustrationProperties(gid))
+        rgba = colors[0] if inspector.GetFrameId(gid) == world else colors[1]
+        props.UpdateProperty("phong", "diffuse", rgba)
+        source = sources[inspector.GetOwningSourceName(gid)]
+        scene_graph.RemoveRole(source, gid, Role.kIllustration)  # (kReplace warns of a visualizer not yet built)
+        scene_graph.AssignRole(source, gid, props, RoleAssign.kNew)
+
+
+def _add_drawing(builder, plant: PlantSpec, state: OutputPort, meshcat: Target, prefix: str, period: float,
+                 colors, delete_on_init: bool):
+    recording = isinstance(meshcat, HtmlRecording)
+    name = f"{prefix}_recording" if recording else prefix  # a live view and a recording may share a diagram
+    scene_graph = plant.add_scene(builder, state, name)
+    _recolor(scene_graph, colors)
+    if recording:
+        return SceneGraphRecorder.AddToBuilder(builder, scene_graph, meshcat, prefix=prefix,
+                                               publish_period=period, name=f"{name}_recorder")
+    params = MeshcatVisualizerParams()
+    params.prefix = prefix
+    params.publish_period = period
+    params.delete_on_initialization_event = delete_on_init
+    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+
+
 def AddMosaicVisualizer(
     builder: DiagramBuilder,
     *,
     plant: PlantSpec,
     plant_state: OutputPort,
-    meshcat: Meshcat,
+    meshcat: Target,
     responsibility: Optional[OutputPort] = None,
     publish_period: float = 0.04,
 ) -> MosaicVisualizer:
-    """Draws the plant following ``plant_state`` (2-D render mode) and, given ``responsibility``, its λ bars.
+    """Draws the plant following ``plant_state`` (2-D render mode) and, given ``responsibility``, its λ bars,
+    into ``meshcat``: a live ``Meshcat`` or an :class:`HtmlRecording`.
 
     Choose ``publish_period`` as the controller tick times a power of two (the default 0.04 s is
     4 × 0.01 s): then every publish time is exactly a tick time, the simulator takes no extra step, and
@@ -124,13 +174,15 @@ def AddMosaicVisualizer(
     publish times miss the ticks by a rounding error, and the chaotic swing-up then diverges).
     """
     _check_drawn(plant)
+    _check_target(meshcat)
     xmin, xmax, ymin, ymax = plant.view_bounds
     meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
-    visualizer = plant.add_view(builder, plant_state, meshcat, plant.name, publish_period, True)
+    visualizer = _add_drawing(builder, plant, plant_state, meshcat, plant.name,
+                              check_positive("publish_period", publish_period), LEARNER_COLORS, True)
     bars = None
     if responsibility is not None:
         bars = builder.AddNamedSystem(
-            "responsibility_bars",
+            "responsibility_bars" if isinstance(meshcat, Meshcat) else "responsibility_bars_recording",
             ResponsibilityBars(meshcat, responsibility.size(), period=publish_period),
         )
         builder.Connect(responsibility, bars.get_input_port())
@@ -142,19 +194,22 @@ def AddTeacherGhost(
     *,
     plant: PlantSpec,
     teacher_state: OutputPort,
-    meshcat: Meshcat,
+    meshcat: Target,
     offset: float = -2.4,
     opacity: float = 0.35,
     publish_period: float = 0.04,
 ) -> TeacherGhost:
-    """Adds a copy of the plant replaying ``teacher_state``, ``offset`` m to the side of the learner.
-
-    It asks Meshcat to draw it at ``opacity``; the standalone HTML page (``StaticHtml``) ignores that
-    and draws it solid, so the offset is what tells the two apart there. Call the returned ghost's
-    ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
+    """Adds a lighter, see-through (``opacity``) copy of the plant replaying ``teacher_state``, ``offset`` m
+    to the side of the learner. The colour carries the opacity, so a recording keeps it. Call the
+    returned ghost's ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
     """
     _check_drawn(plant)
-    visualizer = plant.add_view(builder, teacher_state, meshcat, "teacher", publish_period, False)
+    _check_target(meshcat)
+    opacity = check_positive("opacity", opacity)
+    if opacity > 1:
+        raise InvalidParameterError("opacity", f"opacity must be in (0, 1], got {opacity}.")
+    colors = tuple(Rgba(c.r(), c.g(), c.b(), opacity) for c in GHOST_COLORS)
+    visualizer = _add_drawing(builder, plant, teacher_state, meshcat, "teacher", publish_period, colors, False)
     ghost = TeacherGhost(meshcat=meshcat, visualizer=visualizer, offset=offset, opacity=opacity)
     ghost.Restyle()
     return ghost
@@ -192,9 +247,10 @@ def legend_html(num_modules: int, title: str = "MOSAIC swing-up",
     return _LEGEND.format(title=title, rows=rows)
 
 
-def write_recording(meshcat: Meshcat, path, *, legend: Optional[str] = None) -> Path:
-    """Writes Meshcat's scene and published recording as one standalone HTML page, atomically."""
-    html = meshcat.StaticHtml()
+def write_recording(meshcat: Target, path, *, legend: Optional[str] = None) -> Path:
+    """Writes the scene and recording of ``meshcat`` (an :class:`HtmlRecording`, or a live Meshcat after
+    its ``PublishRecording``) as one standalone HTML page, atomically."""
+    html = _check_target(meshcat).StaticHtml()
     if legend:
         html = html.replace("<body>", "<body>" + legend, 1)
     return atomic_write(path, html)

@@ -1,0 +1,134 @@
+"""The server-less recording (HtmlRecording) against Drake's own Meshcat: the same objects, the same
+key frames, and a page that needs no connection."""
+
+import base64
+import json
+import re
+
+import msgpack
+import numpy as np
+import pytest
+from pydrake.geometry import Box, Capsule, Cylinder, Meshcat, Rgba, Sphere
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+from mosaic_drake.viz.recording import HtmlRecording, SceneGraphRecorder
+
+
+def drake_commands(meshcat: Meshcat) -> list[dict]:
+    """The commands Drake's StaticHtml inlines (msgpack in base64 data URLs)."""
+    found = []
+    for blob in re.findall(r'base64,([A-Za-z0-9+/=]+)"', meshcat.StaticHtml()):
+        try:
+            found.append(msgpack.unpackb(base64.b64decode(blob), raw=False, strict_map_key=False))
+        except Exception:  # the page also inlines script and wasm assets this way
+            continue
+    return [c for c in found if isinstance(c, dict) and "type" in c]
+
+
+def our_commands(recording: HtmlRecording) -> list[dict]:
+    page = recording.StaticHtml()
+    return [json.loads(c.replace("<\\/", "</")) for c in re.findall(r"viewer\.handle_command\((\{.*\})\);", page)]
+
+
+def by_path(commands, kind) -> dict:
+    return {c["path"]: c for c in commands if c["type"] == kind}
+
+
+@pytest.fixture(scope="module")
+def meshcat():
+    return Meshcat()
+
+
+SHAPES = {"box": Box(0.3, 0.2, 0.1), "cylinder": Cylinder(0.05, 1.0), "sphere": Sphere(0.2)}
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.35])
+@pytest.mark.parametrize("name", sorted(SHAPES))
+def test_objects_are_drakes(meshcat, name, alpha):
+    rgba = Rgba(0.85, 0.33, 0.10, alpha)
+    path = f"/shapes/{name}_{int(alpha * 100)}"
+    meshcat.SetObject(path, SHAPES[name], rgba)
+    recording = HtmlRecording()
+    recording.SetObject(path, SHAPES[name], rgba)
+    theirs = by_path(drake_commands(meshcat), "set_object")[path]["object"]
+    ours = by_path(our_commands(recording), "set_object")[path]["object"]
+    (g_theirs,), (g_ours,) = theirs["geometries"], ours["geometries"]
+    assert g_ours["type"] == g_theirs["type"]
+    for key in ("width", "height", "depth", "radius", "radiusTop", "radiusBottom"):
+        assert g_ours.get(key) == pytest.approx(g_theirs.get(key)), key
+    np.testing.assert_allclose(ours["object"].get("matrix", np.eye(4).ravel()),
+                               theirs["object"].get("matrix", np.eye(4).ravel()), atol=1e-12)
+    (m_theirs,), (m_ours,) = theirs["materials"], ours["materials"]
+    assert (m_ours["color"], m_ours["transparent"]) == (m_theirs["color"], m_theirs["transparent"])
+    assert m_ours["opacity"] == pytest.approx(m_theirs["opacity"])
+
+
+def test_static_poses_are_drakes(meshcat):
+    X = RigidTransform(RollPitchYaw(0.3, -0.2, 1.1), [0.5, -1.0, 2.0])
+    meshcat.SetTransform("/poses/a", X)
+    recording = HtmlRecording()
+    recording.SetTransform("/poses/a", X)
+    np.testing.assert_allclose(by_path(our_commands(recording), "set_transform")["/poses/a"]["matrix"],
+                               by_path(drake_commands(meshcat), "set_transform")["/poses/a"]["matrix"], atol=1e-12)
+
+
+def tracks(command) -> dict:
+    return {(a["path"], t["name"]): {k["time"]: k["value"] for k in t["keys"]}
+            for a in command["animations"] for t in a["clip"]["tracks"]}
+
+
+def test_a_run_records_the_key_frames_drakes_recording_holds():
+    live = Meshcat()
+    recording = HtmlRecording()
+    SwingUpRunner(SwingUpConfig(duration=2.0), meshcat=live, recording=recording).run(record=True)
+    (theirs,) = [c for c in drake_commands(live) if c["type"] == "set_animation"]
+    (ours,) = [c for c in our_commands(recording) if c["type"] == "set_animation"]
+    theirs, ours = tracks(theirs), tracks(ours)
+    links = [k for k in theirs if k[0].startswith("/drake/acrobot/")]
+    bars = [k for k in theirs if k[0].startswith("/responsibility/")]
+    assert len(links) == 4 and len(bars) == 12  # 2 links x (position, quaternion); 4 bars x 3
+    for key in links + bars:
+        assert sorted(ours[key]) == list(range(51)), key  # 2 s at 25 frames/s, one key per publish
+        # Drake floors t·fps, so a publish at t = 1.16 s (28.999… frames) lands on frame 28: its frames
+        # are ours, or ours one later.
+        assert set(theirs[key]) <= set(ours[key]) and len(theirs[key]) >= 45, key
+        for frame, value in theirs[key].items():
+            q = np.asarray(value)
+            same = [np.allclose(ours[key][f], q, atol=1e-12)
+                    # a quaternion and its negative are the same rotation
+                    or key[1] == ".quaternion" and np.allclose(ours[key][f], -q, atol=1e-12)
+                    for f in (frame, frame + 1) if f in ours[key]]
+            assert any(same), (key, frame)
+
+
+def test_the_page_needs_no_server_and_is_the_same_for_the_same_run():
+    pages = []
+    for _ in range(2):
+        recording = HtmlRecording()
+        SwingUpRunner(SwingUpConfig(duration=1.0), recording=recording).run()
+        pages.append(recording.StaticHtml())
+    assert pages[0] == pages[1]
+    assert "make_connection(" not in pages[0] and 'src="meshcat.js"' not in pages[0]
+    assert pages[0].count("<script") == pages[0].count("</script>")
+
+
+def test_bad_calls_are_refused_by_name():
+    recording = HtmlRecording()
+    with pytest.raises(InvalidParameterError, match="shape"):
+        recording.SetObject("/a", Capsule(0.1, 1.0))
+    with pytest.raises(InvalidParameterError, match="rgba"):
+        recording.SetObject("/a", Box(1, 1, 1), (1, 0, 0, 1))
+    with pytest.raises(InvalidParameterError, match="property"):
+        recording.SetProperty("/a", "visible", False, 1.0)
+    with pytest.raises(InvalidParameterError, match="time_in_recording"):
+        recording.SetTransform("/a", RigidTransform(), -1.0)
+    with pytest.raises(InvalidParameterError, match="time_in_recording"):
+        recording.SetTransform("/a", RigidTransform(), float("nan"))
+    with pytest.raises(InvalidParameterError, match="fps"):
+        HtmlRecording(fps=0.0)
+    with pytest.raises(InvalidParameterError, match="recording"):
+        SceneGraphRecorder(Meshcat())
+    with pytest.raises(InvalidParameterError, match="recording"):
+        SwingUpRunner(SwingUpConfig(duration=1.0), recording=Meshcat())
