@@ -108,9 +108,9 @@ def _add_view_options(p: argparse.ArgumentParser, name: str) -> None:
                    help=f"write {name}.png and {name}.html into DIR (default without --json: mosaic-output)")
     p.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat (prints the URL)")
     p.add_argument("--wait", action="store_true", help="with --meshcat: wait for a browser to connect")
-    p.add_argument("--meshcat-host", default="localhost",
-                   help="the interface Meshcat's server binds to; default localhost (use 0.0.0.0 or * to "
-                        "serve other machines)")
+    p.add_argument("--meshcat-host", default=None,
+                   help="with --meshcat: the interface its server binds to; default localhost (use 0.0.0.0 "
+                        "or * to serve other machines)")
 
 
 def _explicit(flag: str, value):
@@ -124,6 +124,9 @@ def _view_targets(args, name: str):
     """(plot path, html path): explicit flags win; else --out DIR, or ./mosaic-output without --json."""
     if args.wait and not args.meshcat:
         raise _UsageError("mosaic-drake: --wait waits for a browser on the live view; give --meshcat too.")
+    if args.meshcat_host is not None and not args.meshcat:
+        raise _UsageError("mosaic-drake: --meshcat-host chooses where the live view serves; give --meshcat "
+                          "too (a recording opens no port).")
     out = _explicit("--out", args.out)
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise _UsageError(f"mosaic-drake: --out {out} is a file; give a folder (it is created if new).")
@@ -145,7 +148,7 @@ def _open_meshcat(args, spec: PlantSpec):
     if not args.meshcat:
         return None
     try:
-        meshcat = Meshcat(MeshcatParams(host=args.meshcat_host))
+        meshcat = Meshcat(MeshcatParams(host=args.meshcat_host or "localhost"))
     except RuntimeError as exc:
         raise _UsageError(f"mosaic-drake: --meshcat-host {args.meshcat_host}: {exc}") from None
     out = sys.stderr if args.json else sys.stdout

@@ -81,12 +81,16 @@ def _grey(rgb):
 
 
 def test_the_recording_loads_without_errors_and_draws_the_acrobot(chromium, tmp_path):
+    from pydrake.geometry import Rgba, Sphere
+
     from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
     from mosaic_drake.viz.meshcat import legend_html, write_recording
     from mosaic_drake.viz.recording import HtmlRecording
     from mosaic_drake.viz.style import module_color
 
     recording = HtmlRecording()
+    # A name that would end the page's script (or open a comment that swallows it) if written as is.
+    recording.SetObject("/names/<!--<script>", Sphere(0.01), Rgba(0.3, 0.3, 0.3, 1.0))
     SwingUpRunner(SwingUpConfig(duration=3.0), recording=recording).run()
     rgb = _shot(chromium, tmp_path, write_recording(recording, tmp_path / "swingup.html", legend=legend_html(4)))
     learner = rgb[CANVAS, LEARNER]
@@ -124,3 +128,31 @@ def test_the_imitation_recording_draws_the_teacher_as_a_light_ghost(chromium, tm
     dark = lambda part: np.sum(_grey(part) & (part.mean(axis=-1) < 130))
     assert light(ghost) > 200 and dark(ghost) < 0.1 * light(ghost), (light(ghost), dark(ghost))
     assert dark(learner) > 300 and light(learner) < dark(learner), (light(learner), dark(learner))
+
+
+def test_recorded_shapes_have_drakes_sizes(chromium, tmp_path):
+    from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Rgba, Sphere
+    from pydrake.math import RigidTransform
+
+    from mosaic_drake.viz.meshcat import write_recording
+    from mosaic_drake.viz.recording import HtmlRecording
+
+    # Along z (up on screen) and x: Drake's sizes, each shape in its own pure colour, unshaded.
+    shapes = {  # colour: (shape, its x on screen [m], its (width, height) on screen [m])
+        (255, 0, 0): (Capsule(0.3, 1.2), -3.0, (0.6, 1.8)),
+        (0, 0, 255): (Ellipsoid(0.5, 0.2, 1.0), -1.2, (1.0, 2.0)),
+        (0, 255, 0): (Cylinder(0.25, 1.6), 0.6, (0.5, 1.6)),
+        (255, 0, 255): (Box(0.8, 0.3, 1.4), 2.2, (0.8, 1.4)),
+        (0, 255, 255): (Sphere(0.4), 3.6, (0.8, 0.8)),
+    }
+    recording = HtmlRecording()
+    recording.Set2dRenderMode(xmin=-4.6, xmax=4.6, ymin=-3.0, ymax=3.0)
+    for i, (colour, (shape, x, _)) in enumerate(shapes.items()):
+        recording.SetObject(f"/shapes/{i}", shape, Rgba(*(c / 255 for c in colour), 1.0), lit=False)
+        recording.SetTransform(f"/shapes/{i}", RigidTransform([x, 0.0, 0.0]))
+    rgb = _shot(chromium, tmp_path, write_recording(recording, tmp_path / "shapes.html"))
+    scale = rgb.shape[0] / 6.0  # pixels per metre: the canvas's height is the view's 6 m
+    for colour, (shape, _, (width, height)) in shapes.items():
+        ys, xs = np.nonzero(np.all(np.abs(rgb - colour) <= 2, axis=-1))
+        assert abs((xs.max() - xs.min() + 1) / scale - width) < 0.05, (type(shape).__name__, "width")
+        assert abs((ys.max() - ys.min() + 1) / scale - height) < 0.05, (type(shape).__name__, "height")

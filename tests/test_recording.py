@@ -8,7 +8,7 @@ import re
 import msgpack
 import numpy as np
 import pytest
-from pydrake.geometry import Box, Capsule, Cylinder, Meshcat, Rgba, Sphere
+from pydrake.geometry import Box, Cylinder, HalfSpace, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from mosaic_drake.core.errors import InvalidParameterError
@@ -29,7 +29,7 @@ def drake_commands(meshcat: Meshcat) -> list[dict]:
 
 def our_commands(recording: HtmlRecording) -> list[dict]:
     page = recording.StaticHtml()
-    return [json.loads(c.replace("<\\/", "</")) for c in re.findall(r"viewer\.handle_command\((\{.*\})\);", page)]
+    return [json.loads(c) for c in re.findall(r"viewer\.handle_command\((\{.*\})\);", page)]
 
 
 def by_path(commands, kind) -> dict:
@@ -89,18 +89,19 @@ def test_a_run_records_the_key_frames_drakes_recording_holds():
     links = [k for k in theirs if k[0].startswith("/drake/acrobot/")]
     bars = [k for k in theirs if k[0].startswith("/responsibility/")]
     assert len(links) == 4 and len(bars) == 12  # 2 links x (position, quaternion); 4 bars x 3
+    # Publish k happens at t_k = k·0.04 s. We key it at frame round(t_k·25) = k; Drake floors t_k·25,
+    # so a publish at 28.999… frames lands on frame 28 (the later one wins) and frame 29 stays empty.
+    drake_frame = {k: int(np.floor(k * 0.04 * 25.0)) for k in range(51)}
+    expected = {f: max(k for k, g in drake_frame.items() if g == f) for f in set(drake_frame.values())}
+    assert len(expected) < 51  # the case the model is for does occur
     for key in links + bars:
         assert sorted(ours[key]) == list(range(51)), key  # 2 s at 25 frames/s, one key per publish
-        # Drake floors t·fps, so a publish at t = 1.16 s (28.999… frames) lands on frame 28: its frames
-        # are ours, or ours one later.
-        assert set(theirs[key]) <= set(ours[key]) and len(theirs[key]) >= 45, key
+        assert sorted(theirs[key]) == sorted(expected), key
         for frame, value in theirs[key].items():
-            q = np.asarray(value)
-            same = [np.allclose(ours[key][f], q, atol=1e-12)
-                    # a quaternion and its negative are the same rotation
-                    or key[1] == ".quaternion" and np.allclose(ours[key][f], -q, atol=1e-12)
-                    for f in (frame, frame + 1) if f in ours[key]]
-            assert any(same), (key, frame)
+            q, mine = np.asarray(value), np.asarray(ours[key][expected[frame]])
+            # a quaternion and its negative are the same rotation
+            assert np.allclose(mine, q, atol=1e-12) or (
+                key[1] == ".quaternion" and np.allclose(mine, -q, atol=1e-12)), (key, frame)
 
 
 def test_the_page_needs_no_server_and_is_the_same_for_the_same_run():
@@ -114,10 +115,28 @@ def test_the_page_needs_no_server_and_is_the_same_for_the_same_run():
     assert pages[0].count("<script") == pages[0].count("</script>")
 
 
+def test_no_name_can_end_the_script():
+    recording = HtmlRecording()
+    recording.SetObject("/a/<!--<script>/</script>", Box(1, 1, 1))
+    page = recording.StaticHtml()
+    calls = page[page.index("// The recorded scene"):]
+    calls = calls[:calls.index("</script>")]
+    assert "<" not in calls
+    (command,) = [c for c in our_commands(recording) if c["type"] == "set_object"]
+    assert command["path"] == "/a/<!--<script>/</script>"
+
+
+def test_relative_paths_go_where_drakes_go(meshcat):
+    recording = HtmlRecording()
+    for view in (meshcat, recording):
+        view.SetObject("relative/thing", Box(1, 1, 1))
+    assert recording.HasPath("/drake/relative/thing") and meshcat.HasPath("/drake/relative/thing")
+
+
 def test_bad_calls_are_refused_by_name():
     recording = HtmlRecording()
     with pytest.raises(InvalidParameterError, match="shape"):
-        recording.SetObject("/a", Capsule(0.1, 1.0))
+        recording.SetObject("/a", HalfSpace())
     with pytest.raises(InvalidParameterError, match="rgba"):
         recording.SetObject("/a", Box(1, 1, 1), (1, 0, 0, 1))
     with pytest.raises(InvalidParameterError, match="property"):
@@ -132,3 +151,49 @@ def test_bad_calls_are_refused_by_name():
         SceneGraphRecorder(Meshcat())
     with pytest.raises(InvalidParameterError, match="recording"):
         SwingUpRunner(SwingUpConfig(duration=1.0), recording=Meshcat())
+    with pytest.raises(InvalidParameterError, match="meshcat"):
+        SwingUpRunner(SwingUpConfig(duration=1.0), meshcat=HtmlRecording(), recording=HtmlRecording())
+    for path in (None, 7, "", "/"):
+        with pytest.raises(InvalidParameterError, match="path"):
+            recording.SetObject(path, Box(1, 1, 1))
+    with pytest.raises(InvalidParameterError, match="X_ParentPath"):
+        recording.SetTransform("/a", RigidTransform([np.nan, 0, 0]), 1.0)
+    with pytest.raises(InvalidParameterError, match="value"):
+        recording.SetProperty("/a", "scale", [1.0, np.inf, 1.0], 1.0)
+    with pytest.raises(InvalidParameterError, match="value"):
+        recording.SetProperty("/a", "scale", 2.0, 1.0)
+    with pytest.raises(InvalidParameterError, match="value"):
+        recording.SetProperty("/a", "opacity", float("nan"))
+    with pytest.raises(InvalidParameterError, match="fps"):
+        HtmlRecording(fps=True)
+    recording.SetProperty("/a", "visible", np.bool_(False))
+    assert by_path(our_commands(recording), "set_property")["/a"]["value"] is False
+
+
+def test_a_scene_the_recording_cannot_draw_is_refused_when_built():
+    from pydrake.geometry import FramePoseVector, GeometryInstance, HalfSpace, IllustrationProperties, SceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    scene_graph = builder.AddSystem(SceneGraph())
+    source = scene_graph.RegisterSource("floor")
+    instance = GeometryInstance(RigidTransform(), HalfSpace(), "floor")
+    instance.set_illustration_properties(IllustrationProperties())
+    scene_graph.RegisterAnchoredGeometry(source, instance)
+    with pytest.raises(InvalidParameterError, match="shape.*HalfSpace"):
+        SceneGraphRecorder.AddToBuilder(builder, scene_graph, HtmlRecording())
+
+
+def test_the_ghost_offset_must_be_a_distance():
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from mosaic_drake.plants import PLANTS
+    from mosaic_drake.viz.meshcat import AddTeacherGhost
+
+    builder = DiagramBuilder()
+    state = builder.AddSystem(ConstantVectorSource(np.zeros(4))).get_output_port()
+    for offset in (np.nan, 1e9):
+        with pytest.raises(InvalidParameterError, match="offset"):
+            AddTeacherGhost(builder, plant=PLANTS["acrobot"], teacher_state=state, meshcat=HtmlRecording(),
+                            offset=offset)

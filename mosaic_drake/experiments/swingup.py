@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
+from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
@@ -161,8 +162,8 @@ def MakeSwingUpDiagram(
             :class:`~mosaic_drake.systems.symbolic_prior.SymbolicPrior` then feeds the port.
         learner: a :class:`~mosaic_drake.core.learning.ResponsibilityWeightedRLS` that learns the forward
             models online while the controller runs.
-        meshcat: draw the plant and its λ bars there, live (the plant must be drawable): a pydrake
-            ``Meshcat`` (or an :class:`~mosaic_drake.viz.recording.HtmlRecording`).
+        meshcat: a pydrake ``Meshcat`` to draw the plant and its λ bars in, live (the plant must be
+            drawable).
         recording: an :class:`~mosaic_drake.viz.recording.HtmlRecording` to draw the run into as well, for
             a standalone page without a server (:func:`~mosaic_drake.viz.meshcat.write_recording`).
         ghost: with a view, a :class:`~mosaic_drake.io.teacher.Teacher` replayed beside the learner.
@@ -180,6 +181,10 @@ def MakeSwingUpDiagram(
     for name, target in (("meshcat", meshcat), ("recording", recording)):
         if target is not None and not spec.drawn:
             raise InvalidParameterError(name, f"The Meshcat view cannot draw the {spec.name}.")
+    if meshcat is not None and not isinstance(meshcat, Meshcat):
+        raise InvalidParameterError(
+            "meshcat", f"meshcat must be a pydrake Meshcat (a live view), got {type(meshcat).__name__}"
+            + (": pass an HtmlRecording as recording=." if isinstance(meshcat, HtmlRecording) else "."))
     if recording is not None and not isinstance(recording, HtmlRecording):
         raise InvalidParameterError(
             "recording", f"recording must be an HtmlRecording, got {type(recording).__name__}.")

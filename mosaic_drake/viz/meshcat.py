@@ -19,7 +19,7 @@ from pydrake.geometry import (Box, IllustrationProperties, Meshcat, MeshcatVisua
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 
-from ..core.errors import InvalidParameterError, check_positive
+from ..core.errors import InvalidParameterError, check_positive, check_range
 from ..io.files import atomic_write
 from ..plants import PlantSpec
 from .recording import HtmlRecording, SceneGraphRecorder
@@ -205,6 +205,7 @@ def AddTeacherGhost(
     """
     _check_drawn(plant)
     _check_target(meshcat)
+    offset = check_range("offset", offset, -100.0, 100.0, unit=" m")
     opacity = check_positive("opacity", opacity)
     if opacity > 1:
         raise InvalidParameterError("opacity", f"opacity must be in (0, 1], got {opacity}.")

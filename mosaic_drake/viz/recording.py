@@ -15,12 +15,12 @@ from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (Box, Cylinder, Ellipsoid, GeometrySet, QueryObject, Rgba, Role, SceneGraph,
-                              Sphere)
+from pydrake.geometry import (Box, Capsule, Cylinder, Ellipsoid, GeometrySet, QueryObject, Rgba, Role,
+                              SceneGraph, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from ..core.errors import InvalidParameterError, check_positive
+from ..core.errors import InvalidParameterError, check_finite_array, check_positive
 
 def _viewer_files() -> tuple[str, str]:
     """Drake's viewer page and script, as installed with pydrake."""
@@ -52,10 +52,13 @@ def _geometry(shape, gid: str) -> tuple[dict, Optional[list[float]]]:
     if isinstance(shape, Box):  # Drake's depth is y, three.js's height is y
         return {"type": "BoxGeometry", "uuid": gid, "width": shape.width(), "height": shape.depth(),
                 "depth": shape.height()}, None
-    if isinstance(shape, Cylinder):  # three.js cylinders stand along y, Drake's along z
-        turn = _matrix(RigidTransform(RotationMatrix.MakeXRotation(np.pi / 2)))
+    turn = _matrix(RigidTransform(RotationMatrix.MakeXRotation(np.pi / 2)))  # three.js's y is Drake's z
+    if isinstance(shape, Cylinder):
         return {"type": "CylinderGeometry", "uuid": gid, "radiusTop": shape.radius(),
                 "radiusBottom": shape.radius(), "height": shape.length(), "radialSegments": 50}, turn
+    if isinstance(shape, Capsule):
+        return {"type": "CapsuleGeometry", "uuid": gid, "radius": shape.radius(), "height": shape.length(),
+                "capSegments": 10, "radialSegments": 50}, turn
     if isinstance(shape, Sphere):
         return {"type": "SphereGeometry", "uuid": gid, "radius": shape.radius(), "widthSegments": 20,
                 "heightSegments": 20}, None
@@ -64,7 +67,23 @@ def _geometry(shape, gid: str) -> tuple[dict, Optional[list[float]]]:
         return {"type": "SphereGeometry", "uuid": gid, "radius": 1.0, "widthSegments": 20,
                 "heightSegments": 20}, scale
     raise InvalidParameterError(
-        "shape", f"shape must be a Box, Cylinder, Sphere or Ellipsoid for a recording, got {type(shape).__name__}.")
+        "shape", f"shape must be a Box, Capsule, Cylinder, Sphere or Ellipsoid for a recording, got "
+        f"{type(shape).__name__}.")
+
+
+def _path(path) -> str:
+    """A Meshcat path, absolute as Drake's ``Meshcat`` makes it (a relative one lives under /drake)."""
+    if not isinstance(path, str) or not path.strip("/"):
+        raise InvalidParameterError("path", f"path must be a non-empty string such as '/drake/a', got {path!r}.")
+    path = path.rstrip("/")
+    return path if path.startswith("/") else f"/drake/{path}"
+
+
+def _finite(name: str, path: str, values) -> list[float]:
+    array = np.asarray(values, dtype=float).ravel()
+    if not np.all(np.isfinite(array)):
+        raise InvalidParameterError(name, f"{name} for {path} must be finite, got {values!r}.")
+    return [float(v) for v in array]
 
 
 class HtmlRecording:
@@ -78,6 +97,8 @@ class HtmlRecording:
     _ANIMATED = {"scale": (".scale", "vector")}
 
     def __init__(self, fps: float = 25.0):
+        if isinstance(fps, bool):
+            raise InvalidParameterError("fps", f"fps must be a number of frames per second, got {fps!r}.")
         self._fps = check_positive("fps", fps)
         self._commands: dict = {}  # (kind, path, property) -> command, in first-set order
         self._tracks: dict = {}  # path -> {track name: (type, {frame: value})}
@@ -87,6 +108,7 @@ class HtmlRecording:
     def SetObject(self, path: str, shape, rgba: Rgba = Rgba(0.9, 0.9, 0.9, 1.0), *, lit: bool = True) -> None:
         """Draws ``shape`` at ``path`` in ``rgba`` (alpha < 1: see-through); ``lit=False``: unshaded, so the
         colour on screen is exactly ``rgba`` (as in a legend)."""
+        path = _path(path)
         if not isinstance(rgba, Rgba):
             raise InvalidParameterError("rgba", f"rgba must be a pydrake Rgba, got {type(rgba).__name__}.")
         geometry, matrix = _geometry(shape, _uuid(path, "geometry"))
@@ -108,26 +130,36 @@ class HtmlRecording:
 
     def SetTransform(self, path: str, X_ParentPath: RigidTransform, time_in_recording: Optional[float] = None) -> None:
         """Poses ``path`` in its parent; with ``time_in_recording``, as a key frame of the animation."""
+        path = _path(path)
+        if not isinstance(X_ParentPath, RigidTransform):
+            raise InvalidParameterError(
+                "X_ParentPath", f"X_ParentPath must be a pydrake RigidTransform, got {type(X_ParentPath).__name__}.")
+        matrix = _finite("X_ParentPath", path, _matrix(X_ParentPath))
         if time_in_recording is None:
-            self._set(("set_transform", path, None),
-                      {"type": "set_transform", "path": path, "matrix": _matrix(X_ParentPath)})
+            self._set(("set_transform", path, None), {"type": "set_transform", "path": path, "matrix": matrix})
             return
         frame = self._frame(time_in_recording)
         q = X_ParentPath.rotation().ToQuaternion()
-        self._key(path, ".position", "vector3", frame, [float(v) for v in X_ParentPath.translation()])
+        self._key(path, ".position", "vector3", frame, matrix[12:15])
         self._key(path, ".quaternion", "quaternion", frame, [q.x(), q.y(), q.z(), q.w()])
 
     def SetProperty(self, path: str, property: str, value, time_in_recording: Optional[float] = None) -> None:
         """Sets a property of ``path`` (e.g. ``visible``); ``scale`` may also be a key frame."""
+        path = _path(path)
+        if not isinstance(property, str) or not property:
+            raise InvalidParameterError("property", f"property must be a non-empty name, got {property!r}.")
         if time_in_recording is None:
             self._set(("set_property", path, property),
-                      {"type": "set_property", "path": path, "property": property, "value": _plain(value)})
+                      {"type": "set_property", "path": path, "property": property, "value": _plain(path, value)})
             return
         if property not in self._ANIMATED:
             raise InvalidParameterError(
                 "property", f"property must be one of {sorted(self._ANIMATED)} to animate, got {property!r}.")
         name, kind = self._ANIMATED[property]
-        self._key(path, name, kind, self._frame(time_in_recording), _plain(value))
+        scale = _finite("value", path, value)
+        if len(scale) != 3:
+            raise InvalidParameterError("value", f"value for {path} {property} must be 3 numbers, got {value!r}.")
+        self._key(path, name, kind, self._frame(time_in_recording), scale)
 
     def Set2dRenderMode(self, X_WC: Optional[RigidTransform] = None, xmin: float = -1.0, xmax: float = 1.0,
                         ymin: float = -1.0, ymax: float = 1.0) -> None:
@@ -143,7 +175,7 @@ class HtmlRecording:
         self.SetProperty("/Cameras/default/rotated/<object>", "position", [0.0, 0.0, 0.0])
 
     def HasPath(self, path: str) -> bool:
-        path = path.rstrip("/")
+        path = _path(path)
         return any(p == path or p.startswith(path + "/") for _, p, _ in self._commands) or any(
             p == path or p.startswith(path + "/") for p in self._tracks)
 
@@ -161,7 +193,7 @@ class HtmlRecording:
         if self._tracks:
             commands.append(self._animation())
         calls = "\n".join(f"viewer.handle_command({_js(c)});" for c in commands)
-        page = head + calls + "\n" + tail
+        page = head + "// The recorded scene (mosaic_drake's HtmlRecording): no connection.\n" + calls + "\n" + tail
         tag = '<script type="text/javascript" src="meshcat.js"></script>'
         if tag not in page:
             raise RuntimeError("pydrake's meshcat.html does not load meshcat.js as expected (a new Drake?).")
@@ -193,17 +225,24 @@ class HtmlRecording:
                 "options": {"play": True, "loopMode": 2201, "repetitions": 1, "clampWhenFinished": True}}
 
 
-def _plain(value):
-    if isinstance(value, (bool, str)) or value is None:
+def _plain(path: str, value):
+    """A property's value as JSON: a flag, a name, a number or a list of numbers (finite)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, str):
         return value
-    if np.ndim(value) == 0:
-        return float(value)
-    return [float(v) for v in np.asarray(value, dtype=float).ravel()]
+    try:
+        numbers = _finite("value", path, value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(
+            "value", f"value for {path} must be a flag, a name or numbers, got {value!r}.") from exc
+    return numbers[0] if np.ndim(value) == 0 else numbers
 
 
 def _js(command: dict) -> str:
-    """A command as a JavaScript literal that cannot close the page's script element."""
-    return json.dumps(command, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    """A command as a JavaScript literal that no name in it can end or reopen the page's script element:
+    every ``<`` is written as ``\\u003c`` (a ``<!--<script>`` in a name would otherwise swallow the page)."""
+    return json.dumps(command, separators=(",", ":"), allow_nan=False).replace("<", "\\u003c")
 
 
 class SceneGraphRecorder(LeafSystem):
@@ -237,7 +276,13 @@ class SceneGraphRecorder(LeafSystem):
     def AddToBuilder(builder: DiagramBuilder, scene_graph: SceneGraph, recording: HtmlRecording, *,
                      prefix: str = "visualizer", publish_period: float = 0.04,
                      name: Optional[str] = None) -> "SceneGraphRecorder":
-        """Adds a recorder of ``scene_graph`` (named ``name``, default ``<prefix>_recorder``) and connects it."""
+        """Adds a recorder of ``scene_graph`` (named ``name``, default ``<prefix>_recorder``) and connects it.
+
+        Every illustration shape the scene holds now must be one a recording draws (checked here, not
+        when the simulation starts)."""
+        inspector = scene_graph.model_inspector()
+        for gid in inspector.GetAllGeometryIds(Role.kIllustration):
+            _geometry(inspector.GetShape(gid), "")
         recorder = builder.AddNamedSystem(
             name or f"{prefix}_recorder", SceneGraphRecorder(recording, prefix=prefix, publish_period=publish_period))
         builder.Connect(scene_graph.get_query_output_port(), recorder.get_input_port())
