@@ -17,12 +17,11 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Optional, Sequence
 
-from pydrake.common.yaml import yaml_load
 from pydrake.geometry import Meshcat, MeshcatParams
 
 from .core.errors import MosaicError, check_int
 from .experiments.pool import max_workers
-from .experiments.config import ObserveConfig, SweepConfig, SwingUpConfig, load_config
+from .experiments.config import ObserveConfig, SweepConfig, SwingUpConfig, load_config_and_keys
 from .experiments.diagrams import write_diagrams
 from .experiments.imitate import imitate
 from .experiments.learn import LearnConfig, run_learning
@@ -272,11 +271,7 @@ def _file_fields(schema, args) -> dict:
     """The fields ``--config FILE`` gives (typed by ``yaml_load_typed``), or {} without one."""
     if not getattr(args, "config", None):
         return {}
-    loaded = load_config(schema, filename=args.config)
-    try:
-        keys = yaml_load(filename=args.config) or {}
-    except Exception:  # load_config has read it already; a non-mapping top level names no fields
-        keys = {}
+    loaded, keys = load_config_and_keys(schema, filename=args.config)  # one read of the file
     return {k: getattr(loaded, k) for k in keys}
 
 

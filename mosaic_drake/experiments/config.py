@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from pydrake.common.yaml import yaml_load_typed
+from pydrake.common.yaml import yaml_load, yaml_load_typed
 from pydrake.systems.analysis import SimulatorConfig
 
 from ..core.errors import (
@@ -148,6 +148,11 @@ def load_config(schema, *, filename=None, data: Optional[str] = None):
     Raises:
         InvalidParameterError: an unreadable file, an unknown key, a wrong type or a bad value.
     """
+    return load_config_and_keys(schema, filename=filename, data=data)[0]
+
+
+def load_config_and_keys(schema, *, filename=None, data: Optional[str] = None):
+    """:func:`load_config`, and the top-level keys the YAML sets (the fields it gives), from one read."""
     if (filename is None) == (data is None):
         raise InvalidParameterError("filename", "give exactly one of filename and data.")
     if filename is not None:
@@ -165,7 +170,8 @@ def load_config(schema, *, filename=None, data: Optional[str] = None):
     except Exception as exc:  # yaml_load_typed raises RuntimeError/yaml errors with the key named
         message = str(exc).replace(twin.__name__, schema.__name__).splitlines()[0]
         raise InvalidParameterError("config", f"config {source}: {message}") from None
-    return _freeze(schema, loaded)
+    top = yaml_load(data=data) if data and data.strip() else {}  # parsed above: it is YAML
+    return _freeze(schema, loaded), tuple(top) if isinstance(top, dict) else ()
 
 
 # --- the configs -----------------------------------------------------------------------------------
