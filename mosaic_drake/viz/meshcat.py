@@ -140,13 +140,17 @@ def _recolor(scene_graph: SceneGraph, colors: tuple[Rgba, Rgba]) -> None:
         scene_graph.AssignRole(source, gid, props, RoleAssign.kNew)
 
 
+def _system_name(base: str, meshcat: Target) -> str:
+    """A view's system name: a live view and a recording may share a diagram."""
+    return f"{base}_recording" if isinstance(meshcat, HtmlRecording) else base
+
+
 def _add_drawing(builder, plant: PlantSpec, state: OutputPort, meshcat: Target, prefix: str, period: float,
                  colors, delete_on_init: bool):
-    recording = isinstance(meshcat, HtmlRecording)
-    name = f"{prefix}_recording" if recording else prefix  # a live view and a recording may share a diagram
+    name = _system_name(prefix, meshcat)
     scene_graph = plant.add_scene(builder, state, name)
     _recolor(scene_graph, colors)
-    if recording:
+    if isinstance(meshcat, HtmlRecording):
         return SceneGraphRecorder.AddToBuilder(builder, scene_graph, meshcat, prefix=prefix,
                                                publish_period=period, name=f"{name}_recorder")
     params = MeshcatVisualizerParams()
@@ -182,7 +186,7 @@ def AddMosaicVisualizer(
     bars = None
     if responsibility is not None:
         bars = builder.AddNamedSystem(
-            "responsibility_bars" if isinstance(meshcat, Meshcat) else "responsibility_bars_recording",
+            _system_name("responsibility_bars", meshcat),
             ResponsibilityBars(meshcat, responsibility.size(), period=publish_period),
         )
         builder.Connect(responsibility, bars.get_input_port())

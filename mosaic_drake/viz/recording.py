@@ -15,8 +15,7 @@ from typing import Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.geometry import (Box, Capsule, Cylinder, Ellipsoid, GeometrySet, QueryObject, Rgba, Role,
-                              SceneGraph, Sphere)
+from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, QueryObject, Rgba, Role, SceneGraph, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -79,11 +78,12 @@ def _path(path) -> str:
     return path if path.startswith("/") else f"/drake/{path}"
 
 
-def _finite(name: str, path: str, values) -> list[float]:
-    array = np.asarray(values, dtype=float).ravel()
-    if not np.all(np.isfinite(array)):
-        raise InvalidParameterError(name, f"{name} for {path} must be finite, got {values!r}.")
-    return [float(v) for v in array]
+def _finite(name: str, path: str, values, shape=None) -> list[float]:
+    """:func:`~mosaic_drake.core.errors.check_finite_array`, the path named in its message."""
+    try:
+        return check_finite_array(name, values, shape).ravel().tolist()
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(name, f"{exc} (at {path})") from None
 
 
 class HtmlRecording:
@@ -156,10 +156,7 @@ class HtmlRecording:
             raise InvalidParameterError(
                 "property", f"property must be one of {sorted(self._ANIMATED)} to animate, got {property!r}.")
         name, kind = self._ANIMATED[property]
-        scale = _finite("value", path, value)
-        if len(scale) != 3:
-            raise InvalidParameterError("value", f"value for {path} {property} must be 3 numbers, got {value!r}.")
-        self._key(path, name, kind, self._frame(time_in_recording), scale)
+        self._key(path, name, kind, self._frame(time_in_recording), _finite("value", path, value, (3,)))
 
     def Set2dRenderMode(self, X_WC: Optional[RigidTransform] = None, xmin: float = -1.0, xmax: float = 1.0,
                         ymin: float = -1.0, ymax: float = 1.0) -> None:
@@ -176,8 +173,8 @@ class HtmlRecording:
 
     def HasPath(self, path: str) -> bool:
         path = _path(path)
-        return any(p == path or p.startswith(path + "/") for _, p, _ in self._commands) or any(
-            p == path or p.startswith(path + "/") for p in self._tracks)
+        drawn = [p for _, p, _ in self._commands] + list(self._tracks)
+        return any(p == path or p.startswith(path + "/") for p in drawn)
 
     # --- the page ---------------------------------------------------------------------------------
 
@@ -206,10 +203,7 @@ class HtmlRecording:
         self._commands[key] = command
 
     def _frame(self, t: float) -> int:
-        t = float(t)
-        if not np.isfinite(t) or t < 0:
-            raise InvalidParameterError("time_in_recording", f"time_in_recording must be ≥ 0 s, got {t}.")
-        return int(round(t * self._fps))
+        return int(round(check_positive("time_in_recording", t, allow_zero=True) * self._fps))
 
     def _key(self, path, name, kind, frame, value) -> None:
         self._tracks.setdefault(path, {}).setdefault(name, (kind, {}))[1][frame] = value
@@ -231,11 +225,7 @@ def _plain(path: str, value):
         return bool(value)
     if isinstance(value, str):
         return value
-    try:
-        numbers = _finite("value", path, value)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(
-            "value", f"value for {path} must be a flag, a name or numbers, got {value!r}.") from exc
+    numbers = _finite("value", path, value)
     return numbers[0] if np.ndim(value) == 0 else numbers
 
 
@@ -296,8 +286,7 @@ class SceneGraphRecorder(LeafSystem):
     def _draw(self, context):
         inspector = self._query.Eval(context).inspector()
         self._frames = {}
-        everything = GeometrySet(inspector.GetAllFrameIds())
-        drawn = inspector.GetGeometryIds(everything, Role.kIllustration)
+        drawn = inspector.GetAllGeometryIds(Role.kIllustration)
         for gid in sorted(drawn, key=lambda g: (inspector.GetName(inspector.GetFrameId(g)), inspector.GetName(g))):
             frame_id = inspector.GetFrameId(gid)
             frame = self._frame_path(inspector, frame_id)
