@@ -236,24 +236,24 @@ def MakeSwingUpDiagram(
         builder.Connect(mixer.GetOutputPort("responsibility"), learner_system.GetInputPort("responsibility"))
     logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
     logger.set_name("log")
-    views = {}
+    period = 4 * config.dt  # the views' publish period: a power-of-two multiple of the tick (no extra steps)
     replay = None
     if ghost is not None and (meshcat is not None or recording is not None):
         replay = builder.AddNamedSystem("teacher_replay", TrajectorySource(ghost.state_trajectory()))
-    for name, target in (("meshcat", meshcat), ("recording", recording)):
+
+    def draw(target):
+        """(the plant and λ bars, the teacher's ghost) drawn into ``target``; Nones without one."""
         if target is None:
-            continue
-        period = 4 * config.dt  # a power-of-two multiple of the tick: no extra steps (see there)
-        view = AddMosaicVisualizer(
-            builder, plant=spec, plant_state=state, meshcat=target,
-            responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
-        view_ghost = None
-        if replay is not None:
-            view_ghost = AddTeacherGhost(builder, plant=spec, teacher_state=replay.get_output_port(),
-                                         meshcat=target, publish_period=period)
-        views[name] = (view, view_ghost)
-    (visualizer, view_ghost), (recorder, recorder_ghost) = (
-        views.get(k, (None, None)) for k in ("meshcat", "recording"))
+            return None, None
+        view = AddMosaicVisualizer(builder, plant=spec, plant_state=state, meshcat=target,
+                                   responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
+        if replay is None:
+            return view, None
+        return view, AddTeacherGhost(builder, plant=spec, teacher_state=replay.get_output_port(),
+                                     meshcat=target, publish_period=period)
+
+    visualizer, view_ghost = draw(meshcat)
+    recorder, recorder_ghost = draw(recording)
     diagram = builder.Build()
     diagram.set_name("mosaic_swingup")
     return SwingUpDiagram(
