@@ -107,6 +107,7 @@ def _two_proportion_z(k1, n1, k2, n2):
     return (k1 / n1 - k2 / n2) / math.sqrt(p * (1 - p) * (1 / n1 + 1 / n2))
 
 
+@pytest.mark.slow
 def test_the_batched_and_per_trial_engines_agree_in_statistics():
     config = dict(R_values=[0.002, 0.01], trials=100, seed=100)
     batched = run_sweep(SweepConfig(engine="batched", **config), progress=False)
@@ -168,6 +169,7 @@ def dask_cluster(tmp_path):
         log.close()
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_dask_cluster_equals_the_local_sweep_even_when_a_worker_dies(dask_cluster):
     address, procs = dask_cluster
     config = SweepConfig(R_values=[0.002, 0.01], trials=12, seed=7, batch_size=4)

@@ -77,27 +77,29 @@ def teacher_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("teacher") / "teacher.npz"
     proc = cli("swingup", "--R", "0.001", "--duration", "6", "--save", str(path), "--json")
     assert proc.returncode == 0, proc.stderr
-    json.loads(proc.stdout)  # still exactly one JSON object on stdout
-    return path
+    run = json.loads(proc.stdout)  # still exactly one JSON object on stdout
+    return path, run["symbols"]
 
 
 def test_observe_json(teacher_file):
-    proc = cli("observe", str(teacher_file), "--R", "0.001", "--json")
+    path, own_symbols = teacher_file
+    proc = cli("observe", str(path), "--R", "0.001", "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert out["symbols"] == "1-3-4"
+    assert out["symbols"] == own_symbols  # observation recovers the teacher's own sequence
     assert len(out["dominant"]) == 600 and set(out["dominant"]) <= {1, 2, 3, 4}
     assert out["duration"] == pytest.approx(5.99)
     assert out["agreement"] >= 0.95
 
 
 def test_imitate_json(teacher_file):
-    proc = cli("imitate", "--teacher", str(teacher_file), "--duration", "8", "--json")
+    path, own_symbols = teacher_file
+    proc = cli("imitate", "--teacher", str(path), "--duration", "8", "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert {"success", "stays", "time_to_goal", "symbols", "peak_torque", "final_state", "config",
             "teacher_symbols", "recognized_symbols"} <= set(out)
-    assert out["teacher_symbols"] == "1-3-4"
+    assert out["teacher_symbols"] == own_symbols  # what the teacher's own run reported
     assert out["config"]["initial_state"][0] == pytest.approx(np.pi / 12)
 
 

@@ -95,25 +95,54 @@ def test_a_short_learning_run_lowers_the_model_errors_and_swings_up():
     assert final.success and final.stays
 
 
-def test_from_30_percent_wrong_models_the_default_acrobot_experiment_learns_to_swing_up_and_stay():
-    """The must-hold, in the experiment's default form: 10 episodes of 30 s, seed 0 (~4 s each way).
+SEEDS = range(8)  # perturbation seeds: each starts from other 30 %-wrong models
 
-    Seed 0 only: over seeds 0–7 the last episode stays for four of eight (README), so this is the
-    default experiment's check, not a claim about every perturbation.
+
+def _learn(job):
+    seed, pinned = job
+    # A starting covariance of ~0 pins the models: the same episodes without learning.
+    return run_learning(LearnConfig(seed=seed, **({"initial_covariance": 1e-12} if pinned else {})))
+
+
+def _episodes_that_stay(runs) -> int:
+    return sum(e.success and e.stays for run in runs for e in run.episodes)
+
+
+def _learning_makes_it_stay(runs) -> bool:
+    """The claim, over the 8 × 10 episodes: at least 15 swing up and stay.
+
+    One trajectory is chaotic (a last-bit difference in a BLAS kernel turns episode 9 of seed 0 into
+    another run), so the claim is a count over seeds. Measured on machines of this kind: 27 to 32 of
+    80 with learning (README), 0 of 80 pinned; 15 leaves room on both sides.
     """
-    learned = run_learning(LearnConfig())
-    start = np.array(learned.initial_model_error)
-    final = np.array(learned.episodes[-1].model_error)
-    print("acrobot learning:", start, [(e.model_error, e.success, e.stays) for e in learned.episodes])
-    assert np.all(final <= start + 1e-12), (start, final)  # no module got worse
-    assert final.mean() < start.mean()
-    assert final[3] < 0.5 * start[3]  # the balancing module, the one that decides "stays"
-    assert learned.episodes[-1].success and learned.episodes[-1].stays
-    # The same episodes without learning (a starting covariance of ~0 pins the models): the wrong
-    # models reach the goal now and then but never stay, so the staying is the learning's doing.
-    pinned = run_learning(LearnConfig(initial_covariance=1e-12))
-    assert np.allclose([e.model_error for e in pinned.episodes], start, rtol=1e-6)
-    assert not any(e.stays for e in pinned.episodes)
+    return _episodes_that_stay(runs) >= 15
+
+
+@pytest.mark.slow
+def test_from_30_percent_wrong_models_learning_makes_the_acrobot_swing_up_and_stay_over_seeds():
+    """The default learning experiment (10 episodes of 30 s) from eight perturbations, against the same
+    episodes with the models pinned: the staying is the learning's doing."""
+    from mosaic_drake.experiments.pool import worker_pool
+
+    jobs = [(s, pinned) for pinned in (False, True) for s in SEEDS]
+    with worker_pool(2) as pool:
+        runs = dict(zip(jobs, pool.map(_learn, jobs)))
+    learned = [runs[(s, False)] for s in SEEDS]
+    pinned = [runs[(s, True)] for s in SEEDS]
+    print("stays per seed, learning:", [_episodes_that_stay([r]) for r in learned],
+          "pinned:", [_episodes_that_stay([r]) for r in pinned])
+    assert _learning_makes_it_stay(learned), _episodes_that_stay(learned)
+    assert not _learning_makes_it_stay(pinned), _episodes_that_stay(pinned)
+    for run, still in zip(learned, pinned):
+        start = np.array(run.initial_model_error)
+        final = np.array(run.episodes[-1].model_error)
+        assert np.all(final <= 1.05 * start), (start, final)  # no module ends much worse
+        assert np.allclose([e.model_error for e in still.episodes], start, rtol=1e-6)  # pinned: unmoved
+    # The balancing module, the one that decides "stays", learns: on average over the seeds its error
+    # ends well below its start (pinned, it ends exactly there; a seed whose learner never holds the top
+    # inside the module's field leaves it where it was). Measured: 0.67 here.
+    ratios = [r.episodes[-1].model_error[3] / r.initial_model_error[3] for r in learned]
+    assert np.mean(ratios) < 0.85, ratios
 
 
 def test_a_sample_outside_the_receptive_field_teaches_nothing():

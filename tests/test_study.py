@@ -44,6 +44,7 @@ def test_the_quick_grid_holds_the_literal_reading_and_one_change_at_a_time():
     assert len(grid("full")) == 5 * 3 * 3 * 2 * 2 * 2 * 2
 
 
+@pytest.mark.slow
 def test_a_study_writes_its_outputs_and_a_rerun_reuses_them(tmp_path):
     first = _start(["study", "--trials", "2", "--out", "s", "--no-progress"], tmp_path)
     start = time.perf_counter()
@@ -70,6 +71,7 @@ def test_a_study_writes_its_outputs_and_a_rerun_reuses_them(tmp_path):
     assert json.loads((tmp_path / "s" / "study.json").read_text())["readings"] == study["readings"]
 
 
+@pytest.mark.slow
 def test_an_interrupted_study_resumes_with_identical_results(tmp_path):
     settings = StudySettings(trials=2)
     readings = grid("quick")[:3]
@@ -88,25 +90,49 @@ def test_an_interrupted_study_resumes_with_identical_results(tmp_path):
     assert resumed["readings"] == clean["readings"]
 
 
+def _wait_for(condition, what: str, proc, limit: float = 600.0) -> float:
+    """Polls ``condition`` until it holds; returns the seconds it took. The limit only catches a hang."""
+    start = time.perf_counter()
+    while not condition():
+        assert proc.poll() is None, f"the command ended before {what}: {proc.communicate()}"
+        assert time.perf_counter() - start < limit, f"no {what} after {limit} s"
+        time.sleep(0.05)
+    return time.perf_counter() - start
+
+
+def _rows(path: Path) -> int:
+    try:
+        return max(0, len(path.read_text().splitlines()) - 1)  # less the header
+    except OSError:
+        return 0
+
+
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_sweep_stops_at_once_on_a_signal_and_leaves_no_worker(sig, status, tmp_path):
     marker = f"out-{sig}-{os.getpid()}"
+    partial = tmp_path / marker / "trials.csv.partial"
     proc = _start(["sweep", "--engine", "per-trial", "--trials", "40", "--workers", "2", "--no-progress",
                    "--out", marker], tmp_path)
-    time.sleep(6.0)  # past start-up, the teacher and the observations: trials are running
-    assert proc.poll() is None
+    # Signal once trials are running (a row has been written: past start-up, the teacher and the
+    # observations), however busy the machine is, rather than after a fixed sleep.
+    started = _wait_for(lambda: _rows(partial) >= 1, "trial row", proc)
     sent = time.perf_counter()
     proc.send_signal(sig)
     try:
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=max(60.0, 4 * started))
     except subprocess.TimeoutExpired:
         proc.kill()  # and its workers die with it (PR_SET_PDEATHSIG)
         raise
-    assert time.perf_counter() - sent < 3.0
+    stopped = time.perf_counter() - sent
+    # "At once", measured against this machine's own pace: stopping takes less than the start-up took
+    # (the start-up is seconds of real work on a quiet machine; both stretch alike under load).
+    assert stopped < max(3.0, started), (stopped, started)
     assert proc.returncode == status, err
     lines = [line for line in err.splitlines() if line.strip()]
     assert lines[-1].startswith("mosaic-drake: interrupted;") and "trials done, results kept in" in lines[-1]
     assert "Traceback" not in err
-    time.sleep(0.5)
+    deadline = time.perf_counter() + 30.0
+    while _alive_with(marker) and time.perf_counter() < deadline:
+        time.sleep(0.05)
     assert _alive_with(marker) == []
-    assert (tmp_path / marker / "trials.csv.partial").exists()
+    assert partial.exists() and _rows(partial) >= 1

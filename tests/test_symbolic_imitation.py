@@ -20,6 +20,8 @@ from mosaic_drake.experiments.pool import worker_pool
 from mosaic_drake.io.teacher import TeacherResolutionWarning
 from mosaic_drake.systems.batched import BatchTrial
 
+pytestmark = pytest.mark.slow  # the must-hold benchmark: 70 per-trial imitations
+
 THETA1 = math.pi / 12
 SEEDS = range(10)
 R_VALUES = (0.0001, 0.005)
