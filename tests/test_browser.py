@@ -156,3 +156,32 @@ def test_recorded_shapes_have_drakes_sizes(chromium, tmp_path):
         ys, xs = np.nonzero(np.all(np.abs(rgb - colour) <= 2, axis=-1))
         assert abs((xs.max() - xs.min() + 1) / scale - width) < 0.05, (type(shape).__name__, "width")
         assert abs((ys.max() - ys.min() + 1) / scale - height) < 0.05, (type(shape).__name__, "height")
+
+
+def test_a_multibody_acrobot_recording_draws_the_plant_and_its_bars(chromium, tmp_path):
+    """Drake's Acrobot.urdf as a MultibodyPlant, its own SceneGraph drawn, λ from any port: the links in
+    the learner's greys, one bar per module in its colour, each as tall as its λ."""
+    from mosaic_drake.viz.meshcat import legend_html, write_recording
+    from mosaic_drake.viz.recording import HtmlRecording
+    from mosaic_drake.viz.style import LEARNER_COLORS, module_color
+    from tests.test_views_any_plant import run, urdf_acrobot_diagram
+
+    lam = [0.1, 0.2, 0.3, 0.4]
+    recording = HtmlRecording()
+    diagram, plant, _ = urdf_acrobot_diagram([recording], lam=lam, colors=LEARNER_COLORS)
+    run(diagram, plant, [0.2, 0.0], 1.0)
+    page = write_recording(recording, tmp_path / "urdf_acrobot.html", legend=legend_html(4, "Acrobot.urdf", names=()))
+    rgb = _shot(chromium, tmp_path, page)
+    learner = rgb[CANVAS, LEARNER]
+    dark_links = np.sum(_grey(learner) & (learner.sum(axis=-1) < 400))
+    assert dark_links > 300, f"only {dark_links} dark grey link pixels"
+    scene = rgb[CANVAS, :780]
+    assert np.sum(~_grey(scene)) == 0, f"{np.sum(~_grey(scene))} coloured pixels left of the bars"
+    bars = rgb[CANVAS, BARS]
+    heights = []
+    for i in range(len(lam)):
+        mask = np.all(np.abs(bars - [int(255 * c) for c in module_color(i + 1)]) <= 3, axis=-1)
+        assert mask.sum() > 200, f"module {i + 1}'s bar has only {mask.sum()} pixels of its colour"
+        rows = np.nonzero(mask.any(axis=1))[0]
+        heights.append(rows.max() - rows.min() + 1)
+    np.testing.assert_allclose(np.array(heights) / heights[-1], np.array(lam) / lam[-1], atol=0.08)

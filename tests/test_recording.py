@@ -86,8 +86,8 @@ def test_a_run_records_the_key_frames_drakes_recording_holds():
     (theirs,) = [c for c in drake_commands(live) if c["type"] == "set_animation"]
     (ours,) = [c for c in our_commands(recording) if c["type"] == "set_animation"]
     theirs, ours = tracks(theirs), tracks(ours)
-    links = [k for k in theirs if k[0].startswith("/drake/acrobot/")]
-    bars = [k for k in theirs if k[0].startswith("/responsibility/")]
+    links = [k for k in theirs if k[0].startswith("/drake/mosaic/acrobot/")]
+    bars = [k for k in theirs if k[0].startswith("/drake/mosaic/responsibility/")]
     assert len(links) == 4 and len(bars) == 12  # 2 links x (position, quaternion); 4 bars x 3
     # Publish k happens at t_k = k·0.04 s. We key it at frame round(t_k·25) = k; Drake floors t_k·25,
     # so a publish at 28.999… frames lands on frame 28 (the later one wins) and frame 29 stays empty.

@@ -69,9 +69,13 @@ def test_imitation_view_has_the_teacher_ghost_and_the_bars(target):
     teacher = Teacher.from_result(SwingUpRunner(SwingUpConfig(R=0.001, duration=3.0)).run())
     view = Meshcat() if target == "meshcat" else HtmlRecording()
     imitate(teacher, config=learner_config(duration=3.0), **{target: view})
-    for path in ("/drake/teacher", "/drake/acrobot", "/responsibility/module_1", "/responsibility/module_4"):
+    for path in ("/drake/mosaic/teacher", "/drake/mosaic/acrobot", "/drake/mosaic/responsibility/module_1",
+                 "/drake/mosaic/responsibility/module_4"):
         assert view.HasPath(path), path
-    assert not view.HasPath("/drake/nothing")
+    assert not view.HasPath("/drake/nothing") and not view.HasPath("/responsibility")
+    view.Delete()  # everything the views drew lives inside /drake
+    for path in ("/drake/mosaic", "/drake/mosaic/teacher", "/drake/mosaic/responsibility"):
+        assert not view.HasPath(path), path
 
 
 def test_the_main_job_writes_its_plot_and_recording(tmp_path):

@@ -26,9 +26,9 @@ import numpy as np
 from pydrake.examples import AcrobotGeometry, AcrobotParams, AcrobotPlant
 from pydrake.geometry import SceneGraph
 from pydrake.symbolic import Evaluate, Jacobian, Variable, cos
-from pydrake.systems.framework import Context, DiagramBuilder
+from pydrake.systems.framework import Context, DiagramBuilder, LeafSystem
 
-from ..core.errors import check_finite_array, check_positive
+from ..core.errors import SimulationFailedError, check_finite_array, check_positive
 from ..core.modules import build_modules
 from .base import PlantSpec
 
@@ -194,11 +194,47 @@ def _acrobot_params(params: AcrobotParameters) -> AcrobotParams:
     return p
 
 
+class FiniteStateGuard(LeafSystem):
+    """Passes a state through unchanged, and stops the simulation on one that is not finite.
+
+    .. pydrake_system::
+
+        name: FiniteStateGuard
+        input_ports:
+        - state
+        output_ports:
+        - state
+
+    A view puts it between a plant's state and the geometry that draws it: Drake's ``AcrobotGeometry``
+    ends the process (``MakeYRotation(): condition 'isfinite(theta)' failed``) on a NaN angle, where
+    this raises :class:`~mosaic_drake.core.errors.SimulationFailedError`. Its output depends on its
+    input only, so it is computed only when something draws.
+    """
+
+    def __init__(self, size: int, what: str = "the state"):
+        super().__init__()
+        self._what = what
+        port = self.DeclareVectorInputPort("state", int(size))
+        self.DeclareVectorOutputPort("state", int(size), self._pass, prerequisites_of_calc={port.ticket()})
+
+    def _pass(self, context, output):
+        x = self.get_input_port().Eval(context)
+        if not np.all(np.isfinite(x)):
+            raise SimulationFailedError(
+                f"{self._what} is not finite at t = {context.get_time():.2f} s: {np.asarray(x).tolist()} "
+                "(refused before it was drawn).")
+        output.SetFromVector(x)
+
+
 def add_acrobot_scene(builder, state_port, prefix, params: AcrobotParameters = PAPER_ACROBOT) -> SceneGraph:
     """Adds a ``SceneGraph`` (``<prefix>_scene_graph``) holding an acrobot that follows ``state_port``
-    (Drake's ``AcrobotGeometry``); a view draws it."""
+    (Drake's ``AcrobotGeometry``, behind a :class:`FiniteStateGuard` named ``<prefix>_finite_state``);
+    a view draws it."""
     scene_graph = builder.AddNamedSystem(f"{prefix}_scene_graph", SceneGraph())
-    AcrobotGeometry.AddToBuilder(builder, state_port, _acrobot_params(params), scene_graph)
+    guard = builder.AddNamedSystem(f"{prefix}_finite_state", FiniteStateGuard(
+        state_port.size(), f"The state {prefix} draws"))
+    builder.Connect(state_port, guard.get_input_port())
+    AcrobotGeometry.AddToBuilder(builder, guard.get_output_port(), _acrobot_params(params), scene_graph)
     return scene_graph
 
 

@@ -2,11 +2,17 @@
 
 Every view draws into a *target*: Drake's ``Meshcat`` for a live browser (``meshcat.web_url()``), or an
 :class:`~mosaic_drake.viz.recording.HtmlRecording` for a standalone HTML page written without any
-server (:func:`write_recording`). :func:`AddMosaicVisualizer` draws the plant as its
-:class:`~mosaic_drake.plants.base.PlantSpec`'s ``SceneGraph`` holds it (the acrobot: Drake's
-``AcrobotGeometry``; 2-D render mode) in neutral greys, and adds a :class:`ResponsibilityBars` system
-that draws λ_1 … λ_n as bars in the modules' colours beside it. :func:`AddTeacherGhost` adds a second,
-lighter and see-through copy replaying a teacher beside it.
+server (:func:`write_recording`). :func:`AddMosaicVisualizer` draws a plant and adds a
+:class:`ResponsibilityBars` system that draws λ_1 … λ_n as bars in the modules' colours beside it. The
+plant is either a :class:`~mosaic_drake.plants.base.PlantSpec` following a state port (the acrobot:
+Drake's ``AcrobotGeometry``; 2-D render mode, neutral greys) or any ``SceneGraph`` of the diagram, e.g.
+a ``MultibodyPlant``'s. :func:`AddTeacherGhost` adds a second, lighter and see-through copy replaying a
+teacher beside it.
+
+Everything a view draws lives under one path inside ``/drake`` (``/drake/mosaic`` by default:
+``…/acrobot``, ``…/responsibility``, ``…/teacher``), so ``Meshcat.Delete()`` (or
+:meth:`HtmlRecording.Delete`) clears it all. A state that stops being finite stops the simulation with
+:class:`~mosaic_drake.core.errors.SimulationFailedError` before any view draws it.
 """
 
 from dataclasses import dataclass
@@ -14,23 +20,28 @@ from pathlib import Path
 from typing import Optional, Union
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import (Box, IllustrationProperties, Meshcat, MeshcatVisualizer, MeshcatVisualizerParams,
-                              Rgba, Role, RoleAssign, SceneGraph)
+                              QueryObject, Rgba, Role, RoleAssign, SceneGraph)
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 
-from ..core.errors import InvalidParameterError, check_positive, check_range
+from ..core.errors import (InvalidParameterError, SimulationFailedError, check_finite_array, check_int,
+                           check_positive, check_range)
 from ..io.files import atomic_write
 from ..plants import PlantSpec
-from .recording import HtmlRecording, SceneGraphRecorder
+from .recording import HtmlRecording, SceneGraphRecorder, pose_in_world
 from .style import GHOST_COLORS, LEARNER_COLORS, module_color
 
 #: Where a view draws: a live ``Meshcat`` or a server-less :class:`HtmlRecording`.
 Target = Union[Meshcat, HtmlRecording]
 
+#: The path inside ``/drake`` the views draw under unless told otherwise.
+DEFAULT_PREFIX = "mosaic"
+
 _BAR_WIDTH = 0.25  # m
 _BAR_HEIGHT = 1.5  # m at λ = 1
-_BARS_ORIGIN = np.array([2.4, 0.0, -1.9])  # m, the left bar's base, beside the acrobot
+_BARS_ORIGIN = (2.4, 0.0, -1.9)  # m, the left bar's base, beside the acrobot
 
 
 def _check_target(meshcat) -> Target:
@@ -38,6 +49,21 @@ def _check_target(meshcat) -> Target:
         raise InvalidParameterError(
             "meshcat", f"meshcat must be a pydrake Meshcat or an HtmlRecording, got {type(meshcat).__name__}.")
     return meshcat
+
+
+def _check_prefix(prefix) -> str:
+    """A path relative to ``/drake`` (``"mosaic"``, ``"runs/a"``): the views draw at ``/drake/<prefix>``."""
+    parts = prefix.split("/") if isinstance(prefix, str) else []
+    if not parts or any(not p or p in (".", "..") for p in parts):
+        raise InvalidParameterError(
+            "prefix", f"prefix must be a relative path inside /drake such as 'mosaic', got {prefix!r}.")
+    return prefix
+
+
+def _check_port(name: str, port) -> OutputPort:
+    if not isinstance(port, OutputPort):
+        raise InvalidParameterError(name, f"{name} must be a pydrake OutputPort, got {type(port).__name__}.")
+    return port
 
 
 class ResponsibilityBars(LeafSystem):
@@ -49,20 +75,25 @@ class ResponsibilityBars(LeafSystem):
         input_ports:
         - responsibility
 
-    A periodic publish (every ``period`` s) scales bar i to height λ_i·1.5 m at the context's time (a
-    key frame of an :class:`HtmlRecording`, or of a live Meshcat's recording while it records). In a
-    recording the bars are unshaded, so they show exactly the legend's colours.
+    A periodic publish (every ``period`` s; also at initialization and when forced) scales bar i
+    (module i's colour, left to right, at ``path/module_i``, ``origin`` the left bar's base [m]) to height
+    λ_i·1.5 m at the context's time (a key frame of an :class:`HtmlRecording`, or of a live Meshcat's
+    recording while it records). In a recording the bars are unshaded, so they show exactly the
+    legend's colours. A λ that is not finite stops the simulation with
+    :class:`~mosaic_drake.core.errors.SimulationFailedError`.
     """
 
     def __init__(self, meshcat: Target, num_modules: int, *, period: float = 0.04,
-                 path: str = "/responsibility"):
+                 path: str = f"/drake/{DEFAULT_PREFIX}/responsibility", origin=_BARS_ORIGIN):
         super().__init__()
         self._meshcat = _check_target(meshcat)
-        self._n = int(num_modules)
+        self._n = check_int("num_modules", num_modules, minimum=1)
         self._path = path
+        self._origin = check_finite_array("origin", origin, (3,))
         self._lam = self.DeclareVectorInputPort("responsibility", self._n)
         self.DeclarePeriodicPublishEvent(check_positive("period", period), 0.0, self._publish)
         self.DeclareInitializationPublishEvent(self._publish)
+        self.DeclareForcedPublishEvent(self._publish)
         flat = {"lit": False} if isinstance(meshcat, HtmlRecording) else {}
         for i in range(self._n):
             r, g, b = module_color(i + 1)
@@ -75,15 +106,51 @@ class ResponsibilityBars(LeafSystem):
         return f"{self._path}/module_{i + 1}"
 
     def _x(self, i: int) -> np.ndarray:
-        return _BARS_ORIGIN + np.array([i * (_BAR_WIDTH + 0.1), 0.0, 0.0])
+        return self._origin + np.array([i * (_BAR_WIDTH + 0.1), 0.0, 0.0])
 
     def _publish(self, context):
         lam = self._lam.Eval(context)
         t = context.get_time()
+        if not np.all(np.isfinite(lam)):
+            raise SimulationFailedError(
+                f"The responsibility drawn at {self._path} is not finite at t = {t:.2f} s: {np.asarray(lam).tolist()}.")
         for i in range(self._n):
             height = max(float(lam[i]), 1e-3) * _BAR_HEIGHT
             self._meshcat.SetTransform(self._bar(i), RigidTransform(self._x(i) + [0, 0, height / 2]), t)
             self._meshcat.SetProperty(self._bar(i), "scale", [1.0, 1.0, height], t)
+
+
+class ScenePoseCheck(LeafSystem):
+    """Stops the simulation before a live view draws a scene whose poses are not finite.
+
+    .. pydrake_system::
+
+        name: ScenePoseCheck
+        input_ports:
+        - query_object
+
+    Publishes at initialization, every ``period`` s and when forced (added before the
+    ``MeshcatVisualizer`` it guards, it publishes first): it asks the ``SceneGraph`` for the pose of
+    every frame with illustration geometry and raises
+    :class:`~mosaic_drake.core.errors.SimulationFailedError` where ``SceneGraph`` would refuse it (a
+    ``RuntimeError``) or draw NaN. (A recording's :class:`SceneGraphRecorder` checks its poses itself.)
+    """
+
+    def __init__(self, *, period: float = 0.04, where: str = f"/drake/{DEFAULT_PREFIX}"):
+        super().__init__()
+        self._where = where
+        self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
+        self.DeclarePeriodicPublishEvent(check_positive("period", period), 0.0, self._check)
+        self.DeclareInitializationPublishEvent(self._check)
+        self.DeclareForcedPublishEvent(self._check)  # as MeshcatVisualizer's
+
+    def _check(self, context):
+        query = self._query.Eval(context)
+        inspector = query.inspector()
+        world = inspector.world_frame_id()
+        frames = {inspector.GetFrameId(g) for g in inspector.GetAllGeometryIds(Role.kIllustration)} - {world}
+        for frame_id in frames:
+            pose_in_world(query, frame_id, context.get_time(), self._where)
 
 
 @dataclass(frozen=True)
@@ -94,7 +161,7 @@ class TeacherGhost:
     visualizer: Union[MeshcatVisualizer, SceneGraphRecorder]
     offset: float
     opacity: float
-    path: str = "/drake/teacher"
+    path: str = f"/drake/{DEFAULT_PREFIX}/teacher"
 
     def Restyle(self) -> None:
         """Re-applies the offset (call after the geometry exists, e.g. after Initialize: a live view
@@ -104,11 +171,12 @@ class TeacherGhost:
 
 @dataclass(frozen=True)
 class MosaicVisualizer:
-    """The systems :func:`AddMosaicVisualizer` added."""
+    """The systems :func:`AddMosaicVisualizer` added; ``path`` is where they draw (``/drake/<prefix>``)."""
 
     meshcat: Target
     visualizer: Union[MeshcatVisualizer, SceneGraphRecorder]
     bars: Optional[ResponsibilityBars]
+    path: str = f"/drake/{DEFAULT_PREFIX}"
 
     def StartRecording(self) -> None:
         """A live Meshcat starts its own recording; an :class:`HtmlRecording` always records."""
@@ -119,10 +187,34 @@ class MosaicVisualizer:
         if isinstance(self.visualizer, MeshcatVisualizer):
             self.visualizer.PublishRecording()
 
+    def Delete(self) -> None:
+        """Removes everything this view (and a ghost under the same prefix) drew from its target."""
+        self.meshcat.Delete(self.path)
+
 
 def _check_drawn(plant: PlantSpec) -> None:
     if not isinstance(plant, PlantSpec) or not plant.drawn:
         raise InvalidParameterError("plant", f"plant must be a drawable PlantSpec, got {plant!r}.")
+
+
+def _check_colors(colors):
+    if colors is None:
+        return None
+    if not (isinstance(colors, (tuple, list)) and len(colors) == 2 and all(isinstance(c, Rgba) for c in colors)):
+        raise InvalidParameterError(
+            "colors", f"colors must be two pydrake Rgba (fixed to the world, moving), got {colors!r}.")
+    return tuple(colors)
+
+
+def _check_bounds(view_bounds):
+    if view_bounds is None:
+        return None
+    xmin, xmax, ymin, ymax = check_finite_array("view_bounds", view_bounds, (4,)).tolist()
+    if not (xmin < xmax and ymin < ymax):
+        raise InvalidParameterError(
+            "view_bounds", f"view_bounds must be (xmin, xmax, ymin, ymax) with xmin < xmax and ymin < ymax, "
+            f"got {tuple(view_bounds)!r}.")
+    return xmin, xmax, ymin, ymax
 
 
 def _recolor(scene_graph: SceneGraph, colors: tuple[Rgba, Rgba]) -> None:
@@ -140,21 +232,26 @@ def _recolor(scene_graph: SceneGraph, colors: tuple[Rgba, Rgba]) -> None:
         scene_graph.AssignRole(source, gid, props, RoleAssign.kNew)
 
 
-def _system_name(base: str, meshcat: Target) -> str:
-    """A view's system name: a live view and a recording may share a diagram."""
+def _system_name(base: str, meshcat: Target, prefix: str = DEFAULT_PREFIX) -> str:
+    """A view's system name: a live view and a recording may share a diagram, and so may views under
+    different prefixes."""
+    if prefix != DEFAULT_PREFIX:
+        base = f"{prefix.replace('/', '_')}_{base}"
     return f"{base}_recording" if isinstance(meshcat, HtmlRecording) else base
 
 
-def _add_drawing(builder, plant: PlantSpec, state: OutputPort, meshcat: Target, prefix: str, period: float,
-                 colors, delete_on_init: bool):
-    name = _system_name(prefix, meshcat)
-    scene_graph = plant.add_scene(builder, state, name)
-    _recolor(scene_graph, colors)
+def _draw_scene(builder, scene_graph: SceneGraph, meshcat: Target, path: str, name: str, period: float,
+                delete_on_init: bool):
+    """Draws ``scene_graph`` at ``/drake/<path>``; a live view checks the poses are finite first (a
+    recording's recorder checks them itself)."""
     if isinstance(meshcat, HtmlRecording):
-        return SceneGraphRecorder.AddToBuilder(builder, scene_graph, meshcat, prefix=prefix,
+        return SceneGraphRecorder.AddToBuilder(builder, scene_graph, meshcat, prefix=path,
                                                publish_period=period, name=f"{name}_recorder")
+    # Added first, so it publishes before the visualizer.
+    check = builder.AddNamedSystem(f"{name}_pose_check", ScenePoseCheck(period=period, where=f"/drake/{path}"))
+    builder.Connect(scene_graph.get_query_output_port(), check.get_input_port())
     params = MeshcatVisualizerParams()
-    params.prefix = prefix
+    params.prefix = path
     params.publish_period = period
     params.delete_on_initialization_event = delete_on_init
     return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
@@ -163,34 +260,84 @@ def _add_drawing(builder, plant: PlantSpec, state: OutputPort, meshcat: Target, 
 def AddMosaicVisualizer(
     builder: DiagramBuilder,
     *,
-    plant: PlantSpec,
-    plant_state: OutputPort,
     meshcat: Target,
+    plant: Optional[PlantSpec] = None,
+    plant_state: Optional[OutputPort] = None,
+    scene_graph: Optional[SceneGraph] = None,
     responsibility: Optional[OutputPort] = None,
+    prefix: str = DEFAULT_PREFIX,
     publish_period: float = 0.04,
+    view_bounds: Optional[tuple[float, float, float, float]] = None,
+    colors: Optional[tuple[Rgba, Rgba]] = None,
+    bars_origin=_BARS_ORIGIN,
 ) -> MosaicVisualizer:
-    """Draws the plant following ``plant_state`` (2-D render mode) and, given ``responsibility``, its λ bars,
-    into ``meshcat``: a live ``Meshcat`` or an :class:`HtmlRecording`.
+    """Draws a plant and, given ``responsibility``, its λ bars into ``meshcat``: a live ``Meshcat`` or
+    an :class:`HtmlRecording`, all under ``/drake/<prefix>``.
+
+    The plant is one of:
+
+    * ``plant`` (a drawable :class:`~mosaic_drake.plants.base.PlantSpec`) and ``plant_state`` (the port
+      its geometry follows): a scene of its own is added, drawn at ``/drake/<prefix>/<plant.name>`` in
+      ``colors`` (default: neutral greys), in its ``view_bounds`` (default: the spec's).
+    * ``scene_graph``: any ``SceneGraph`` already in ``builder`` (e.g. a ``MultibodyPlant``'s), drawn
+      at ``/drake/<prefix>/plant`` in its own colours, or ``colors`` (fixed to the world, moving; this
+      changes the scene's illustration colours); ``view_bounds`` (xmin, xmax, ymin, ymax) [m] sets
+      Meshcat's 2-D mode (default: the camera is left as it is).
+
+    ``responsibility`` is any vector output port (n ≥ 1 entries): bar i, in module i's colour, at
+    ``/drake/<prefix>/responsibility/module_i``, the left bar's base at ``bars_origin`` [m].
 
     Choose ``publish_period`` as the controller tick times a power of two (the default 0.04 s is
     4 × 0.01 s): then every publish time is exactly a tick time, the simulator takes no extra step, and
     a watched run is bit-for-bit the run without the visualizer (0.05 s = 5 × 0.01 s is not: its
     publish times miss the ticks by a rounding error, and the chaotic swing-up then diverges).
+
+    A plant state (or a λ) that is not finite stops the simulation with
+    :class:`~mosaic_drake.core.errors.SimulationFailedError` before any view draws it.
     """
-    _check_drawn(plant)
     _check_target(meshcat)
-    xmin, xmax, ymin, ymax = plant.view_bounds
-    meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
-    visualizer = _add_drawing(builder, plant, plant_state, meshcat, plant.name,
-                              check_positive("publish_period", publish_period), LEARNER_COLORS, True)
+    prefix = _check_prefix(prefix)
+    period = check_positive("publish_period", publish_period)
+    colors = _check_colors(colors)
+    bounds = _check_bounds(view_bounds)
+    bars_origin = check_finite_array("bars_origin", bars_origin, (3,))
+    if responsibility is not None:
+        _check_port("responsibility", responsibility)
+    if (plant is None) == (scene_graph is None):
+        raise InvalidParameterError(
+            "scene_graph", "Give either plant= (a PlantSpec) with plant_state=, or scene_graph= (any SceneGraph).")
+    if plant is not None:  # everything is checked before anything is added
+        _check_drawn(plant)
+        state = _check_port("plant_state", plant_state)
+        name = _system_name(plant.name, meshcat, prefix)
+        scene_graph = plant.add_scene(builder, state, name)
+        colors = LEARNER_COLORS if colors is None else colors
+        bounds = plant.view_bounds if bounds is None else bounds
+        path = f"{prefix}/{plant.name}"
+    else:
+        if not isinstance(scene_graph, SceneGraph):
+            raise InvalidParameterError(
+                "scene_graph", f"scene_graph must be a pydrake SceneGraph, got {type(scene_graph).__name__}.")
+        if plant_state is not None:
+            raise InvalidParameterError(
+                "plant_state", "plant_state goes with plant=; a scene_graph's geometry follows its own sources.")
+        name = _system_name("plant", meshcat, prefix)
+        path = f"{prefix}/plant"
+    if colors is not None:
+        _recolor(scene_graph, colors)
+    if bounds is not None:
+        xmin, xmax, ymin, ymax = bounds
+        meshcat.Set2dRenderMode(xmin=xmin, xmax=xmax, ymin=ymin, ymax=ymax)
+    visualizer = _draw_scene(builder, scene_graph, meshcat, path, name, period, True)
     bars = None
     if responsibility is not None:
         bars = builder.AddNamedSystem(
-            _system_name("responsibility_bars", meshcat),
-            ResponsibilityBars(meshcat, responsibility.size(), period=publish_period),
+            _system_name("responsibility_bars", meshcat, prefix),
+            ResponsibilityBars(meshcat, responsibility.size(), period=period,
+                               path=f"/drake/{prefix}/responsibility", origin=bars_origin),
         )
         builder.Connect(responsibility, bars.get_input_port())
-    return MosaicVisualizer(meshcat=meshcat, visualizer=visualizer, bars=bars)
+    return MosaicVisualizer(meshcat=meshcat, visualizer=visualizer, bars=bars, path=f"/drake/{prefix}")
 
 
 def AddTeacherGhost(
@@ -202,20 +349,30 @@ def AddTeacherGhost(
     offset: float = -2.4,
     opacity: float = 0.35,
     publish_period: float = 0.04,
+    prefix: str = DEFAULT_PREFIX,
 ) -> TeacherGhost:
     """Adds a lighter, see-through (``opacity``) copy of the plant replaying ``teacher_state``, ``offset`` m
-    to the side of the learner. The colour carries the opacity, so a recording keeps it. Call the
-    returned ghost's ``Restyle()`` once its geometry exists (after ``Simulator.Initialize``).
+    to the side of the learner, at ``/drake/<prefix>/teacher``. The colour carries the opacity, so a
+    recording keeps it. Call the returned ghost's ``Restyle()`` once its geometry exists (after
+    ``Simulator.Initialize``).
     """
     _check_drawn(plant)
     _check_target(meshcat)
+    prefix = _check_prefix(prefix)
+    state = _check_port("teacher_state", teacher_state)
     offset = check_range("offset", offset, -100.0, 100.0, unit=" m")
     opacity = check_positive("opacity", opacity)
     if opacity > 1:
         raise InvalidParameterError("opacity", f"opacity must be in (0, 1], got {opacity}.")
+    period = check_positive("publish_period", publish_period)
     colors = tuple(Rgba(c.r(), c.g(), c.b(), opacity) for c in GHOST_COLORS)
-    visualizer = _add_drawing(builder, plant, teacher_state, meshcat, "teacher", publish_period, colors, False)
-    ghost = TeacherGhost(meshcat=meshcat, visualizer=visualizer, offset=offset, opacity=opacity)
+    name = _system_name("teacher", meshcat, prefix)
+    scene_graph = plant.add_scene(builder, state, name)
+    _recolor(scene_graph, colors)
+    path = f"{prefix}/teacher"
+    visualizer = _draw_scene(builder, scene_graph, meshcat, path, name, period, False)
+    ghost = TeacherGhost(meshcat=meshcat, visualizer=visualizer, offset=offset, opacity=opacity,
+                         path=f"/drake/{path}")
     ghost.Restyle()
     return ghost
 

@@ -2,9 +2,9 @@
 
 pydrake's ``Meshcat`` always starts a web server, even when all one wants is the standalone page of
 ``StaticHtml()``. :class:`HtmlRecording` keeps the same scene (the subset of ``Meshcat``'s methods the
-views use: ``SetObject``, ``SetTransform``, ``SetProperty``, ``Set2dRenderMode``, ``HasPath``) in memory
-and writes it with Drake's own viewer page and script (``meshcat.html``, ``meshcat.js`` from pydrake),
-its commands inlined; no port is opened. :class:`SceneGraphRecorder` is its ``MeshcatVisualizer``: it
+views use: ``SetObject``, ``SetTransform``, ``SetProperty``, ``Set2dRenderMode``, ``HasPath``, ``Delete``)
+in memory and writes it with Drake's own viewer page and script (``meshcat.html``, ``meshcat.js`` from
+pydrake), its commands inlined; no port is opened. :class:`SceneGraphRecorder` is its ``MeshcatVisualizer``: it
 draws a ``SceneGraph``'s illustration geometry and records the frames' poses at each publish.
 """
 
@@ -19,7 +19,7 @@ from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, QueryObject, Rgb
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from ..core.errors import InvalidParameterError, check_finite_array, check_positive
+from ..core.errors import InvalidParameterError, SimulationFailedError, check_finite_array, check_positive
 
 def _viewer_files() -> tuple[str, str]:
     """Drake's viewer page and script, as installed with pydrake."""
@@ -174,7 +174,14 @@ class HtmlRecording:
     def HasPath(self, path: str) -> bool:
         path = _path(path)
         drawn = [p for _, p, _ in self._commands] + list(self._tracks)
-        return any(p == path or p.startswith(path + "/") for p in drawn)
+        return any(_under(p, path) for p in drawn)
+
+    def Delete(self, path: str = "") -> None:
+        """Deletes ``path`` and everything under it, its key frames too; as ``Meshcat.Delete``, the
+        default ``""`` is ``/drake``, where every view draws (the camera settings stay)."""
+        path = "/drake" if path == "" else _path(path)
+        self._commands = {key: c for key, c in self._commands.items() if not _under(key[1], path)}
+        self._tracks = {p: tracks for p, tracks in self._tracks.items() if not _under(p, path)}
 
     # --- the page ---------------------------------------------------------------------------------
 
@@ -219,6 +226,10 @@ class HtmlRecording:
                 "options": {"play": True, "loopMode": 2201, "repetitions": 1, "clampWhenFinished": True}}
 
 
+def _under(path: str, root: str) -> bool:
+    return path == root or path.startswith(root + "/")
+
+
 def _plain(path: str, value):
     """A property's value as JSON: a flag, a name, a number or a list of numbers (finite)."""
     if isinstance(value, (bool, np.bool_)):
@@ -227,6 +238,23 @@ def _plain(path: str, value):
         return value
     numbers = _finite("value", path, value)
     return numbers[0] if np.ndim(value) == 0 else numbers
+
+
+def pose_in_world(query: QueryObject, frame_id, t: float, where: str) -> RigidTransform:
+    """The pose of ``frame_id`` from ``query``; a state that is not finite (``SceneGraph`` refuses a
+    non-finite pose input, or the pose holds one) raises
+    :class:`~mosaic_drake.core.errors.SimulationFailedError` naming ``where`` is drawn and the time ``t``."""
+    try:
+        X = query.GetPoseInWorld(frame_id)
+    except SimulationFailedError:
+        raise
+    except RuntimeError as exc:
+        if "non-finite" not in str(exc):
+            raise
+        raise SimulationFailedError(f"The scene drawn at {where} is not finite at t = {t:.2f} s: {exc}") from exc
+    if not np.all(np.isfinite(X.GetAsMatrix4())):
+        raise SimulationFailedError(f"The scene drawn at {where} is not finite at t = {t:.2f} s.")
+    return X
 
 
 def _js(command: dict) -> str:
@@ -247,7 +275,9 @@ class SceneGraphRecorder(LeafSystem):
 
     At initialization it draws every geometry with an illustration role under ``/drake/<prefix>``
     (frame, then geometry name, as ``MeshcatVisualizer`` names them) in its ``phong`` ``diffuse``
-    colour; every ``publish_period`` s it stores the frames' poses in the world as key frames.
+    colour; every ``publish_period`` s (and when forced) it stores the frames' poses in the world as key
+    frames. A pose that
+    is not finite stops the simulation with :class:`~mosaic_drake.core.errors.SimulationFailedError`.
     """
 
     def __init__(self, recording: HtmlRecording, *, prefix: str = "visualizer", publish_period: float = 0.04):
@@ -261,6 +291,7 @@ class SceneGraphRecorder(LeafSystem):
         self._query = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
         self.DeclareInitializationPublishEvent(self._draw)
         self.DeclarePeriodicPublishEvent(check_positive("publish_period", publish_period), 0.0, self._record)
+        self.DeclareForcedPublishEvent(self._record)  # as MeshcatVisualizer's
 
     @staticmethod
     def AddToBuilder(builder: DiagramBuilder, scene_graph: SceneGraph, recording: HtmlRecording, *,
@@ -302,5 +333,6 @@ class SceneGraphRecorder(LeafSystem):
     def _record(self, context):
         query = self._query.Eval(context)
         t = context.get_time()
-        for frame_id, path in self._frames.items():
-            self._recording.SetTransform(path, query.GetPoseInWorld(frame_id), t)
+        poses = {path: pose_in_world(query, frame_id, t, self._prefix) for frame_id, path in self._frames.items()}
+        for path, X in poses.items():  # all checked first: no frame keyed alone
+            self._recording.SetTransform(path, X, t)
