@@ -49,9 +49,9 @@ def test_lambda_rows_are_probability_vectors(run):
 
 def test_each_module_is_one_named_subsystem_with_its_own_gain(run):
     runner, _ = run
-    diagram = runner.diagram
+    controller = runner.diagram.GetSubsystemByName("mosaic")  # MOSAIC is one System in the diagram
     for m in runner.modules:
-        system = diagram.GetSubsystemByName(f"module_{m.index}")
+        system = controller.GetSubsystemByName(f"module_{m.index}")
         # Its controller rows are Drake's LQR gain of that module: feed it [x; x_prev; u_prev] at a
         # state δ from x_i (no wrap needed) and read u_i = −K_i·δ off its prediction port.
         context = system.CreateDefaultContext()

@@ -78,16 +78,19 @@ def test_imitating_a_failed_run_is_refused():
         imitate(Teacher.from_result(failed))
 
 
-def test_a_second_controller_in_one_builder_is_refused_not_aborted():
+def test_a_second_controller_of_the_same_name_is_refused_not_aborted():
     builder = DiagramBuilder()
     modules = acrobot_modules(0.002)
     plant = AddAcrobot(builder)
     AddMosaicController(builder, plant_state=plant.get_output_port(), plant_torque=plant.get_input_port(),
                         modules=modules)
     other = AddAcrobot(builder, name="acrobot_2")
-    with pytest.raises(InvalidParameterError, match="responsibility_mixer"):
+    with pytest.raises(InvalidParameterError, match="'mosaic'"):  # two of one name: Drake would abort
         AddMosaicController(builder, plant_state=other.get_output_port(),
                             plant_torque=other.get_input_port(), modules=modules)
+    with pytest.raises(InvalidParameterError, match="name"):
+        AddMosaicController(builder, plant_state=other.get_output_port(),
+                            plant_torque=other.get_input_port(), modules=modules, name="")
     with pytest.raises(InvalidParameterError, match="already connected"):
         AddMosaicController(builder, plant_state=plant.get_output_port(),
                             plant_torque=plant.get_input_port(), modules=modules)

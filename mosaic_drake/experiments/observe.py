@@ -112,20 +112,26 @@ class ObserverDiagram:
 
 
 def MakeObserverDiagram(teacher: Teacher, config: ObserveConfig, modules: Sequence[Module]) -> ObserverDiagram:
-    """The observer diagram for ``teacher``: its replay (``TrajectorySource``) → ``module_1`` … ``module_n``
-    → the observation mixer, with λ_obs and E_obs logged."""
+    """The observer diagram for ``teacher``: its replay (``TrajectorySource``) → the observer
+    (:func:`~mosaic_drake.systems.controller.MakeMosaicObserver`: ``module_1`` … ``module_n`` → the
+    observation mixer), with λ_obs and E_obs logged. It exports ``observed_state``, ``responsibility``,
+    ``log_responsibility`` and ``prediction_errors``."""
     builder = DiagramBuilder()
     replay = builder.AddNamedSystem("replay_teacher", TrajectorySource(teacher.state_trajectory()))
     observer = AddMosaicObserver(
         builder, observed_state=replay.get_output_port(), modules=modules, dt=config.dt,
         sigma=config.sigma, epsilon=config.epsilon,
     )
-    lam_log = LogVectorOutput(observer.mixer.GetOutputPort("responsibility"), builder, config.dt)
-    err_log = LogVectorOutput(observer.mixer.GetOutputPort("prediction_errors"), builder, config.dt)
+    lam_log = LogVectorOutput(observer.get_responsibility_output_port(), builder, config.dt)
+    err_log = LogVectorOutput(observer.get_prediction_errors_output_port(), builder, config.dt)
     lam_log.set_name("log_responsibility")
     err_log.set_name("log_prediction_errors")
+    # The ports a user would log, exported: the replayed state, λ_obs and log λ_obs, E_obs.
+    builder.ExportOutput(replay.get_output_port(), "observed_state")
+    for name in ("responsibility", "log_responsibility", "prediction_errors"):
+        builder.ExportOutput(observer.system.GetOutputPort(name), name)
     diagram = builder.Build()
-    diagram.set_name("mosaic_observer")
+    diagram.set_name("mosaic_observation")
     return ObserverDiagram(diagram=diagram, observer=observer, responsibility_log=lam_log, error_log=err_log)
 
 

@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 from pydrake.geometry import Meshcat
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorStatus
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
     LogVectorOutput,
@@ -62,6 +62,9 @@ class SwingUpResult:
         peak_torque: max |u_k| [N·m].
         u_applied: the torque that acted over [t_k, t_k + dt): u_k plus its noise [N·m], shape (N,).
         log_lam: log λ_k, the log-softmax of log λ̂_k − E_k/2σ² (finite where λ_k underflows to 0).
+        stopped: None when the run went its whole duration; else why the ``Simulator`` ended it early
+            (e.g. a monitor's termination, with its message). Every array then holds the ticks that
+            ran, one length for all, and ``stays`` is False (the last seconds never came).
     """
 
     config: SwingUpConfig
@@ -78,10 +81,11 @@ class SwingUpResult:
     peak_torque: float
     u_applied: Optional[np.ndarray] = None
     log_lam: Optional[np.ndarray] = None
+    stopped: Optional[str] = None
 
     def summary(self) -> dict:
         """The JSON-ready summary the CLI prints."""
-        return {
+        summary = {
             "success": bool(self.success),
             "stays": bool(self.stays),
             "time_to_goal": self.time_to_goal,
@@ -90,6 +94,9 @@ class SwingUpResult:
             "final_state": [float(v) for v in self.final_state],
             "config": self.config.to_dict(),
         }
+        if self.stopped is not None:  # only a run that ended early says so: the usual keys stay as they were
+            summary["stopped"] = self.stopped
+        return summary
 
 
 @dataclass(frozen=True)
@@ -118,6 +125,7 @@ class SwingUpDiagram:
     logger: VectorLogSink
     slices: dict
     learner: Optional[ModuleLearner]
+    learner_hold: Optional[ZeroOrderHold] = None
     visualizer: object = None
     ghost: object = None
     recorder: object = None
@@ -201,31 +209,35 @@ def MakeSwingUpDiagram(
         sigma=config.sigma, epsilon=config.epsilon, use_prior=prior is not None,
         torque_limit=config.torque_limit,
     )
-    mixer = controller.mixer
+    responsibility = controller.get_responsibility_output_port()
+    errors = controller.get_prediction_errors_output_port()
+    torque = controller.get_torque_output_port()
     prior_source = None
-    if isinstance(prior, SymbolicBelief):  # the prior follows the recognized sequence (DESIGN.md)
+    if isinstance(prior, SymbolicBelief):  # the prior follows the recognized sequence
         prior_source = builder.AddNamedSystem("symbolic_prior", SymbolicPrior(
             prior.symbols, prior.durations, prior.num_modules, dt=config.dt, sigma=config.sigma))
-        builder.Connect(mixer.GetOutputPort("prediction_errors"), prior_source.GetInputPort("prediction_errors"))
-        builder.Connect(prior_source.GetOutputPort("log_prior"), mixer.GetInputPort("log_prior"))
+        builder.Connect(errors, prior_source.GetInputPort("prediction_errors"))
+        builder.Connect(prior_source.GetOutputPort("log_prior"), controller.get_log_prior_input_port())
     elif prior is not None:  # the prior at the same t as the teacher (the paper's)
         prior_source = builder.AddNamedSystem("prior_responsibility", TrajectorySource(prior))
-        builder.Connect(prior_source.get_output_port(), mixer.GetInputPort("log_prior"))
+        builder.Connect(prior_source.get_output_port(), controller.get_log_prior_input_port())
     # One logger on [x; λ; u; E; u_applied]: each VectorLogSink costs a publish event per tick.
     n, nx, nu = len(modules), spec.num_states, modules[0].num_inputs
     sizes = {"x": nx, "lam": n, "u": nu, "errors": n, "u_applied": nu}
     ends = np.cumsum(list(sizes.values()))
     slices = {k: slice(e - s, e) for (k, s), e in zip(sizes.items(), ends)}
-    applied = noise.adder.get_output_port() if noise else mixer.GetOutputPort("torque")
+    applied = noise.adder.get_output_port() if noise else torque
     stack = builder.AddNamedSystem("stack_logged_signals", Multiplexer(list(sizes.values())))
-    for i, port in enumerate((state, mixer.GetOutputPort("responsibility"), mixer.GetOutputPort("torque"),
-                              mixer.GetOutputPort("prediction_errors"), applied)):
+    for i, port in enumerate((state, responsibility, torque, errors, applied)):
         builder.Connect(port, stack.get_input_port(i))
-    learner_system = None
+    learner_system = learner_hold = None
     if learner is not None:
         learner_system = builder.AddNamedSystem("module_learner", ModuleLearner(learner, dt=config.dt))
         builder.Connect(state, learner_system.GetInputPort("state"))
-        builder.Connect(controller.state_hold.get_output_port(), learner_system.GetInputPort("previous_state"))
+        # x_{k−1}, held like the controller's own (which lives inside the controller's diagram).
+        learner_hold = builder.AddNamedSystem("learner_state_hold", ZeroOrderHold(config.dt, nx))
+        builder.Connect(state, learner_hold.get_input_port())
+        builder.Connect(learner_hold.get_output_port(), learner_system.GetInputPort("previous_state"))
         # The torque that acted over the tick just ended, sampled mid-tick: at a tick, Drake's
         # RandomSource (an unrestricted update) redraws before discrete updates run, so the adder
         # would already show the next tick's noise. (This adds a step per tick when learning.)
@@ -233,7 +245,7 @@ def MakeSwingUpDiagram(
             "applied_torque_hold", ZeroOrderHold(config.dt, nu, offset_sec=config.dt / 2))
         builder.Connect(applied, torque_hold.get_input_port())
         builder.Connect(torque_hold.get_output_port(), learner_system.GetInputPort("applied_torque"))
-        builder.Connect(mixer.GetOutputPort("responsibility"), learner_system.GetInputPort("responsibility"))
+        builder.Connect(responsibility, learner_system.GetInputPort("responsibility"))
     logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
     logger.set_name("log")
     period = 4 * config.dt  # the views' publish period: a power-of-two multiple of the tick (no extra steps)
@@ -246,7 +258,7 @@ def MakeSwingUpDiagram(
         if target is None:
             return None, None
         view = AddMosaicVisualizer(builder, plant=spec, plant_state=state, meshcat=target,
-                                   responsibility=mixer.GetOutputPort("responsibility"), publish_period=period)
+                                   responsibility=responsibility, publish_period=period)
         if replay is None:
             return view, None
         return view, AddTeacherGhost(builder, plant=spec, teacher_state=replay.get_output_port(),
@@ -254,11 +266,17 @@ def MakeSwingUpDiagram(
 
     visualizer, view_ghost = draw(meshcat)
     recorder, recorder_ghost = draw(recording)
+    # The ports a user would log, exported: x, the commanded torque, λ and E.
+    builder.ExportOutput(state, "state")
+    builder.ExportOutput(torque, "torque")
+    builder.ExportOutput(responsibility, "responsibility")
+    builder.ExportOutput(errors, "prediction_errors")
     diagram = builder.Build()
     diagram.set_name("mosaic_swingup")
     return SwingUpDiagram(
         diagram=diagram, config=config, spec=spec, modules=modules, plant=plant, controller=controller,
         noise=noise, prior_source=prior_source, logger=logger, slices=slices, learner=learner_system,
+        learner_hold=learner_hold,
         visualizer=visualizer, ghost=view_ghost, recorder=recorder, recorder_ghost=recorder_ghost)
 
 
@@ -308,7 +326,10 @@ class SwingUpRunner:
         plant_context.SetContinuousState(x0)
         # x_{−1} = x0 − dt·f(x0, 0): the first measured derivative (x0 − x_{−1})/dt is then f(x0, u_{−1} = 0),
         # the one DESIGN.md asks for at tick 0, from rest or mid-motion.
-        self.parts.controller.SetInitialState(context, x0 - config.dt * self.spec.rest_derivative(x0))
+        previous = x0 - config.dt * self.spec.rest_derivative(x0)
+        self.parts.controller.SetInitialState(context, previous)
+        if self.parts.learner_hold is not None:
+            self.parts.learner_hold.GetMyMutableContextFromRoot(context).SetDiscreteState(previous)
         if self.parts.noise is not None:
             self.parts.noise.seed(context, seed)
         self.parts.logger.FindMutableLog(context).Clear()
@@ -319,14 +340,18 @@ class SwingUpRunner:
         for ghost in self.parts.ghosts:
             ghost.Restyle()
         try:
-            self.simulator.AdvanceTo(self._ticks * config.dt)
+            status = self.simulator.AdvanceTo(self._ticks * config.dt)
         except RuntimeError as exc:
             raise SimulationFailedError(
                 f"The swing-up (seed {seed}) stopped at t = {context.get_time():.2f} s: {exc}"
             ) from exc
+        stopped = None
+        if status.reason() != SimulatorStatus.ReturnReason.kReachedBoundaryTime:
+            stopped = f"{status.reason().name} at t = {status.return_time():.6g} s" + (
+                f": {status.message()}" if status.message() else "")
         if record and self.parts.visualizer is not None:
             self.parts.visualizer.PublishRecording()
-        return self._result(context, x0, seed)
+        return self._result(context, x0, seed, stopped)
 
     def learned_models(self):
         """The forward models the learner holds after the last run (needs ``learner``)."""
@@ -338,14 +363,15 @@ class SwingUpRunner:
             raise InvalidParameterError("learner", "This runner was built without a learner.")
         return self.parts.learner.estimator(self.parts.learner.GetMyContextFromRoot(self.simulator.get_context()))
 
-    def _result(self, context, x0, seed) -> SwingUpResult:
+    def _result(self, context, x0, seed, stopped=None) -> SwingUpResult:
         config = self.config
         # Copy: the log array is a view of a buffer the next run clears and reuses.
         log = np.array(self.parts.logger.FindLog(context).data().T)
         data = {k: log[:, s] for k, s in self.parts.slices.items()}
         # A log sample at t_k holds x_k but the mixer's outputs from the tick before (Drake publishes
-        # before the tick's update), so λ_k, u_k and E_k are the samples at t_{k+1}.
-        ticks = self._ticks
+        # before the tick's update), so λ_k, u_k and E_k are the samples at t_{k+1}. A run that ended
+        # early has fewer samples: keep the ticks whose x_k and λ_k both came.
+        ticks = self._ticks if stopped is None else max(0, min(self._ticks, len(log) - 1))
         x_all = data["x"][:ticks + 1]
         x = x_all[:ticks]
         if not np.all(np.isfinite(x_all)):
@@ -355,7 +381,7 @@ class SwingUpRunner:
         success = bool(inside.any())
         time_to_goal = round(float(np.argmax(inside) * config.dt), 9) if success else None
         stay_ticks = max(1, int(round(config.success.stay / config.dt)))
-        stays = bool(inside[-stay_ticks:].all())
+        stays = stopped is None and bool(inside[-stay_ticks:].all())
         lam = data["lam"][1:ticks + 1]
         u = data["u"][1:ticks + 1, 0]
         u_applied = data["u_applied"][1:ticks + 1, 0]
@@ -382,6 +408,7 @@ class SwingUpRunner:
             time_to_goal=time_to_goal,
             stays=stays,
             peak_torque=float(np.max(np.abs(u))) if u.size else 0.0,
+            stopped=stopped,
         )
 
 

@@ -1,13 +1,15 @@
-"""Builder functions that wire MOSAIC into a user's own ``DiagramBuilder`` (the paper's Fig. 2).
+"""MOSAIC as one Drake component (the paper's Fig. 2): a controller and an observer, each one ``Diagram``.
 
-:func:`AddMosaicController` closes the loop around any plant with a state output and a torque input
-(the control half of Fig. 2):
+:func:`MakeMosaicController` builds the control half as one ``Diagram`` (``state`` in, optional
+``log_prior`` in; ``torque``, ``responsibility`` and ``prediction_errors`` out), like Drake's
+``AcrobotSpongController``; :func:`AddMosaicController` adds one to a user's builder, under its own
+``name``, and closes the loop around any plant with a state output and a torque input. Inside:
 
 ::
 
-    plant state x_k ─┬──────────────────────► module_inputs ─► module_1 … module_n ─► module_predictions ─► responsibility_mixer ─ u ─► plant
-                     └─► state_hold ─ x_{k−1} ─►     ▲                  [r_i; u_i] each                      │ (optional log λ̂)
-                                                     └──────────────────── held u_{k−1} ◄───────────────────┘
+    state x_k ─┬──────────────────────► module_inputs ─► module_1 … module_n ─► module_predictions ─► responsibility_mixer ─ u ─► torque
+               └─► state_hold ─ x_{k−1} ─►     ▲                  [r_i; u_i] each                      │ (optional log λ̂)
+                                               └──────────────────── held u_{k−1} ◄───────────────────┘
 
 Each ``module_i`` (:func:`~mosaic_drake.systems.module.AddMosaicModule`) holds its forward model and its
 controller. The measured derivative is the backward difference (x_k − x_{k−1})/dt, the mean of ẋ over
@@ -15,10 +17,14 @@ the tick just ended, under the torque that acted (u_{k−1} plus its noise); eac
 it at the midpoint ½(x_k + x_{k−1}) with u_{k−1}, the mixer's held output. This breaks the λ ↔ u loop
 without an algebraic loop. Before tick 0 no tick has ended: start the hold (see
 :meth:`MosaicController.SetInitialState`) at x_{−1} = x_0 − dt·f(x_0, 0), so that the first measured
-derivative is f(x_0, u_{−1} = 0) as DESIGN.md asks; the swing-up experiment does this.
+derivative is f(x_0, u_{−1} = 0); the swing-up experiment does this.
 
-:func:`AddMosaicObserver` is the recognition half: the same modules replay an observed state signal
-(Eqs. 5–8) into a mixer in observation mode.
+:func:`MakeMosaicObserver` / :func:`AddMosaicObserver` are the recognition half: the same modules replay
+an observed state signal (Eqs. 5–8) into a mixer in observation mode.
+
+For Drake's analysis tools (``Linearize``, ``ToAutoDiffXd``, ``Clone``) build with ``convertible=True``;
+the sampled controller's state is discrete, so a closed loop with a continuous plant is linearized with
+:func:`~mosaic_drake.systems.analysis.LinearizeMosaicLoop` (see there for why).
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from pydrake.systems.framework import Context, DiagramBuilder, InputPort, OutputPort
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, InputPort, OutputPort
 from pydrake.systems.primitives import Multiplexer, ZeroOrderHold
 
 from ..core.errors import InvalidParameterError, check_finite_array, check_positive
@@ -37,43 +43,80 @@ from .wiring import check_wiring
 
 
 class HoldsPreviousState:
-    """For systems with a ``state_hold`` (ZOH of x_{k−1}) and ``modules``: how to start the hold."""
+    """For parts with a ``state_hold`` (ZOH of x_{k−1}) and ``modules``: how to start the hold."""
 
     def SetInitialState(self, root_context: Context, x0) -> None:
         """Sets the held previous state x_{−1} that tick 0's backward difference uses."""
         x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
         self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
 
+    def SetParameters(self, root_context: Context, **values) -> None:
+        """Sets the mixer's σ, ε [s] or torque limit (None: none) in ``root_context``, for this run only
+        (see :meth:`~mosaic_drake.systems.mixer.ResponsibilityMixer_.SetParameters`)."""
+        self.mixer.SetParameters(self.mixer.GetMyMutableContextFromRoot(root_context), **values)
+
 
 @dataclass(frozen=True)
 class MosaicController(HoldsPreviousState):
-    """The systems :func:`AddMosaicController` added to the builder.
+    """One MOSAIC controller (:func:`MakeMosaicController`) and handles to what is inside it.
 
     Attributes:
-        mixer: the :class:`~mosaic_drake.systems.mixer.ResponsibilityMixer`; its ``responsibility``,
-            ``torque`` and ``prediction_errors`` output ports are the ones to log.
+        system: the controller, one ``Diagram``: ``state`` (and ``log_prior``) in; ``torque``,
+            ``responsibility`` and ``prediction_errors`` out. Connect and log these.
+        mixer: the :class:`~mosaic_drake.systems.mixer.ResponsibilityMixer` inside it.
         module_systems: each module's ``module_i`` system and ports, in the mixer's order.
-        state_hold: the ``ZeroOrderHold`` that keeps x_{k−1}.
+        state_hold: the ``ZeroOrderHold`` inside it that keeps x_{k−1}.
         modules: the module records, in the mixer's order.
     """
 
-    mixer: ResponsibilityMixer
+    system: Diagram
+    mixer: object
     module_systems: tuple[MosaicModule, ...]
     state_hold: ZeroOrderHold
     modules: tuple[Module, ...]
+
+    def get_state_input_port(self) -> InputPort:
+        return self.system.GetInputPort("state")
+
+    def get_log_prior_input_port(self) -> InputPort:
+        return self.system.GetInputPort("log_prior")
+
+    def get_torque_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("torque")
+
+    def get_responsibility_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("responsibility")
+
+    def get_prediction_errors_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("prediction_errors")
 
 
 @dataclass(frozen=True)
 class MosaicObserver(HoldsPreviousState):
-    """The systems :func:`AddMosaicObserver` added; log ``mixer``'s ``responsibility`` for λ_obs."""
+    """One MOSAIC observer (:func:`MakeMosaicObserver`): ``observed_state`` in; ``responsibility``
+    (λ_obs), ``log_responsibility`` (log λ_obs) and ``prediction_errors`` out. Attributes as
+    :class:`MosaicController`'s."""
 
-    mixer: ResponsibilityMixer
+    system: Diagram
+    mixer: object
     module_systems: tuple[MosaicModule, ...]
     state_hold: ZeroOrderHold
     modules: tuple[Module, ...]
 
+    def get_observed_state_input_port(self) -> InputPort:
+        return self.system.GetInputPort("observed_state")
 
-def _add_modules(builder, modules, dt, mode, mixer, sizes):
+    def get_responsibility_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("responsibility")
+
+    def get_log_responsibility_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("log_responsibility")
+
+    def get_prediction_errors_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("prediction_errors")
+
+
+def _add_modules(builder, modules, dt, mode, mixer, sizes, convertible):
     """Adds ``module_inputs`` (a ``Multiplexer`` of the module's input signals), ``module_1`` …
     ``module_n`` and ``module_predictions`` (a ``Multiplexer`` of their [r_i; u_i]) into the mixer.
 
@@ -85,7 +128,7 @@ def _add_modules(builder, modules, dt, mode, mixer, sizes):
     outputs = builder.AddNamedSystem("module_predictions", Multiplexer([nx + nu] * len(modules)))
     added = []
     for i, module in enumerate(modules):
-        part = AddMosaicModule(builder, module, dt=dt, mode=mode)
+        part = AddMosaicModule(builder, module, dt=dt, mode=mode, convertible=convertible)
         builder.Connect(inputs.get_output_port(), part.inputs)
         builder.Connect(part.prediction, outputs.get_input_port(i))
         added.append(part)
@@ -93,8 +136,130 @@ def _add_modules(builder, modules, dt, mode, mixer, sizes):
     return tuple(added), inputs
 
 
-def _module_names(modules) -> tuple[str, ...]:
-    return tuple(f"module_{m.index}" for m in modules) + ("module_inputs", "module_predictions")
+def _check_name(name) -> str:
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
+    return name
+
+
+def _handles(kind, diagram, modules, parts, mixer, hold):
+    # The handles name the systems inside the built diagram (each is its own Python object there).
+    return kind(system=diagram, mixer=mixer, module_systems=parts, state_hold=hold, modules=modules)
+
+
+def MakeMosaicController(
+    modules: Sequence[Module],
+    *,
+    dt: float = 0.01,
+    sigma: float = 1.0,
+    epsilon: float = 0.0,
+    use_prior: bool = False,
+    torque_limit: float | None = None,
+    name: str = "mosaic",
+    convertible: bool = False,
+) -> MosaicController:
+    """MOSAIC's control half of Fig. 2 as one ``Diagram``, named ``name`` (Eqs. 4, 13, 14, 18).
+
+    .. pydrake_system::
+
+        name: mosaic
+        input_ports:
+        - state
+        - log_prior (optional)
+        output_ports:
+        - torque
+        - responsibility
+        - prediction_errors
+
+    Inside: ``state_hold`` (x_{k−1}), ``module_inputs``, ``module_1`` … ``module_n``,
+    ``module_predictions`` and ``responsibility_mixer`` (see the module docstring). Its torque is a held
+    discrete state, so ``torque`` does not feed through from ``state``: close any loop with it.
+
+    Args:
+        modules: the modules from :func:`~mosaic_drake.core.modules.build_modules`.
+        dt: the tick [s]; λ and u update every dt and u is held in between.
+        sigma: the softmax width σ (Eq. 4). epsilon: the brief-average time constant ε [s] (Eq. 7).
+            Both, and ``torque_limit``, are defaults of the mixer's numeric parameter: a context can
+            change them per run (:meth:`MosaicController.SetParameters`).
+        use_prior: export the ``log_prior`` input, log λ̂ (Eq. 4 in the log domain).
+        torque_limit: optional |u| limit [N·m] (the paper has none).
+        name: the diagram's name; two controllers in one builder need two names.
+        convertible: build the modules with a scalar-convertible wrap (see
+            :func:`~mosaic_drake.systems.module.MakeMosaicModule`), so the whole controller converts to
+            AutoDiffXd and Expression and can be cloned; the default uses Drake's faster
+            ``WrapToSystem``, which converts to nothing. Both compute the same bits in ``float``.
+
+    Returns:
+        The handles; ``.system`` is the diagram. Call ``SetInitialState(root_context, x0)`` before
+        simulating (the swing-up starts it at x0 − dt·f(x0, 0)).
+    """
+    modules = check_modules(modules)
+    name = _check_name(name)
+    nx, nu = modules[0].num_states, modules[0].num_inputs
+    dt = check_positive("dt", dt)
+    builder = DiagramBuilder()
+    mixer = builder.AddNamedSystem(
+        "responsibility_mixer",
+        ResponsibilityMixer(len(modules), nx, nu, dt=dt, sigma=sigma, epsilon=epsilon, use_prior=use_prior,
+                            torque_limit=torque_limit))
+    hold = builder.AddNamedSystem("state_hold", ZeroOrderHold(dt, nx))
+    parts, stack = _add_modules(builder, modules, dt, "control", mixer, [nx, nx, nu], convertible)
+    builder.ExportInput(hold.get_input_port(), "state")
+    builder.ConnectInput("state", stack.get_input_port(0))
+    builder.Connect(hold.get_output_port(), stack.get_input_port(1))
+    builder.Connect(mixer.GetOutputPort("torque"), stack.get_input_port(2))
+    if use_prior:
+        builder.ExportInput(mixer.GetInputPort("log_prior"), "log_prior")
+    for port in ("torque", "responsibility", "prediction_errors"):
+        builder.ExportOutput(mixer.GetOutputPort(port), port)
+    diagram = builder.Build()
+    diagram.set_name(name)
+    return _handles(MosaicController, diagram, modules, parts, mixer, hold)
+
+
+def MakeMosaicObserver(
+    modules: Sequence[Module],
+    *,
+    dt: float = 0.01,
+    sigma: float = 2.0,
+    epsilon: float = 0.02,
+    name: str = "mosaic_observer",
+    convertible: bool = False,
+) -> MosaicObserver:
+    """MOSAIC's recognition half of Fig. 2 as one ``Diagram``: λ_obs from an observed state (Eqs. 5–8).
+
+    .. pydrake_system::
+
+        name: mosaic_observer
+        input_ports:
+        - observed_state
+        output_ports:
+        - responsibility
+        - log_responsibility
+        - prediction_errors
+
+    Each module's controller proposes its own torque u_i = μ_i(x_obs) over the tick just ended (Eq. 5),
+    its forward model predicts with it (Eq. 6), and the mixer (σ_obs, ε) turns the briefly averaged
+    errors (Eq. 7) into λ_obs (Eq. 8). Inside: ``observed_state_hold``, ``module_inputs``,
+    ``module_1`` … ``module_n``, ``module_predictions`` and ``observation_mixer``.
+    """
+    modules = check_modules(modules)
+    name = _check_name(name)
+    n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
+    dt = check_positive("dt", dt)
+    builder = DiagramBuilder()
+    mixer = builder.AddNamedSystem(
+        "observation_mixer", ResponsibilityMixer(n, nx, nu, dt=dt, sigma=sigma, epsilon=epsilon))
+    hold = builder.AddNamedSystem("observed_state_hold", ZeroOrderHold(dt, nx))
+    parts, stack = _add_modules(builder, modules, dt, "observe", mixer, [nx, nx], convertible)
+    builder.ExportInput(hold.get_input_port(), "observed_state")
+    builder.ConnectInput("observed_state", stack.get_input_port(0))
+    builder.Connect(hold.get_output_port(), stack.get_input_port(1))
+    for port in ("responsibility", "log_responsibility", "prediction_errors"):
+        builder.ExportOutput(mixer.GetOutputPort(port), port)
+    diagram = builder.Build()
+    diagram.set_name(name)
+    return _handles(MosaicObserver, diagram, modules, parts, mixer, hold)
 
 
 def AddMosaicController(
@@ -108,25 +273,22 @@ def AddMosaicController(
     epsilon: float = 0.0,
     use_prior: bool = False,
     torque_limit: float | None = None,
+    name: str = "mosaic",
+    convertible: bool = False,
 ) -> MosaicController:
-    """Adds MOSAIC's modules and mixer between ``plant_state`` and ``plant_torque`` (Eqs. 4, 13, 14, 18).
+    """Adds one :func:`MakeMosaicController` diagram named ``name`` between ``plant_state`` and
+    ``plant_torque``; returns its handles (``.system`` is the added diagram).
 
     Args:
         builder: the user's builder, which already holds the plant.
         plant_state: the plant's full-state output port x (nx).
         plant_torque: the plant's (or a noise adder's) torque input port u (nu).
-        modules: the modules from :func:`~mosaic_drake.core.modules.build_modules`.
-        dt: the tick [s]; λ and u update every dt and u is held in between.
-        sigma: the softmax width σ (Eq. 4). epsilon: the brief-average time constant ε [s] (Eq. 7).
-        use_prior: declare the mixer's ``log_prior`` input port log λ̂; connect it yourself.
-        torque_limit: optional |u| limit [N·m] (the paper has none).
-
-    Returns:
-        The added systems; call ``SetInitialState(root_context, x0)`` before simulating.
+        The others: as :func:`MakeMosaicController`'s. Connect ``log_prior`` yourself
+        (``get_log_prior_input_port()``) when ``use_prior``.
     """
     modules = check_modules(modules)
     check_wiring(builder, outputs={"plant_state": plant_state}, inputs={"plant_torque": plant_torque},
-                 names=("responsibility_mixer", "state_hold") + _module_names(modules))
+                 names=(_check_name(name),))
     nx, nu = modules[0].num_states, modules[0].num_inputs
     if plant_state.size() != nx or plant_torque.size() != nu:
         raise InvalidParameterError(
@@ -134,22 +296,12 @@ def AddMosaicController(
             f"plant_state and plant_torque must have sizes ({nx}, {nu}) to match the modules, "
             f"got ({plant_state.size()}, {plant_torque.size()}).",
         )
-    dt = check_positive("dt", dt)
-    mixer = builder.AddNamedSystem(
-        "responsibility_mixer",
-        ResponsibilityMixer(
-            len(modules), nx, nu, dt=dt, sigma=sigma, epsilon=epsilon,
-            use_prior=use_prior, torque_limit=torque_limit,
-        ),
-    )
-    hold = builder.AddNamedSystem("state_hold", ZeroOrderHold(dt, nx))
-    builder.Connect(plant_state, hold.get_input_port())
-    parts, stack = _add_modules(builder, modules, dt, "control", mixer, [nx, nx, nu])
-    builder.Connect(plant_state, stack.get_input_port(0))
-    builder.Connect(hold.get_output_port(), stack.get_input_port(1))
-    builder.Connect(mixer.GetOutputPort("torque"), stack.get_input_port(2))
-    builder.Connect(mixer.GetOutputPort("torque"), plant_torque)
-    return MosaicController(mixer=mixer, module_systems=parts, state_hold=hold, modules=modules)
+    controller = MakeMosaicController(modules, dt=dt, sigma=sigma, epsilon=epsilon, use_prior=use_prior,
+                                      torque_limit=torque_limit, name=name, convertible=convertible)
+    builder.AddSystem(controller.system)
+    builder.Connect(plant_state, controller.get_state_input_port())
+    builder.Connect(controller.get_torque_output_port(), plant_torque)
+    return controller
 
 
 def AddMosaicObserver(
@@ -160,28 +312,20 @@ def AddMosaicObserver(
     dt: float = 0.01,
     sigma: float = 2.0,
     epsilon: float = 0.02,
+    name: str = "mosaic_observer",
+    convertible: bool = False,
 ) -> MosaicObserver:
-    """Adds the recognition half of Fig. 2: λ_obs from an observed state signal (Eqs. 5–8).
-
-    Each module's controller proposes its own torque u_i = μ_i(x_obs) over the tick just ended (Eq. 5),
-    its forward model predicts with it (Eq. 6), and the mixer (σ_obs, ε) turns the briefly averaged
-    errors (Eq. 7) into λ_obs (Eq. 8).
-    """
+    """Adds one :func:`MakeMosaicObserver` diagram named ``name`` fed by ``observed_state``; log its
+    ``get_responsibility_output_port()`` for λ_obs."""
     modules = check_modules(modules)
-    check_wiring(builder, outputs={"observed_state": observed_state},
-                 names=("observation_mixer", "observed_state_hold") + _module_names(modules))
-    n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
+    check_wiring(builder, outputs={"observed_state": observed_state}, names=(_check_name(name),))
+    nx = modules[0].num_states
     if observed_state.size() != nx:
         raise InvalidParameterError(
             "observed_state", f"observed_state must have size {nx}, got {observed_state.size()}."
         )
-    dt = check_positive("dt", dt)
-    mixer = builder.AddNamedSystem(
-        "observation_mixer", ResponsibilityMixer(n, nx, nu, dt=dt, sigma=sigma, epsilon=epsilon)
-    )
-    hold = builder.AddNamedSystem("observed_state_hold", ZeroOrderHold(dt, nx))
-    builder.Connect(observed_state, hold.get_input_port())
-    parts, stack = _add_modules(builder, modules, dt, "observe", mixer, [nx, nx])
-    builder.Connect(observed_state, stack.get_input_port(0))
-    builder.Connect(hold.get_output_port(), stack.get_input_port(1))
-    return MosaicObserver(mixer=mixer, module_systems=parts, state_hold=hold, modules=modules)
+    observer = MakeMosaicObserver(modules, dt=dt, sigma=sigma, epsilon=epsilon, name=name,
+                                  convertible=convertible)
+    builder.AddSystem(observer.system)
+    builder.Connect(observed_state, observer.get_observed_state_input_port())
+    return observer

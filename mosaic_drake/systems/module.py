@@ -30,13 +30,54 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort
+import pydrake.math as drake_math
+from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, LeafSystem_, OutputPort
 from pydrake.systems.primitives import AffineSystem, Multiplexer, WrapToSystem
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..core.errors import InvalidParameterError, check_positive
 from ..core.modules import Module, check_modules
 
 MODES = ("control", "observe")
+
+
+@TemplateSystem.define("WrapAngles_")
+def WrapAngles_(T):
+
+    class Impl(LeafSystem_[T]):
+        """Drake's ``WrapToSystem`` as a scalar-convertible system: entry i of the input wrapped into
+        [low_i, high_i), the others passed through, by the formula of Drake's ``math::wrap_to``
+        (u − (high − low)·floor((u − low)/(high − low)), so a ``float`` instance gives the very bits
+        ``WrapToSystem`` gives). Its derivative is 1 away from the jumps.
+
+        .. pydrake_system::
+
+            name: WrapAngles
+            input_ports:
+            - u0
+            output_ports:
+            - y0
+        """
+
+        def _construct(self, size: int, intervals=(), converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.size = int(size)
+            self.intervals = tuple((int(i), float(low), float(high)) for i, low, high in intervals)
+            self._input = self.DeclareVectorInputPort("u0", self.size)
+            self.DeclareVectorOutputPort("y0", self.size, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.size, other.intervals, converter=converter)
+
+        def _calc(self, context, output):
+            y = self._input.Eval(context).copy()
+            for i, low, high in self.intervals:
+                span = high - low
+                y[i] = y[i] - span * drake_math.floor((y[i] - low) / span)
+            output.SetFromVector(y)
+
+    return Impl
+
 
 
 def _static_affine(D: np.ndarray, y0: np.ndarray) -> AffineSystem:
@@ -72,7 +113,7 @@ def _forward_model_rows(module: Module, dt: float, columns: int) -> tuple[np.nda
     return D, module.c - module.A @ module.x
 
 
-def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: bool):
+def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: bool, convertible: bool = False):
     """[a; b; u] → negate → wrap → affine: [r_i; u_i] (``with_state``, u_i = K_i·(w_a + x_i)) or r_i.
 
     Returns (the chain's input port, its output port).
@@ -81,7 +122,8 @@ def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: b
     prepare = _prepare(nx, nu, with_state)
     negate = builder.AddNamedSystem("negate", _static_affine(prepare, np.zeros(len(prepare))))
     wrap = builder.AddNamedSystem(
-        "wrap_angles", _negated_wrap(module, len(prepare), blocks=(0, nx) if with_state else (0,)))
+        "wrap_angles", _negated_wrap(module, len(prepare), blocks=(0, nx) if with_state else (0,),
+                                     convertible=convertible))
     D, y0 = _forward_model_rows(module, dt, len(prepare))
     name = "forward_model"
     if with_state:  # the controller's rows
@@ -95,16 +137,16 @@ def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: b
     return negate.get_input_port(), out.get_output_port()
 
 
-def _add_observing(builder: DiagramBuilder, module: Module, dt: float):
+def _add_observing(builder: DiagramBuilder, module: Module, dt: float, convertible: bool = False):
     """[a; b] ↦ [r_i; u_i] with u_i = μ_i(b) = K_i·(w_b + x_i), the module's own torque (Eqs. 5–6)."""
     nx, nu = module.num_states, module.num_inputs
     select = np.zeros((nx, 2 * nx))
     select[:, nx:] = -np.eye(nx)  # −b
     negate = builder.AddNamedSystem("controller_negate_state", _static_affine(select, np.zeros(nx)))
-    wrap = builder.AddNamedSystem("controller_wrap_angles", _negated_wrap(module, nx))
+    wrap = builder.AddNamedSystem("controller_wrap_angles", _negated_wrap(module, nx, convertible=convertible))
     gain = builder.AddNamedSystem("controller", _static_affine(module.K, module.K @ module.x))
     stack = builder.AddNamedSystem("forward_model_inputs", Multiplexer([2 * nx, nu]))
-    model_in, residual = _add_chain(builder, module, dt, with_state=False)
+    model_in, residual = _add_chain(builder, module, dt, with_state=False, convertible=convertible)
     both = builder.AddNamedSystem("residual_and_torque", Multiplexer([nx, nu]))
     builder.Connect(negate.get_output_port(), wrap.get_input_port())
     builder.Connect(wrap.get_output_port(), gain.get_input_port())
@@ -133,8 +175,13 @@ class MosaicModule:
     prediction: OutputPort
 
 
-def MakeMosaicModule(module: Module, *, dt: float, mode: str = "control") -> Diagram:
+def MakeMosaicModule(module: Module, *, dt: float, mode: str = "control", convertible: bool = False) -> Diagram:
     """Module i's forward model and controller as one ``Diagram`` named ``module_i``.
+
+    ``convertible=True`` builds the same chain with :data:`WrapAngles_` in place of Drake's
+    ``WrapToSystem`` (which has no scalar conversion): the module then converts to AutoDiffXd and
+    Expression (``Linearize``, ``Clone``) and computes the same bits in ``float``, at the cost of a
+    Python call per evaluation.
 
     .. pydrake_system::
 
@@ -151,10 +198,10 @@ def MakeMosaicModule(module: Module, *, dt: float, mode: str = "control") -> Dia
         raise InvalidParameterError("mode", f"mode must be one of {', '.join(MODES)}, got {mode!r}.")
     builder = DiagramBuilder()
     if mode == "control":
-        chain_in, prediction = _add_chain(builder, module, dt, with_state=True)
+        chain_in, prediction = _add_chain(builder, module, dt, with_state=True, convertible=convertible)
         builder.ExportInput(chain_in, "inputs")
     else:  # Eq. 5: the module's own torque over the tick just ended, μ_i(x_{k−1}); Eq. 6 predicts with it
-        (control_in, model_in), prediction = _add_observing(builder, module, dt)
+        (control_in, model_in), prediction = _add_observing(builder, module, dt, convertible=convertible)
         builder.ExportInput(control_in, "inputs")
         builder.ConnectInput("inputs", model_in)
     builder.ExportOutput(prediction, "prediction")
@@ -164,7 +211,7 @@ def MakeMosaicModule(module: Module, *, dt: float, mode: str = "control") -> Dia
 
 
 def AddMosaicModule(
-    builder: DiagramBuilder, module: Module, *, dt: float, mode: str = "control"
+    builder: DiagramBuilder, module: Module, *, dt: float, mode: str = "control", convertible: bool = False
 ) -> MosaicModule:
     """Adds module i (:func:`MakeMosaicModule`) to ``builder`` as ``module_i``; returns its ports."""
     if not isinstance(builder, DiagramBuilder):
@@ -172,24 +219,28 @@ def AddMosaicModule(
     if isinstance(module, Module) and builder.HasSubsystemNamed(f"module_{module.index}"):
         raise InvalidParameterError(
             "module", f"builder already has a system named 'module_{module.index}'; each module once.")
-    system = builder.AddSystem(MakeMosaicModule(module, dt=dt, mode=mode))
+    system = builder.AddSystem(MakeMosaicModule(module, dt=dt, mode=mode, convertible=convertible))
     return MosaicModule(module=module, system=system, inputs=system.GetInputPort("inputs"),
                         prediction=system.GetOutputPort("prediction"))
 
 
-def _negated_wrap(module: Module, size: int, blocks=(0,)) -> WrapToSystem:
+def _negated_wrap(module: Module, size: int, blocks=(0,), convertible: bool = False):
     """Wraps entry b + j (module's angle j in the block starting at b) of a ``size`` input into
-    [−x_i[j] − π, −x_i[j] + π)."""
+    [−x_i[j] − π, −x_i[j] + π) (a ``WrapToSystem``, or a :data:`WrapAngles_` when ``convertible``)."""
+    intervals = [(b + j, -module.x[j] - np.pi, -module.x[j] + np.pi) for b in blocks for j in module.angle_indices]
+    if convertible:
+        return WrapAngles_[float](size, intervals)
     wrap = WrapToSystem(size)
-    for b in blocks:
-        for j in module.angle_indices:
-            wrap.set_interval(b + j, -module.x[j] - np.pi, -module.x[j] + np.pi)
+    for index, low, high in intervals:
+        wrap.set_interval(index, low, high)
     return wrap
 
 
-def AddMosaicModules(builder: DiagramBuilder, modules, *, dt: float, mode: str = "control") -> tuple:
+def AddMosaicModules(builder: DiagramBuilder, modules, *, dt: float, mode: str = "control",
+                     convertible: bool = False) -> tuple:
     """Adds ``module_1`` … ``module_n`` (:func:`AddMosaicModule` each); returns their ports."""
-    return tuple(AddMosaicModule(builder, m, dt=dt, mode=mode) for m in check_modules(modules))
+    return tuple(AddMosaicModule(builder, m, dt=dt, mode=mode, convertible=convertible)
+                 for m in check_modules(modules))
 
 
 def _deprecated(name: str):

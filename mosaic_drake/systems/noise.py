@@ -9,7 +9,7 @@ from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Context, DiagramBuilder, InputPort
 from pydrake.systems.primitives import Adder, Gain, RandomSource
 
-from ..core.errors import check_positive, check_range, check_seed
+from ..core.errors import InvalidParameterError, check_positive, check_range, check_seed
 from .wiring import check_wiring
 
 
@@ -37,24 +37,29 @@ class TorqueNoise:
 
 
 def AddTorqueNoise(
-    builder: DiagramBuilder, *, torque_input: InputPort, dt: float = 0.01, std: float | None = None
+    builder: DiagramBuilder, *, torque_input: InputPort, dt: float = 0.01, std: float | None = None,
+    name: str = "torque_noise",
 ) -> TorqueNoise:
     """Adds u_applied = u_command + σ_u·w_k, w_k ~ N(0, 1) drawn once per tick, in front of ``torque_input``.
 
     σ_u defaults to √dt, the paper's N(0, dt). Connect the controller's torque to the returned
     ``command_input``. Seed the draws per context with :meth:`TorqueNoise.seed`; an unseeded context
-    repeats Drake's default sequence.
+    repeats Drake's default sequence. The systems are named ``name``, ``name_scale`` and
+    ``name_plus`` (``torque_noise``, ``torque_noise_scale`` and ``torque_plus_noise`` by default), so
+    each plant in one builder can have its own.
     """
-    check_wiring(builder, inputs={"torque_input": torque_input},
-                 names=("torque_noise", "torque_noise_scale", "torque_plus_noise"))
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
+    names = (name, f"{name}_scale", "torque_plus_noise" if name == "torque_noise" else f"{name}_plus")
+    check_wiring(builder, inputs={"torque_input": torque_input}, names=names)
     dt = check_positive("dt", dt)
     std = math.sqrt(dt) if std is None else check_range("std", std, 1e-12, 1e6)
     size = torque_input.size()
     source = builder.AddNamedSystem(
-        "torque_noise", RandomSource(RandomDistribution.kGaussian, size, sampling_interval_sec=dt)
+        names[0], RandomSource(RandomDistribution.kGaussian, size, sampling_interval_sec=dt)
     )
-    scale = builder.AddNamedSystem("torque_noise_scale", Gain(std, size))
-    adder = builder.AddNamedSystem("torque_plus_noise", Adder(2, size))
+    scale = builder.AddNamedSystem(names[1], Gain(std, size))
+    adder = builder.AddNamedSystem(names[2], Adder(2, size))
     builder.Connect(source.get_output_port(), scale.get_input_port())
     builder.Connect(scale.get_output_port(), adder.get_input_port(1))
     builder.Connect(adder.get_output_port(), torque_input)

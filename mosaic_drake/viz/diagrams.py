@@ -13,11 +13,12 @@ import subprocess
 
 from ..core.errors import MosaicError
 
-_ID = re.compile(r"\b(s|_|cluster)(\d+)(diagram|subsystems)?\b")
+_ID = re.compile(r"\b(s|_|clusters|cluster)(\d+)(diagram|subsystems|in|out)?\b")
 
 
-def normalized_dot(diagram, max_depth: int = 1) -> str:
-    """``diagram.GetGraphvizString`` made reproducible.
+def normalized_dot(diagram, max_depth: int = 2) -> str:
+    """``diagram.GetGraphvizString`` made reproducible (two levels deep by default: the experiment's
+    systems and, inside the MOSAIC controller or observer, ``module_1`` … ``module_n`` and the mixer).
 
     Drake numbers systems by creation order across the whole process and lists connections in an
     order that varies from build to build; here the ids are renumbered 0, 1, … in order of appearance
