@@ -31,7 +31,7 @@ from .experiments.sweep import TrialsFile, run_sweep, write_sweep
 from .io.files import atomic_write, check_outputs
 from .experiments.swingup import SwingUpRunner
 from .io.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
-from .plants import PLANTS, PlantSpec, plant_spec
+from .plants import PLANTS, PlantSpec, plant_choices, plant_spec
 from .viz.meshcat import legend_html, legend_text, write_recording
 from .viz.recording import HtmlRecording
 from .viz.plots import figure_imitation, figure_observation, figure_swingup, save_figure
@@ -56,9 +56,20 @@ def _finite_float(text: str) -> float:
     return value
 
 
+def _plant_name(text: str) -> str:
+    """A --plant value: a shipped plant's name or MODULE:NAME, resolved now so a bad one is refused
+    before anything runs; the string itself is what the configs keep (workers resolve it again)."""
+    try:
+        plant_spec(text)
+    except MosaicError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _plant_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--plant", choices=list(PLANTS), default=None,
-                   help="the plant; default acrobot (the paper's) or the --config file's")
+    p.add_argument("--plant", type=_plant_name, default=None, metavar="PLANT",
+                   help=f"the plant: {plant_choices()}, e.g. mypkg.furuta:PLANT; default acrobot (the "
+                        "paper's) or the --config file's")
 
 
 def _config_option(p: argparse.ArgumentParser, what: str) -> None:

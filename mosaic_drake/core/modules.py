@@ -19,7 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.controllers import LinearQuadraticRegulator
-from pydrake.systems.framework import Context, InputPortIndex, OutputPortSelection, System
+from pydrake.systems.framework import (
+    Context,
+    InputPort,
+    InputPortIndex,
+    OutputPortSelection,
+    PortDataType,
+    System,
+)
 from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
 from .errors import (
@@ -211,22 +218,57 @@ def synthesize_controller(
     return K, np.array(S), Q_lqr, tuple(j + 1 for j in flipped)
 
 
-def _check_plant(plant: System, input_port_index: int) -> tuple[int, int]:
+def plant_label(plant: System) -> str:
+    """How messages name ``plant``: its name quoted, or its type when it has none."""
+    name = plant.get_name()
+    return repr(name) if name else f"<unnamed {type(plant).__name__}>"
+
+
+def _check_plant(plant: System, input_port) -> tuple[int, int, int]:
+    """(nx, the input port's index, nu) of ``plant``; ``input_port``: an index, an ``InputPort`` of
+    ``plant``, or None (a ``MultibodyPlant``'s actuation input, any other system's port 0)."""
     if not isinstance(plant, System):
         raise InvalidParameterError("plant", f"plant must be a Drake System, got {type(plant).__name__}.")
-    check_int("input_port_index", input_port_index, minimum=0)
+    label = plant_label(plant)
     nx = plant.num_continuous_states()
     if nx == 0:
         raise InvalidParameterError(
-            "plant", f"plant {plant.get_name()!r} must have continuous state; it has none."
-        )
-    if plant.num_input_ports() <= input_port_index:
+            "plant", f"plant {label} must have continuous state; it has none (a MultibodyPlant needs "
+            "time_step=0).")
+    if isinstance(input_port, InputPort):
+        if input_port.get_system() is not plant:
+            raise InvalidParameterError(
+                "input_port", f"input_port {input_port.get_name()!r} belongs to "
+                f"{plant_label(input_port.get_system())}, not to plant {label}.")
+        index = int(input_port.get_index())
+    elif input_port is None:
+        actuation = getattr(plant, "get_actuation_input_port", None)  # a MultibodyPlant
+        index = int(actuation().get_index()) if actuation is not None else 0
+    else:
+        index = check_int("input_port", input_port, minimum=0)
+    if plant.num_input_ports() <= index:
         raise InvalidParameterError(
-            "plant",
-            f"plant {plant.get_name()!r} must have a vector input port (index {input_port_index}); "
-            f"it has {plant.num_input_ports()} input ports.",
-        )
-    return nx, plant.get_input_port(input_port_index).size()
+            "plant", f"plant {label} must have a vector input port (index {index}); it has "
+            f"{plant.num_input_ports()} input ports.")
+    port = plant.get_input_port(index)
+    if port.get_data_type() != PortDataType.kVectorValued or port.size() == 0:
+        raise InvalidParameterError(
+            "input_port", f"plant {label}'s input port {index} ({port.get_name()!r}) is not a vector input; "
+            "give input_port= the port that carries u (a MultibodyPlant's get_actuation_input_port()).")
+    return nx, index, port.size()
+
+
+def _taylor(plant: System, context: Context, index: int, label: str):
+    """Drake's first-order Taylor expansion, refused in plain words for a plant without AutoDiff."""
+    try:
+        return FirstOrderTaylorApproximation(plant, context, InputPortIndex(index), OutputPortSelection.kNoOutput)
+    except RuntimeError as exc:
+        if "scalar conversion" not in str(exc) and plant.ToAutoDiffXdMaybe() is not None:
+            raise
+        raise InvalidParameterError(
+            "plant", f"plant {label} cannot be linearized: it does not support Drake's AutoDiffXd scalar "
+            f"type, which the modules' A_i and B_i are computed with. Write it as a TemplateSystem (Python) "
+            f"or a C++ system with scalar conversion, or use a Drake plant. (Drake: {exc})") from None
 
 
 def build_modules(
@@ -238,7 +280,8 @@ def build_modules(
     plant_context=None,
     angle_indices: Sequence[int] = (),
     num_positions: int | None = None,
-    input_port_index: int = 0,
+    input_port=None,
+    input_port_index: int | None = None,
 ) -> list[Module]:
     """Builds one :class:`Module` per operating point of ``plant`` (Eqs. 13–17, Appendix 2).
 
@@ -251,13 +294,21 @@ def build_modules(
         angle_indices: the state entries that are angles, wrapped in x − x_i.
         num_positions: how many leading state entries are joint positions (default nx // 2); their
             velocities are the next ``num_positions`` entries.
-        input_port_index: which input port carries u.
+        input_port: the input port that carries u: an ``InputPort`` of ``plant`` or its index; None
+            (default): a ``MultibodyPlant``'s actuation input port, any other system's port 0.
+        input_port_index: the same as an index (kept for older callers); give one of the two.
 
     Raises:
-        InvalidParameterError: bad shapes, NaN, R <= 0, an indefinite Q̃, a plant with no input port.
+        InvalidParameterError: bad shapes, NaN, R <= 0, an indefinite Q̃, a plant with no vector input
+            port, a plant that does not convert to AutoDiffXd (``plant``).
         ControllerSynthesisError: LQR failed for some module.
     """
-    nx, nu = _check_plant(plant, input_port_index)
+    if input_port_index is not None:
+        if input_port is not None:
+            raise InvalidParameterError("input_port", "give input_port or input_port_index, not both.")
+        input_port = check_int("input_port_index", input_port_index, minimum=0)
+    nx, index, nu = _check_plant(plant, input_port)
+    label = plant_label(plant)
     points = check_finite_array("operating_points", operating_points)
     if points.ndim != 2 or points.shape[1] != nx or points.shape[0] == 0:
         raise InvalidParameterError(
@@ -281,15 +332,13 @@ def build_modules(
         plant.ValidateContext(base)
     except RuntimeError:
         raise InvalidParameterError(
-            "plant_context", f"plant_context must be a context of plant {plant.get_name()!r}.") from None
+            "plant_context", f"plant_context must be a context of plant {label}.") from None
     modules = []
     for i in range(n):
         context = base.Clone()
         context.SetContinuousState(points[i])
-        plant.get_input_port(input_port_index).FixValue(context, np.zeros(nu))
-        taylor = FirstOrderTaylorApproximation(
-            plant, context, InputPortIndex(input_port_index), OutputPortSelection.kNoOutput
-        )
+        plant.get_input_port(index).FixValue(context, np.zeros(nu))
+        taylor = _taylor(plant, context, index, label)
         c = np.array(plant.EvalTimeDerivatives(context).CopyToVector())
         name = f"module {i + 1} (x = {points[i].tolist()})"
         K, S, Q_lqr, flipped = synthesize_controller(

@@ -25,7 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..core.errors import InvalidParameterError, check_int, check_seed, limit
+from ..core.errors import InvalidParameterError, MosaicError, check_int, check_seed, limit
 from ..io.files import atomic_write
 from ..io.teacher import Teacher
 from ..plants import plant_spec
@@ -132,13 +132,19 @@ def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> l
 
 def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tuple[Teacher, dict]:
     """The torque-cost-R candidates from π/6 under the reading; the first that succeeds and stays, or
-    the one of median time to goal among those that do."""
+    the one of median time to goal among those that do. The others (diverged, failed, fell) are named
+    in the info's ``skipped``; only when none works is it refused."""
     start = (math.pi / 6, 0.0, 0.0, 0.0)
     seeds = [10_000 + s for s in range(settings.candidates)]
     runs = _batch([_trial(modules[R], start, s, reading) for s in seeds], [], reading, settings, states=True)
     good = [(r.time_to_goal, s, r) for s, r in zip(seeds, runs) if r.success and r.stays]
+    # A candidate that diverged or failed is skipped like one that did not swing up, and named.
+    skipped = [{"seed": s, "reason": r.error or ("swung up but did not stay up" if r.success
+                                                 else "did not swing up")}
+               for s, r in zip(seeds, runs) if not (r.success and r.stays)]
     if not good:
-        raise RuntimeError(f"no R = {R:g} teacher candidate swung up and stayed under {reading}")
+        reasons = "; ".join(f"seed {k['seed']}: {k['reason']}" for k in skipped[:3])
+        raise MosaicError(f"no R = {R:g} teacher candidate swung up and stayed under {reading} ({reasons})")
     if reading.teacher == "median":
         good.sort(key=lambda g: (g[0], g[1]))
         time, seed, run = good[(len(good) - 1) // 2]
@@ -146,7 +152,8 @@ def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tu
         time, seed, run = good[0]
     dt = 0.01
     teacher = Teacher(t=np.arange(len(run.states)) * dt, x=run.states, source=f"<study teacher, seed {seed}>")
-    return teacher, {"R": R, "seed": seed, "time_to_goal": time, "successful_candidates": len(good)}
+    return teacher, {"R": R, "seed": seed, "time_to_goal": time, "successful_candidates": len(good),
+                     "skipped": skipped}
 
 
 def _rate(results, R: float, imitation: bool) -> dict:

@@ -1,8 +1,9 @@
 """The Fig. 8 sweep: success rate and time to goal against R, with and without imitation (Sec. 3.3).
 
 The teacher is the first of ``teacher_candidates`` seeded swing-ups of the R = 0.001 controller from
-θ1 = π/6 that succeeds and stays up. For each R, the learner observes it with its own modules, then
-runs ``trials`` noisy swing-ups from θ1 = π/12 with the same seeds with and without imitation. Trials
+θ1 = π/6 that succeeds and stays up; candidates that diverge or fail are skipped, and named in the
+result (``teacher_skipped``, ``sweep.json``). For each R, the learner observes it with its own modules,
+then runs ``trials`` noisy swing-ups from θ1 = π/12 with the same seeds with and without imitation. Trials
 run in parallel worker processes, each reusing one diagram per (R, imitation) cell; a trial that raises
 is recorded with its error, counted as a failure (and as not successful), and the sweep goes on.
 """
@@ -13,9 +14,10 @@ import io
 import json
 import math
 import os
+import sys
 import time
 from concurrent.futures import as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -77,12 +79,14 @@ class SweepResult:
     cells: list[CellSummary]
     trials: list[TrialOutcome]
     elapsed: float
+    teacher_skipped: list = field(default_factory=list)  # {"seed", "reason"} per candidate passed over
 
     def to_dict(self) -> dict:
         return {
             "config": self.config.to_dict(),
             "teacher": {"R": self.config.teacher().R, "seed": self.teacher_seed,
-                        "symbols": self.teacher_symbols, "time_to_goal": self.teacher_time_to_goal},
+                        "symbols": self.teacher_symbols, "time_to_goal": self.teacher_time_to_goal,
+                        "skipped": list(self.teacher_skipped)},
             "recognized_symbols": {str(k): v for k, v in self.recognized_symbols.items()},
             "cells": [asdict(c) for c in self.cells],
             "failed_trials": [asdict(t) for t in self.trials if t.error is not None],
@@ -169,18 +173,48 @@ def _run_task(task) -> list[TrialOutcome]:
 
 # --- the sweep ---------------------------------------------------------------------------------
 
-def choose_teacher(config: SweepConfig):
-    """The first of the seeded candidates (:meth:`SweepConfig.teacher`) that succeeds and stays."""
+def search_teacher(config: SweepConfig, *, on_skip: Optional[Callable[[dict], None]] = None):
+    """The first of the seeded candidates (:meth:`SweepConfig.teacher`) that succeeds and stays, and
+    the ones passed over before it: ``(seed, result, skipped)``, each skipped candidate a dict
+    ``{"seed", "reason"}``. A candidate that diverges or fails (``SimulationFailedError`` or any other
+    error of its run) is skipped like one that does not swing up; ``on_skip`` is called with each.
+
+    Raises:
+        MosaicError: no candidate swung up and stayed up (the message lists why, per seed).
+    """
     teacher_config = config.teacher()
     runner = SwingUpRunner(teacher_config)
+    skipped = []
     for seed in range(config.teacher_candidates):
-        result = runner.run(seed=seed)
-        if result.success and result.stays:
-            return seed, result
+        try:
+            result = runner.run(seed=seed)
+        except Exception as exc:  # diverged or failed: this candidate only
+            reason = f"{type(exc).__name__}: {exc}"
+        else:
+            if result.success and result.stays:
+                return seed, result, skipped
+            reason = "swung up but did not stay up" if result.success else "did not swing up"
+        skipped.append({"seed": seed, "reason": reason})
+        if on_skip is not None:
+            on_skip(skipped[-1])
+    reasons = "; ".join(f"seed {s['seed']}: {s['reason']}" for s in skipped[:5])
+    more = f"; and {len(skipped) - 5} more" if len(skipped) > 5 else ""
     raise MosaicError(
         f"None of the {config.teacher_candidates} teacher candidates (R = {teacher_config.R}, "
-        f"seeds 0-{config.teacher_candidates - 1}) swung up and stayed up; raise teacher_candidates."
-    )
+        f"seeds 0-{config.teacher_candidates - 1}) swung up and stayed up ({reasons}{more}); raise "
+        "teacher_candidates or change teacher_R.")
+
+
+def choose_teacher(config: SweepConfig):
+    """The first of the seeded candidates (:meth:`SweepConfig.teacher`) that succeeds and stays:
+    ``(seed, result)``; candidates that diverge or fail are skipped (see :func:`search_teacher`)."""
+    seed, result, _ = search_teacher(config)
+    return seed, result
+
+
+def _say_skipped(candidate: dict) -> None:
+    print(f"sweep: teacher candidate seed {candidate['seed']} skipped: {candidate['reason']}",
+          file=sys.stderr, flush=True)
 
 
 def _run_batch_task(task) -> list[TrialOutcome]:
@@ -258,7 +292,8 @@ def run_sweep(
 
     Args:
         config: the sweep; ``config.engine`` picks the batched engine (default) or the per-trial one.
-        progress: show a progress bar (trials/s and the time left).
+        progress: show a progress bar (trials/s and the time left), and a line on stderr per teacher
+            candidate skipped (they are in the result's ``teacher_skipped`` either way).
         trial: with the per-trial engine, a picklable function of (runner, seed) that runs one trial.
         chunk: with the per-trial engine, trials per task.
         scheduler: the address of a running ``dask.distributed`` scheduler (e.g. ``tcp://host:8786``):
@@ -269,7 +304,7 @@ def run_sweep(
     if trial is not run_trial and config.engine != "per-trial":
         raise InvalidParameterError("trial", "a custom trial function needs engine='per-trial'.")
     start = time.perf_counter()
-    teacher_seed, teacher_run = choose_teacher(config)
+    teacher_seed, teacher_run, skipped = search_teacher(config, on_skip=_say_skipped if progress else None)
     teacher = Teacher.from_result(teacher_run)
 
     priors, tables, recognized = {}, {}, {}
@@ -318,7 +353,7 @@ def run_sweep(
     return SweepResult(
         config=config, teacher_seed=teacher_seed, teacher_symbols=teacher_run.symbols,
         teacher_time_to_goal=teacher_run.time_to_goal, recognized_symbols=recognized,
-        cells=cells, trials=outcomes, elapsed=time.perf_counter() - start,
+        cells=cells, trials=outcomes, elapsed=time.perf_counter() - start, teacher_skipped=skipped,
     )
 
 

@@ -3,10 +3,11 @@
 A :class:`PlantSpec` names a Drake ``System`` with a continuous state x, one vector input u (port 0)
 and a state output (port 0); how to add it to a builder and set its parameters in a context; its state
 names, which entries are angles and how many are positions; its operating points and reward models;
-the goal and default start of a swing-up, its default torque cost and success region; how to draw it
-(or that it is not drawn); and, where it can, a vectorized numpy derivative for batched runs. Teacher
-files, observation, imitation, sweeps, plots and the command line's ``--plant`` choices all derive from
-it. Each plant is one file in this package defining ``PLANT``; :mod:`mosaic_drake.plants` finds them.
+the goal and default start of a swing-up, its default torque cost; how to draw it (or that it is not
+drawn); and, where it can, a vectorized numpy derivative for batched runs. Teacher files, observation,
+imitation, sweeps, plots and the command line's ``--plant`` all derive from it. Each shipped plant is one
+file in this package defining ``PLANT``; :mod:`mosaic_drake.plants` finds them, and takes a plant of
+your own as ``"package.module:NAME"``.
 """
 
 from __future__ import annotations
@@ -17,48 +18,88 @@ from typing import Callable, Optional
 import numpy as np
 from pydrake.systems.framework import Context, DiagramBuilder, System
 
-from ..core.errors import InvalidParameterError
+from ..core.errors import InvalidParameterError, check_finite_array
 from ..core.modules import Module, build_modules
 
 
-_PLANT_DIAGRAMS: dict = {}  # plant name -> (diagram, plant): one stand-alone plant per spec
+_PLANT_DIAGRAMS: dict = {}  # plant name -> (spec, diagram, plant): one stand-alone plant per spec
 
 
 @dataclass(frozen=True)
 class PlantSpec:
-    """A plant for the swing-up experiments.
+    """A plant for the swing-up experiments: the contract a plant of your own fulfils.
+
+    The plant itself is any Drake ``System`` (``double`` scalar) with continuous state x (nx entries)
+    whose **input port 0** is the vector input u (``num_inputs`` entries; a torque or force) and whose
+    **output port 0** is the full state x. A ``MultibodyPlant`` has other ports first: wrap it in a
+    ``Diagram`` that exports only its actuation input and its state output (see
+    :mod:`mosaic_drake.plants.cartpole`). Its modules are Drake's linearizations of it, so it must also
+    convert to ``AutoDiffXd`` (``TemplateSystem`` Python systems, C++ systems and diagrams of them do;
+    a plain Python ``LeafSystem`` does not).
+
+    Required (no default), in this order:
 
     Attributes:
-        name: its name in configs and on the command line.
-        add: ``add(builder)`` adds the plant to a builder and returns it (input port 0: u, output port
-            0: the full state x).
-        configure: writes its parameters into the plant's context.
-        state_names: a name per state entry (teacher CSV columns), e.g. ``("theta1", …)``.
-        state_symbols: how figures write them, e.g. ``("θ1", …)``; empty: the names.
-        angle_indices: the state entries wrapped in every difference.
-        num_positions: how many leading state entries are positions; the next as many are velocities.
-        operating_points: x_i, shape (n, nx).
-        reward_models: Q_i, shape (n, nx, nx).
-        goal: the state the swing-up must reach (an operating point).
-        default_initial_state: where a swing-up starts by default.
-        module_names: a short name per module, for legends.
-        default_R: the torque cost its swing-up uses by default.
-        imitation_start: where an imitating learner starts by default (the paper's acrobot: θ1 = π/12);
-            None: ``default_initial_state``. teacher_R: the sweep's teacher's torque cost (the paper's
-            R = 0.001); None: ``default_R``.
-        success_angle, success_velocity: the default success region: every counted position within
-            ``success_angle`` of the goal (wrapped for angles), every velocity below ``success_velocity``.
-        success_positions: which positions count (default all).
-        receptive_field: the learning experiment's default receptive-field radii in the state (nx).
-        add_scene: ``add_scene(builder, state_port, prefix)`` adds a ``SceneGraph`` whose geometry follows
-            ``state_port`` and returns it (the views in ``viz`` draw it, live or into a recording, in
-            their own colours); None: the plant is not drawn.
-        view_bounds: the 2-D Meshcat view (xmin, xmax, ymin, ymax) [m] when drawn.
-        height: ``height(x)`` the height [m] of the plant's tip above its pivot per row of x, for plots;
-            ``top`` its value at the goal.
-        derivative: optional ``derivative(X, U)``, ẋ (nx, N) for states X (nx, N) and inputs U (nu, N),
-            the trial axis last, numpy, elementwise per trial (for batched runs); tested against the
-            Drake plant.
+        name: the plant's name in configs, teacher files and messages. A plant found as
+            ``"package.module:NAME"`` is renamed to that string (:func:`mosaic_drake.plants.plant_spec`).
+        add: ``add(builder)`` adds the plant to a ``DiagramBuilder`` and returns it (input port 0: u,
+            output port 0: x). Called once per diagram (each swing-up, observation, and one stand-alone
+            copy for the modules), so it must build a new system each call.
+        configure: ``configure(plant, context)`` writes the plant's parameters into its context (called
+            on every new context; ``lambda plant, context: None`` when the defaults are right).
+        state_names: a name per state entry: a teacher CSV's column names, ``--initial-state``'s order,
+            messages. Its length fixes nx, which must equal ``operating_points.shape[1]``.
+        angle_indices: 0-based state entries that are angles: wrapped to (−π, π] in every difference
+            x − x_i (modules, observation, success). At most two are drawn in plots' phase portraits.
+        operating_points: x_i, shape (n, nx): one MOSAIC module per row, linearized there at u = 0 (it
+            need not be an equilibrium: the forward model keeps f(x_i, 0) as an offset).
+        reward_models: Q_i, shape (n, nx, nx), symmetric: minus the Hessian of the reward at x_i. A
+            negative diagonal entry of a position makes that module's LQR pump that joint (Appendix 2's
+            sign trick); after the trick each Q_i must be positive semi-definite.
+        goal: the state a swing-up must reach, shape (nx,) (usually an operating point): the success
+            region is around it.
+        default_initial_state: where a swing-up (and a sweep's teacher) starts by default, nx entries.
+        module_names: a short name per module (n of them), for legends and the live view.
+
+    With defaults:
+
+    Attributes:
+        default_R: the torque cost R a swing-up, an observation and ``modules`` use by default
+            (default 0.002, the paper's acrobot).
+        imitation_start: where an imitating learner (``imitate``, the sweep's learners) starts by
+            default; None (default): ``default_initial_state``.
+        teacher_cost: the sweep's teacher's torque cost (read through the property ``teacher_R``);
+            None (default): ``default_R``.
+        num_positions: how many leading state entries are positions; the next as many are their
+            velocities (the sign trick, the success region's velocities, phase portraits). None
+            (default): nx // 2.
+        success_angle, success_velocity: declared for a plant's own success region (defaults 0.3 and
+            1.5), but not read: the region is the config's ``success`` (``SuccessRegion``, the same
+            defaults).
+        success_positions: which positions the success region counts (0-based state indices); None
+            (default): all ``num_positions``. E.g. ``(1,)`` for a cart-pole whose cart may stop anywhere.
+        receptive_field: the learning experiment's (``learn``) receptive-field radii, nx entries in the
+            state's units; empty (default): ``learn`` needs ``receptive_field`` in its config.
+        add_scene: ``add_scene(builder, state_port, prefix)`` adds a ``SceneGraph`` named
+            ``<prefix>_scene_graph`` whose geometry follows ``state_port`` and returns it (the views in
+            ``viz`` draw it, live or into a recording, in their own colours); None (default): the plant
+            is not drawn (``--meshcat`` and ``--html`` refuse it; plots still work).
+        view_bounds: the 2-D Meshcat view (xmin, xmax, ymin, ymax) [m] when drawn (default fits the
+            acrobot).
+        height: ``height(x)``: the height [m] of the plant's tip above its pivot per row of x (N, nx),
+            for the swing-up figure's height panel; None (default): no such panel. ``top``: its value at
+            the goal, drawn as a line (default 0).
+        derivative: ``derivative(X, U)``: ẋ (nx, N) for states X (nx, N) and inputs U (nu, N), the trial
+            axis last, numpy, elementwise per trial (a trial's result must not depend on the others).
+            The batched engine (a sweep's default) steps all trials with it; None (default): sweeps
+            need ``engine: per-trial``. Test it against the Drake plant.
+        num_inputs: nu, the size of input port 0 (default 1; teacher files hold ``u`` for one input,
+            ``u_1 … u_nu`` for more).
+        state_symbols: how figures write the state entries, e.g. ``("θ1", …)``; empty (default): the
+            names.
+
+    ``__post_init__`` checks the shapes (naming the field) and fills the derived defaults. Everything
+    else (the module count, plots, the CLI's ``--theta1``: the first angle) derives from these fields.
     """
 
     name: str
@@ -88,10 +129,41 @@ class PlantSpec:
     state_symbols: tuple[str, ...] = ()
 
     def __post_init__(self):
-        nx = self.operating_points.shape[1]
+        name = self.name
+        if not isinstance(name, str) or not name:
+            raise InvalidParameterError("name", f"a plant's name must be a non-empty string, got {name!r}.")
+        for field in ("add", "configure"):
+            if not callable(getattr(self, field)):
+                raise InvalidParameterError(field, f"plant {name!r}: {field} must be callable, got "
+                                                   f"{type(getattr(self, field)).__name__}.")
+        points = check_finite_array("operating_points", self.operating_points)
+        if points.ndim != 2 or points.shape[0] == 0 or points.shape[1] == 0:
+            raise InvalidParameterError(
+                "operating_points", f"plant {name!r}: operating_points must have shape (n, nx), n, nx >= 1, "
+                f"got shape {points.shape}.")
+        n, nx = points.shape
+        object.__setattr__(self, "operating_points", points)
+        object.__setattr__(self, "reward_models",
+                           check_finite_array("reward_models", self.reward_models, (n, nx, nx)))
+        object.__setattr__(self, "goal", check_finite_array("goal", self.goal, (nx,)))
         if len(self.state_names) != nx:
             raise InvalidParameterError(
-                "state_names", f"plant {self.name!r}: {len(self.state_names)} state names for {nx} states.")
+                "state_names", f"plant {name!r}: {len(self.state_names)} state names for {nx} states.")
+        if len(self.default_initial_state) != nx:
+            raise InvalidParameterError(
+                "default_initial_state", f"plant {name!r}: default_initial_state has "
+                f"{len(self.default_initial_state)} entries for {nx} states.")
+        if len(self.module_names) != n:
+            raise InvalidParameterError(
+                "module_names", f"plant {name!r}: {len(self.module_names)} module names for {n} modules.")
+        if not all(isinstance(i, (int, np.integer)) and 0 <= i < nx for i in self.angle_indices):
+            raise InvalidParameterError(
+                "angle_indices", f"plant {name!r}: angle_indices must be state indices in [0, {nx}), got "
+                f"{tuple(self.angle_indices)!r}.")
+        if self.receptive_field and len(self.receptive_field) != nx:
+            raise InvalidParameterError(
+                "receptive_field", f"plant {name!r}: receptive_field has {len(self.receptive_field)} radii "
+                f"for {nx} states.")
         if not self.state_symbols:
             object.__setattr__(self, "state_symbols", tuple(self.state_names))
         if self.num_positions is None:
@@ -119,11 +191,12 @@ class PlantSpec:
 
     def plant_context(self) -> tuple[System, Context]:
         """The plant (one per spec, kept) and a new context holding its parameters."""
-        if self.name not in _PLANT_DIAGRAMS:
+        kept = _PLANT_DIAGRAMS.get(self.name)
+        if kept is None or kept[0] is not self:  # another spec of the same name: its own plant
             builder = DiagramBuilder()
             plant = self.add(builder)
-            _PLANT_DIAGRAMS[self.name] = (builder.Build(), plant)  # the diagram owns the plant
-        plant = _PLANT_DIAGRAMS[self.name][1]
+            _PLANT_DIAGRAMS[self.name] = (self, builder.Build(), plant)  # the diagram owns the plant
+        plant = _PLANT_DIAGRAMS[self.name][2]
         context = plant.CreateDefaultContext()
         self.configure(plant, context)
         return plant, context
