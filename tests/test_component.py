@@ -5,7 +5,7 @@ context, and a run that a monitor ends early reported as such."""
 import numpy as np
 import pytest
 from pydrake.autodiffutils import AutoDiffXd
-from pydrake.common import FindResourceOrThrow
+from pydrake.common import FindResourceOrThrow, RandomGenerator
 from pydrake.examples import AcrobotPlant
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
@@ -20,7 +20,7 @@ from mosaic_drake.core.modules import build_modules
 from mosaic_drake.experiments.config import default_simulator
 from mosaic_drake.plants.acrobot import (ACROBOT_EQUILIBRIA, acrobot_modules, acrobot_reward_model,
                                          set_acrobot_parameters)
-from mosaic_drake.systems.analysis import MakeUnsampledMosaicController, pinned_log_prior
+from mosaic_drake.systems.analysis import CheckedLinearize, MakeUnsampledMosaicController, pinned_log_prior
 from mosaic_drake.systems.controller import MakeMosaicController
 from mosaic_drake.systems.module import MakeMosaicModule
 from mosaic_drake.systems.noise import AddTorqueNoise
@@ -123,7 +123,7 @@ def _closed_loop_eigenvalues(R, index):
     plant_context = plant.GetMyMutableContextFromRoot(context)
     set_acrobot_parameters(plant, plant_context)
     plant_context.SetContinuousState(ACROBOT_EQUILIBRIA[index - 1])
-    linear = Linearize(diagram, context)
+    linear = CheckedLinearize(diagram, context)  # Drake's Linearize, after the package's check
     m = modules[index - 1]
     return np.linalg.eigvals(linear.A()), np.linalg.eigvals(m.A - m.B @ m.K)
 
@@ -269,3 +269,37 @@ def test_the_experiment_diagrams_export_the_ports_a_user_logs():
     observer = MakeObserverDiagram(teacher, ObserveConfig(), acrobot_modules(0.002)).diagram
     assert [observer.get_output_port(i).get_name() for i in range(observer.num_output_ports())] == [
         "observed_state", "responsibility", "log_responsibility", "prediction_errors"]
+
+
+def test_linearizing_the_sampled_loop_is_refused_not_aborted():
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.systems.controller import AddMosaicController
+
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(AcrobotPlant())
+    AddMosaicController(builder, plant_state=plant.get_output_port(0), plant_torque=plant.get_input_port(0),
+                        modules=acrobot_modules(0.002), convertible=True)
+    diagram = builder.Build()
+    with pytest.raises(InvalidParameterError, match="MakeUnsampledMosaicController"):
+        CheckedLinearize(diagram, diagram.CreateDefaultContext())
+
+
+def test_a_convertible_swingup_diagram_clones_and_the_clone_runs_the_same():
+    from mosaic_drake.experiments.swingup import MakeSwingUpDiagram
+
+    parts = MakeSwingUpDiagram(SwingUpConfig(duration=2.0), convertible=True)
+    clone = parts.diagram.Clone()
+    runs = []
+    for diagram in (parts.diagram, clone):
+        simulator = Simulator(diagram)
+        ApplySimulatorConfig(default_simulator(DT), simulator)
+        context = simulator.get_mutable_context()
+        acrobot = diagram.GetSubsystemByName("acrobot")
+        plant_context = acrobot.GetMyMutableContextFromRoot(context)
+        set_acrobot_parameters(acrobot, plant_context)
+        plant_context.SetContinuousState([np.pi / 6, 0.0, 0.0, 0.0])
+        noise = diagram.GetSubsystemByName("torque_noise")  # each RandomSource draws its own default seed
+        noise.SetRandomContext(noise.GetMyMutableContextFromRoot(context), RandomGenerator(3))
+        simulator.AdvanceTo(2.0)
+        runs.append(acrobot.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector())
+    np.testing.assert_array_equal(runs[0], runs[1])

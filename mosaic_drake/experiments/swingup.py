@@ -159,6 +159,7 @@ def MakeSwingUpDiagram(
     meshcat=None,
     ghost=None,
     recording=None,
+    convertible: bool = False,
 ) -> SwingUpDiagram:
     """Builds the swing-up diagram of ``config`` (modules: the plant's at ``config.R`` by default).
 
@@ -175,6 +176,10 @@ def MakeSwingUpDiagram(
         recording: an :class:`~mosaic_drake.viz.recording.HtmlRecording` to draw the run into as well, for
             a standalone page without a server (:func:`~mosaic_drake.viz.meshcat.write_recording`).
         ghost: with a view, a :class:`~mosaic_drake.io.teacher.Teacher` replayed beside the learner.
+        convertible: build the controller from scalar-convertible parts (see
+            :func:`~mosaic_drake.systems.controller.MakeMosaicController`; the same bits, slower), so the
+            diagram can be cloned (``diagram.Clone()``) when it holds no Python system that cannot: a
+            symbolic prior, a learner or a view.
     """
     if not isinstance(config, SwingUpConfig):
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
@@ -207,7 +212,7 @@ def MakeSwingUpDiagram(
     controller = AddMosaicController(
         builder, plant_state=state, plant_torque=torque_input, modules=modules, dt=config.dt,
         sigma=config.sigma, epsilon=config.epsilon, use_prior=prior is not None,
-        torque_limit=config.torque_limit,
+        torque_limit=config.torque_limit, convertible=convertible,
     )
     responsibility = controller.get_responsibility_output_port()
     errors = controller.get_prediction_errors_output_port()

@@ -25,7 +25,7 @@ import numpy as np
 import pydrake.math as drake_math
 from pydrake.symbolic import Expression
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem_
-from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
+from pydrake.systems.primitives import ConstantVectorSource, Linearize, Multiplexer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..core.errors import InvalidParameterError, check_finite_array, check_int
@@ -157,3 +157,22 @@ def pinned_log_prior(num_modules: int, module_index: int, *, others: float = -1e
     values = np.full(num_modules, float(others))
     values[module_index - 1] = 0.0
     return values
+
+
+def CheckedLinearize(system, context, *args, **kwargs):
+    """Drake's ``Linearize(system, context, ...)``, after checking what pydrake 1.51 would abort on.
+
+    ``Linearize`` ends the whole process (``linear_system.cc:89``) when the context mixes continuous and
+    discrete state, which a continuous plant closed by the ticking MOSAIC controller does; this raises
+    :class:`~mosaic_drake.core.errors.InvalidParameterError` naming ``system`` instead, pointing at
+    :func:`MakeUnsampledMosaicController`. Drake's own refusals (a point that is not an equilibrium, a
+    system that does not convert to AutoDiffXd) still come as Drake's ``RuntimeError``.
+    """
+    continuous = context.num_continuous_states() > 0
+    discrete = context.num_discrete_state_groups() > 0 or context.num_abstract_states() > 0
+    if continuous and discrete:
+        raise InvalidParameterError(
+            "system", f"{system.get_name() or type(system).__name__} has both continuous and discrete state "
+            "(a continuous plant closed by the ticking controller), which Drake's Linearize cannot take "
+            "(pydrake 1.51 ends the process); close the loop with MakeUnsampledMosaicController for analysis.")
+    return Linearize(system, context, *args, **kwargs)

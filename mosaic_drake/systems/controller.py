@@ -24,7 +24,8 @@ an observed state signal (Eqs. 5–8) into a mixer in observation mode.
 
 For Drake's analysis tools (``Linearize``, ``ToAutoDiffXd``, ``Clone``) build with ``convertible=True``;
 the sampled controller's state is discrete, so a closed loop with a continuous plant is linearized with
-:func:`~mosaic_drake.systems.analysis.LinearizeMosaicLoop` (see there for why).
+:func:`~mosaic_drake.systems.analysis.MakeUnsampledMosaicController` (see there for why;
+:func:`~mosaic_drake.systems.analysis.CheckedLinearize` refuses the sampled loop where Drake would abort).
 """
 
 from __future__ import annotations
