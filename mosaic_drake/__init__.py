@@ -9,8 +9,8 @@ The layers, each importing only those before it:
 * ``core``: module records, wrap, the sign-trick LQR, the responsibility math, symbols, the learner's
   estimator, errors and input checks;
 * ``plants``: one file per plant (the acrobot, the pendulum, the cart-pole), found by name;
-* ``systems``: the Drake systems (``module_i``, the mixer, noise, the online learner) and the ``Add…``
-  builders;
+* ``systems``: the Drake systems (``module_i``, the mixer, MOSAIC's controller and observer as one
+  ``Diagram`` each, noise, the online learner, the unsampled form for analysis) and the ``Add…`` builders;
 * ``io``: teacher files and atomic writes; ``viz``: Meshcat, figures, diagram pictures;
 * ``experiments``: configs and the ``Make…Diagram`` functions of swing-up, observe, imitate, sweep, learn;
 * ``cli``: the ``mosaic-drake`` command.
@@ -46,7 +46,15 @@ from .plants.acrobot import (
     acrobot_reward_model,
     set_acrobot_parameters,
 )
-from .systems.controller import AddMosaicController, AddMosaicObserver, MosaicController, MosaicObserver
+from .systems.analysis import CheckedLinearize, MakeUnsampledMosaicController, pinned_log_prior
+from .systems.controller import (
+    AddMosaicController,
+    AddMosaicObserver,
+    MakeMosaicController,
+    MakeMosaicObserver,
+    MosaicController,
+    MosaicObserver,
+)
 from .systems.mixer import ResponsibilityMixer
 from .systems.module import AddForwardModels, AddModuleControllers, AddMosaicModule, MakeMosaicModule, MosaicModule
 from .systems.noise import AddTorqueNoise
