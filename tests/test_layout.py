@@ -128,8 +128,9 @@ def test_yaml_scenarios_load_nested_drake_configs_and_refuse_unknown_keys():
         load_config(SwingUpConfig, data="Rx: 1\n")
     with pytest.raises(InvalidParameterError, match="R"):
         load_config(SwingUpConfig, data="R: -1\n")
-    with pytest.raises(Exception):
-        config.R = 3.0  # frozen
+    config.R = -3.0  # a plain dataclass, as Drake's configs: checked when used
+    with pytest.raises(InvalidParameterError, match="R"):
+        config.check()
 
 
 def test_a_plant_is_one_file_declaring_everything():

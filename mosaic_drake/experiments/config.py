@@ -1,8 +1,6 @@
-"""The experiments' configurations: frozen typed dataclasses, loadable from YAML scenarios.
+"""The experiments' configurations: typed dataclasses, loadable from YAML scenarios as Drake's own.
 
-Each config checks itself once, when it is made (a bad field raises
-:class:`~mosaic_drake.core.errors.InvalidParameterError` naming it), and never changes afterwards. A
-scenario file holds a config's own field names::
+A scenario file holds a config's own field names::
 
     # swingup.yaml
     R: 0.001
@@ -12,16 +10,48 @@ scenario file holds a config's own field names::
     success: {angle: 0.2}
     simulator: {integration_scheme: runge_kutta5}
 
-and :func:`load_config` reads it with Drake's ``yaml_load_typed`` (unknown keys and wrong types are
-refused by name). ``yaml_load_typed`` writes fields one by one with ``setattr``, which a frozen dataclass
-refuses, so it fills a mutable twin of the schema that is then frozen. The simulator settings are Drake's
-own ``SimulatorConfig``, nested.
+:func:`load_config` reads it (unknown keys and wrong types are refused by name), and so does Drake's
+``yaml_load_typed`` itself: ``yaml_load_typed(schema=SwingUpConfig, filename="swingup.yaml")``, or with a
+config as a field of one's own scenario dataclass (the pattern of Drake's ``hardware_sim`` example, with
+``defaults=`` layering). The simulator settings are Drake's own ``SimulatorConfig``, nested.
+
+**Plain dataclasses, as Drake's configs.** The configs are mutable dataclasses, like ``SimulatorConfig``
+and the scenarios of Drake's examples, because ``yaml_load_typed`` can load nothing else: it makes the
+default instance (or copies ``defaults=``) and assigns each field the YAML gives with ``setattr``, so a
+frozen dataclass raises ``FrozenInstanceError`` on the first key, loaded directly or nested in a user's
+dataclass. (``LearnConfig``, in :mod:`~mosaic_drake.experiments.learn`, is still frozen; :func:`load_config`
+reads it through a mutable copy of its schema.) They compare equal when their fields are equal
+(``SimulatorConfig``, which has no ``__eq__``, by its fields), survive ``copy.deepcopy`` and ``pickle``
+as equal (``SimulatorConfig`` does not pickle; a config pickles through its fields), and, being mutable,
+are not hashable.
+
+**Checked when made, and when used.** A config checks itself when it is made (a bad field raises
+:class:`~mosaic_drake.core.errors.InvalidParameterError` naming it) and :meth:`Config.check` checks it
+again. ``yaml_load_typed`` assigns fields after the config was made, so :func:`load_config` checks what
+it loaded; a config loaded by ``yaml_load_typed`` directly, or changed after it was made, is checked when
+an experiment uses it: ``plant_spec()``, which every experiment calls on entry, runs :meth:`~Config.check`
+first, so a bad value is refused by name before any work. ``R = None`` stays "the plant's default" until
+it is read, so a scenario that sets only ``plant: pendulum`` gets the pendulum's R.
+
+**Integrators.** The paper's results were measured with Drake's fixed-step ``runge_kutta3``, one step per
+tick (``max_step_size`` = ``dt`` = 0.01 s) and error control off: :func:`default_simulator`. A config
+takes any ``SimulatorConfig`` with one of Drake's schemes (:data:`INTEGRATORS`) starting at t = 0: fixed
+step (error control off, or a scheme without an error estimate, :data:`FIXED_STEP_INTEGRATORS`) with a
+step that divides the tick into whole steps, or error-controlled (then any ``max_step_size`` and an
+``accuracy`` > 0: a negative one makes Drake's step control loop forever), explicit or implicit
+(``radau3``, ``implicit_euler``, ...). A run that can shrink its step has no bound on its steps, so a
+runner of such a config guards its Simulator with
+:func:`~mosaic_drake.experiments.guard.install_divergence_guard`. The batched engine of
+sweeps (:mod:`mosaic_drake.systems.batched`) takes fixed-step explicit schemes only
+(:data:`EXPLICIT_INTEGRATORS`): there all the trials of a batch are one system, so error control would
+give them one shared step and an implicit scheme one Newton iteration, and a trial's result would depend
+on the other trials of its batch (tried: with error-controlled RK3, ``radau3`` or ``implicit_euler``, a
+trial alone and the same trial in a batch of 40 differ), while one stiff trial would slow them all.
 """
 
 import copy
 import dataclasses
 import json
-import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +59,7 @@ from typing import Optional
 
 import numpy as np
 from pydrake.common.yaml import yaml_load, yaml_load_typed
-from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from ..core.errors import (
     DT_RANGE,
@@ -49,8 +79,17 @@ from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
 from .pool import max_workers
 
-#: Drake's fixed-step explicit Runge–Kutta schemes (error control off, fixed step).
-INTEGRATORS = ("runge_kutta2", "runge_kutta3", "runge_kutta5")
+#: The integration schemes a config takes: Drake's, but ``cenic`` (it needs a ``MultibodyPlant``
+#: named "plant").
+INTEGRATORS = tuple(s for s in GetIntegrationSchemes() if s != "cenic")
+
+#: Drake's schemes without an error estimate: they always take fixed steps (``use_error_control`` is
+#: ignored).
+FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler")
+
+#: The explicit schemes, the ones the batched engine takes (with fixed steps).
+EXPLICIT_INTEGRATORS = ("explicit_euler", "semi_explicit_euler", "runge_kutta2", "runge_kutta3",
+                        "runge_kutta5", "bogacki_shampine3")
 
 #: How imitation feeds the observation back: at the same t (the paper's) or following the symbols.
 PRIORS = ("time", "symbolic")
@@ -61,10 +100,19 @@ ENGINES = ("batched", "per-trial")
 #: The paper's seven torque costs of Fig. 8.
 PAPER_R_VALUES = (0.0001, 0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01)
 
+#: The paper's controller tick [s] (the sweep's).
+PAPER_DT = 0.01
 
-def default_simulator(dt: float = 0.01, scheme: str = "runge_kutta3") -> SimulatorConfig:
-    """Fixed-step ``scheme`` with one step per tick ``dt`` and error control off (DESIGN.md)."""
+
+def default_simulator(dt: float = PAPER_DT, scheme: str = "runge_kutta3") -> SimulatorConfig:
+    """Fixed-step ``scheme`` with one step per tick ``dt`` and error control off (the paper's results:
+    runge_kutta3 at dt = 0.01 s)."""
     return SimulatorConfig(integration_scheme=scheme, max_step_size=dt, use_error_control=False)
+
+
+def is_fixed_step(simulator: SimulatorConfig) -> bool:
+    """Does ``simulator`` take fixed steps (error control off, or a scheme without an error estimate)?"""
+    return not simulator.use_error_control or simulator.integration_scheme in FIXED_STEP_INTEGRATORS
 
 
 def _plain(value):
@@ -75,19 +123,81 @@ def _plain(value):
         return {f.name: _plain(getattr(value, f.name)) for f in type(value).__fields__}
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
     return value
 
 
+class _PlantDefault:
+    """A config field whose None reads as the plant's value (``attribute`` of its PlantSpec).
+
+    The None is kept, not filled in when the config is made: ``yaml_load_typed`` sets ``plant`` on a
+    config made for the default plant, and the field must then follow the new plant.
+    """
+
+    def __init__(self, attribute: str):
+        self._attribute = attribute
+
+    def __set_name__(self, owner, name):
+        self._key = f"_{name}_given"
+
+    def __get__(self, config, owner=None):
+        if config is None:
+            return None  # the dataclass field's default
+        value = config.__dict__.get(self._key)
+        if value is not None:
+            return value
+        try:
+            return getattr(plant_spec(config.plant), self._attribute)
+        except InvalidParameterError:  # an unknown plant: check() names it
+            return None
+
+    def __set__(self, config, value):
+        config.__dict__[self._key] = value
+
+    def given(self, config):
+        """The value as given (None: the plant's)."""
+        return config.__dict__.get(self._key)
+
+
+def _given(config, name: str):
+    """Field ``name`` of ``config`` as given: a :class:`_PlantDefault` field's None stays None."""
+    for klass in type(config).__mro__:
+        if name in klass.__dict__:
+            descriptor = klass.__dict__[name]
+            if isinstance(descriptor, _PlantDefault):
+                return descriptor.given(config)
+            break
+    return getattr(config, name)
+
+
 class Config:
-    """Behaviour shared by the configs: a JSON-ready dict and pickling through it."""
+    """Behaviour shared by the configs: :meth:`check`, equality by fields, a JSON-ready dict, pickling."""
+
+    def check(self) -> None:
+        """Checks every field as making the config does.
+
+        Raises:
+            InvalidParameterError: the first bad field, named.
+        """
+        dataclasses.replace(self)  # __init__ runs __post_init__'s checks on a copy
 
     def to_dict(self) -> dict:
         return _plain(self)
 
+    def __eq__(self, other):
+        if type(other) is not type(self):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    __hash__ = None  # mutable
+
     def __reduce__(self):  # SimulatorConfig does not pickle; its fields do
-        return (_from_dict, (type(self), self.to_dict()))
+        state = {}
+        for f in dataclasses.fields(self):
+            value = _given(self, f.name)
+            state[f.name] = _plain(value) if isinstance(value, SimulatorConfig) else value
+        return (_from_dict, (type(self), state))
 
 
 def _from_dict(schema, data):
@@ -113,8 +223,12 @@ def from_dict(schema, data: dict):
     return schema(**kwargs)
 
 
+def _is_frozen(schema) -> bool:
+    return dataclasses.is_dataclass(schema) and schema.__dataclass_params__.frozen
+
+
 def _twin(schema):
-    """A mutable dataclass with ``schema``'s fields, nested config dataclasses twinned too."""
+    """A mutable dataclass with a frozen ``schema``'s fields, for ``yaml_load_typed`` to fill."""
     fields = []
     hints = typing.get_type_hints(schema)
     for f in dataclasses.fields(schema):
@@ -122,7 +236,7 @@ def _twin(schema):
         default = {} if f.default is dataclasses.MISSING else {"default": f.default}
         if f.default_factory is not dataclasses.MISSING:
             default = {"default_factory": f.default_factory}
-        if dataclasses.is_dataclass(kind):
+        if _is_frozen(kind):
             kind = _twin(kind)
             default = {"default_factory": kind}
         if isinstance(default.get("default"), (list, tuple)):  # a mutable default needs a factory
@@ -136,14 +250,14 @@ def _freeze(schema, twin_value):
     hints = typing.get_type_hints(schema)
     for f in dataclasses.fields(schema):
         value = getattr(twin_value, f.name)
-        if dataclasses.is_dataclass(hints[f.name]) and value is not None:
+        if _is_frozen(hints[f.name]) and value is not None:
             value = _freeze(hints[f.name], value)
         kwargs[f.name] = value
     return schema(**kwargs)
 
 
 def load_config(schema, *, filename=None, data: Optional[str] = None):
-    """Reads a ``schema`` config (e.g. :class:`SwingUpConfig`) from a YAML file or string.
+    """Reads a ``schema`` config (e.g. :class:`SwingUpConfig`) from a YAML file or string, and checks it.
 
     Raises:
         InvalidParameterError: an unreadable file, an unknown key, a wrong type or a bad value.
@@ -164,21 +278,25 @@ def load_config_and_keys(schema, *, filename=None, data: Optional[str] = None):
         except (OSError, UnicodeDecodeError) as exc:
             raise InvalidParameterError("config", f"config file {filename} cannot be read: {exc}") from None
     source = filename or "<string>"
-    twin = _twin(schema)
+    target = _twin(schema) if _is_frozen(schema) else schema
     try:
-        loaded = yaml_load_typed(schema=twin, data=data or "{}", allow_schema_with_no_yaml=True)
+        loaded = yaml_load_typed(schema=target, data=data or "{}", allow_schema_with_no_yaml=True)
+    except InvalidParameterError:
+        raise
     except Exception as exc:  # yaml_load_typed raises RuntimeError/yaml errors with the key named
-        message = str(exc).replace(twin.__name__, schema.__name__).splitlines()[0]
+        message = str(exc).replace(target.__name__, schema.__name__).splitlines()[0]
         raise InvalidParameterError("config", f"config {source}: {message}") from None
+    # yaml_load_typed set the fields after the config was made: remake it, which checks them.
+    config = _freeze(schema, loaded) if target is not schema else dataclasses.replace(loaded)
     top = yaml_load(data=data) if data and data.strip() else {}  # parsed above: it is YAML
-    return _freeze(schema, loaded), tuple(top) if isinstance(top, dict) else ()
+    return config, tuple(top) if isinstance(top, dict) else ()
 
 
 # --- the configs -----------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class SuccessRegion(Config):
-    """The swing-up region around the goal (the paper does not define it; DESIGN.md does).
+    """The swing-up region around the goal (the paper does not define it; this package does).
 
     Inside when every counted position's distance to the goal (wrapped for angles) is below ``angle``
     and every velocity below ``velocity``; for the acrobot |wrap(θ1 − π)|, |wrap(θ2)| < 0.3 rad and
@@ -190,9 +308,9 @@ class SuccessRegion(Config):
     stay: float = 3.0
 
     def __post_init__(self):
-        check_positive("success.angle", self.angle)
-        check_positive("success.velocity", self.velocity)
-        check_positive("success.stay", self.stay)
+        self.angle = check_positive("success.angle", self.angle)
+        self.velocity = check_positive("success.velocity", self.velocity)
+        self.stay = check_positive("success.stay", self.stay)
 
     def inside(self, x: np.ndarray, plant: Optional[PlantSpec] = None) -> np.ndarray:
         """Per row of x (…, nx): is the state inside the region around ``plant``'s goal (default acrobot)?"""
@@ -205,56 +323,97 @@ class SuccessRegion(Config):
         )
 
 
-def _check_simulator(simulator, dt: float) -> None:
+def check_simulator(simulator, dt: float, *, batched: bool = False) -> SimulatorConfig:
+    """Checks a Drake ``SimulatorConfig`` for runs ticking every ``dt`` s (see the module docstring)
+    and returns a copy of it; ``batched``: for the batched engine (fixed-step explicit schemes only).
+
+    Raises:
+        InvalidParameterError: naming ``simulator`` or the bad field of it.
+    """
     if not isinstance(simulator, SimulatorConfig):
         raise InvalidParameterError(
             "simulator", f"simulator must be a Drake SimulatorConfig, got {type(simulator).__name__}.")
-    if simulator.integration_scheme not in INTEGRATORS:
+    scheme = simulator.integration_scheme
+    if scheme not in INTEGRATORS:
+        extra = " (cenic needs a MultibodyPlant named 'plant')" if scheme == "cenic" else ""
         raise InvalidParameterError(
             "simulator.integration_scheme",
-            f"simulator.integration_scheme must be one of {', '.join(INTEGRATORS)} (fixed step), "
-            f"got {simulator.integration_scheme!r}.")
-    if simulator.use_error_control:
-        raise InvalidParameterError(
-            "simulator.use_error_control", "simulator.use_error_control must be false: the runs take "
-            "fixed steps (a NaN makes error-controlled RK3 loop forever).")
+            f"simulator.integration_scheme must be one of {', '.join(INTEGRATORS)}, got {scheme!r}{extra}.")
     step = check_positive("simulator.max_step_size", simulator.max_step_size)
-    steps = dt / step
-    if step > dt or abs(steps - round(steps)) > 1e-9:
+    check_positive("simulator.target_realtime_rate", simulator.target_realtime_rate, allow_zero=True)
+    if simulator.start_time != 0.0:
         raise InvalidParameterError(
-            "simulator.max_step_size",
-            f"simulator.max_step_size must divide the tick dt = {dt} into whole steps, got {step}.")
+            "simulator.start_time", f"simulator.start_time must be 0 (the runs start at t = 0), got "
+            f"{simulator.start_time!r}.")
+    fixed = is_fixed_step(simulator)
+    if batched and (not fixed or scheme not in EXPLICIT_INTEGRATORS):
+        kind = "error-controlled" if not fixed else "implicit"
+        raise InvalidParameterError(
+            "simulator", f"With the batched engine, simulator must be a fixed-step explicit scheme "
+            f"({', '.join(EXPLICIT_INTEGRATORS)}; use_error_control: false), got the {kind} {scheme}: the "
+            "trials of a batch are one system, so error control would give them one step and an implicit "
+            "scheme one Newton iteration, and a trial's result would depend on the others. The per-trial "
+            "engine takes any simulator.")
+    if fixed:
+        steps = dt / step
+        if step > dt or abs(steps - round(steps)) > 1e-9:
+            raise InvalidParameterError(
+                "simulator.max_step_size",
+                f"simulator.max_step_size must divide the tick dt = {dt} into whole steps (fixed steps), "
+                f"got {step}.")
+    else:
+        check_positive("simulator.accuracy", simulator.accuracy)
+    return copy.deepcopy(simulator)  # not the caller's object
 
 
-@dataclass(frozen=True)
+def _start(name: str, spec: PlantSpec, state) -> Optional[list[float]]:
+    if state is None:
+        return None
+    x0 = check_finite_array(name, state, (spec.num_states,))
+    if np.any(np.abs(x0) > STATE_RANGE):
+        raise InvalidParameterError(
+            name, f"{name} entries must lie within ±{STATE_RANGE:g} ({', '.join(spec.state_names)}), got "
+            f"{x0.tolist()!r}.")
+    return [float(v) for v in x0]
+
+
+def _region(success) -> SuccessRegion:
+    if not isinstance(success, SuccessRegion):
+        raise InvalidParameterError(
+            "success", f"success must be a SuccessRegion, got {type(success).__name__}.")
+    return dataclasses.replace(success)  # checked, and not the caller's object
+
+
+@dataclass(eq=False)
 class SwingUpConfig(Config):
     """One swing-up trial. The defaults are the paper's Fig. 5 run (R = 0.002, θ1 = π/6, noise on).
 
     Attributes:
         plant: a plant name from :data:`mosaic_drake.plants.PLANTS` (default the paper's acrobot).
         R: torque cost of Eq. 19 [1/(N·m)²], > 0; None: the plant's default (0.002 for the acrobot,
-            the paper's), filled in when the config is made.
+            the paper's), read as the plant's whenever ``R`` is read.
         sigma: responsibility width σ (Eq. 4), > 0.
         epsilon: brief-average time constant ε [s] (Eq. 7); 0 = off.
         dt: controller tick [s]; λ and u update every tick and u is held in between.
         duration: simulated time [s].
         initial_state: x0 (the plant's state order, e.g. θ1, θ2, θ̇1, θ̇2 for the acrobot), stored as
-            a tuple; None: the plant's default (θ1 = π/6 at rest).
+            a list of floats; None: the plant's default (θ1 = π/6 at rest).
         noise: add torque noise N(0, dt) per tick (Appendix 1).
         noise_std: its standard deviation [N·m] when not the paper's √dt; None: √dt.
         seed: the noise seed (same seed, same run).
         torque_limit: optional |u| limit [N·m]; the paper has none.
-        simulator: Drake's ``SimulatorConfig``: a fixed-step explicit Runge–Kutta scheme (the paper's
-            RK4 is not in Drake), error control off, a step dividing dt.
+        simulator: Drake's ``SimulatorConfig``: any of Drake's schemes, fixed step (a step dividing dt;
+            the default, the paper's: runge_kutta3 with one step per tick) or error-controlled (see the
+            module docstring). The paper's RK4 is not in Drake.
         success: the swing-up region.
         min_symbol_duration: the shortest run kept in the symbol sequence [s].
     """
 
     plant: str = "acrobot"
-    R: Optional[float] = None
+    R: Optional[float] = _PlantDefault("default_R")
     sigma: float = 1.0
     epsilon: float = 0.0
-    dt: float = 0.01
+    dt: float = PAPER_DT
     duration: float = 30.0
     initial_state: Optional[list[float]] = None
     noise: bool = True
@@ -266,41 +425,37 @@ class SwingUpConfig(Config):
     min_symbol_duration: float = 0.1
 
     def __post_init__(self):
-        spec = self.plant_spec()
-        if self.R is None:
-            object.__setattr__(self, "R", spec.default_R)
-        object.__setattr__(self, "R", check_cost("R", self.R))
-        check_range("sigma", self.sigma, *SIGMA_RANGE)
-        check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
-        check_range("dt", self.dt, *DT_RANGE, unit=" s")
-        check_positive("duration", self.duration)
+        spec = plant_spec(self.plant)
+        if _given(self, "R") is not None:
+            self.R = check_cost("R", self.R)
+        self.sigma = check_range("sigma", self.sigma, *SIGMA_RANGE)
+        self.epsilon = check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
+        self.dt = check_range("dt", self.dt, *DT_RANGE, unit=" s")
+        self.duration = check_positive("duration", self.duration)
         if self.duration < self.dt:
             raise InvalidParameterError(
                 "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}.")
         check_ticks("duration", self.duration, self.dt)
-        if self.initial_state is not None:
-            object.__setattr__(self, "initial_state", _start("initial_state", spec, self.initial_state))
+        self.initial_state = _start("initial_state", spec, self.initial_state)
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
-        object.__setattr__(self, "seed", check_seed("seed", self.seed))
+        self.seed = check_seed("seed", self.seed)
         if self.torque_limit is not None:
-            check_range("torque_limit", self.torque_limit, 1e-9, 1e9)
+            self.torque_limit = check_range("torque_limit", self.torque_limit, 1e-9, 1e9)
         if self.noise_std is not None:
-            check_range("noise_std", self.noise_std, 1e-12, 1e6)
-        _check_simulator(self.simulator, self.dt)
-        object.__setattr__(self, "simulator", copy.deepcopy(self.simulator))  # not the caller's object
-        if not isinstance(self.success, SuccessRegion):
-            raise InvalidParameterError(
-                "success", f"success must be a SuccessRegion, got {type(self.success).__name__}.")
-        check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
+            self.noise_std = check_range("noise_std", self.noise_std, 1e-12, 1e6)
+        self.simulator = check_simulator(self.simulator, self.dt)
+        self.success = _region(self.success)
+        self.min_symbol_duration = check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
 
     def plant_spec(self) -> PlantSpec:
+        """The plant's ``PlantSpec``, after :meth:`check` (the experiments call this on entry)."""
+        self.check()
         return plant_spec(self.plant)
 
     def initial(self) -> np.ndarray:
         """x0: ``initial_state``, or the plant's default."""
-        spec = self.plant_spec()
-        x0 = spec.default_initial_state if self.initial_state is None else self.initial_state
+        x0 = plant_spec(self.plant).default_initial_state if self.initial_state is None else self.initial_state
         return np.array(x0, dtype=float)
 
     @property
@@ -308,48 +463,40 @@ class SwingUpConfig(Config):
         return self.simulator.integration_scheme
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class ObserveConfig(Config):
     """How to observe: the observer's own modules (plant, torque cost ``R``), σ_obs, ε (Sec. 3.3.1).
 
     Attributes:
         plant: whose modules observe (and whose states the teacher holds).
-        R: the observer's torque cost; None: the plant's default.
+        R: the observer's torque cost; None: the plant's default (read as the plant's).
         sigma: σ_obs of Eq. 8 (the paper's 2). epsilon: ε of Eq. 7 [s] (the paper's 0.02).
         dt: the tick [s]. min_symbol_duration: the shortest run kept in the symbols [s].
     """
 
     plant: str = "acrobot"
-    R: Optional[float] = None
+    R: Optional[float] = _PlantDefault("default_R")
     sigma: float = 2.0
     epsilon: float = 0.02
-    dt: float = 0.01
+    dt: float = PAPER_DT
     min_symbol_duration: float = 0.1
 
     def __post_init__(self):
-        spec = plant_spec(self.plant)
-        object.__setattr__(self, "R", check_cost("R", spec.default_R if self.R is None else self.R))
-        check_range("sigma", self.sigma, *SIGMA_RANGE)
-        check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
-        check_range("dt", self.dt, *DT_RANGE, unit=" s")
-        check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
+        plant_spec(self.plant)
+        if _given(self, "R") is not None:
+            self.R = check_cost("R", self.R)
+        self.sigma = check_range("sigma", self.sigma, *SIGMA_RANGE)
+        self.epsilon = check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
+        self.dt = check_range("dt", self.dt, *DT_RANGE, unit=" s")
+        self.min_symbol_duration = check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
 
     def plant_spec(self) -> PlantSpec:
+        """The plant's ``PlantSpec``, after :meth:`check` (the experiments call this on entry)."""
+        self.check()
         return plant_spec(self.plant)
 
 
-def _start(name: str, spec: PlantSpec, state) -> Optional[tuple[float, ...]]:
-    if state is None:
-        return None
-    x0 = check_finite_array(name, state, (spec.num_states,))
-    if np.any(np.abs(x0) > STATE_RANGE):
-        raise InvalidParameterError(
-            name, f"{name} entries must lie within ±{STATE_RANGE:g} ({', '.join(spec.state_names)}), got "
-            f"{x0.tolist()!r}.")
-    return tuple(float(v) for v in x0)
-
-
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class SweepConfig(Config):
     """The Fig. 8 grid. Trial j of every cell uses noise seed ``seed + j``.
 
@@ -371,11 +518,15 @@ class SweepConfig(Config):
         batch_size: with the batched engine, the most trials per batch (one task); 0: the trials split
             evenly over the workers, at most 1000 per batch.
         prior: how imitation feeds the observation back: ``"time"`` (λ_obs(t) at the same t, the
-            paper's) or ``"symbolic"`` (a belief that follows the recognized sequence, DESIGN.md).
+            paper's) or ``"symbolic"`` (a belief that follows the recognized sequence).
+        simulator: Drake's ``SimulatorConfig`` of every run (teacher and learners; default the paper's
+            fixed-step runge_kutta3, one step per tick). The batched engine takes fixed-step explicit
+            schemes only (see the module docstring); the per-trial engine any a
+            :class:`SwingUpConfig` takes.
     """
 
     plant: str = "acrobot"
-    R_values: list[float] = PAPER_R_VALUES  # stored as a tuple
+    R_values: list[float] = field(default_factory=lambda: list(PAPER_R_VALUES))
     trials: int = 50
     seed: int = 0
     workers: int = 0
@@ -389,6 +540,7 @@ class SweepConfig(Config):
     engine: str = "batched"
     batch_size: int = 0
     prior: str = "time"
+    simulator: SimulatorConfig = field(default_factory=default_simulator)
 
     def __post_init__(self):
         spec = plant_spec(self.plant)
@@ -398,52 +550,54 @@ class SweepConfig(Config):
             raise InvalidParameterError(
                 "engine", f"the batched engine needs the {spec.name}'s vectorized derivative; it has none.")
         try:
-            values = tuple(self.R_values)
+            values = list(self.R_values)
         except TypeError:
             raise InvalidParameterError("R_values", f"R_values must be a list of numbers, got {self.R_values!r}.") from None
         if not values:
             raise InvalidParameterError("R_values", "R_values must hold at least one R.")
-        values = tuple(check_cost("R_values", R) for R in values)
+        values = [check_cost("R_values", R) for R in values]
         if len(set(values)) != len(values):
-            raise InvalidParameterError("R_values", f"R_values must be distinct, got {list(values)!r}.")
-        object.__setattr__(self, "R_values", values)
-        object.__setattr__(self, "trials", check_int(
-            "trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // (2 * len(values)))))
-        check_int("teacher_candidates", self.teacher_candidates, minimum=1)
-        check_seed("seed", self.seed)
+            raise InvalidParameterError("R_values", f"R_values must be distinct, got {values!r}.")
+        self.R_values = values
+        self.trials = check_int(
+            "trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // (2 * len(values))))
+        self.teacher_candidates = check_int("teacher_candidates", self.teacher_candidates, minimum=1)
+        self.seed = check_seed("seed", self.seed)
         check_seed("seed + trials", self.seed + self.trials - 1)
-        check_int("workers", self.workers, minimum=0, maximum=max_workers())
-        check_int("batch_size", self.batch_size, minimum=0, maximum=100_000)
+        self.workers = check_int("workers", self.workers, minimum=0, maximum=max_workers())
+        self.batch_size = check_int("batch_size", self.batch_size, minimum=0, maximum=100_000)
         if self.prior not in PRIORS:
             raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
-        object.__setattr__(self, "learner_initial_state",
-                           _start("learner_initial_state", spec, self.learner_initial_state))
-        object.__setattr__(self, "teacher_initial_state",
-                           _start("teacher_initial_state", spec, self.teacher_initial_state))
-        check_positive("duration", self.duration)
-        check_ticks("duration", self.duration, 0.01)
+        self.learner_initial_state = _start("learner_initial_state", spec, self.learner_initial_state)
+        self.teacher_initial_state = _start("teacher_initial_state", spec, self.teacher_initial_state)
+        self.duration = check_positive("duration", self.duration)
+        check_ticks("duration", self.duration, PAPER_DT)
         if self.teacher_R is not None:
-            check_cost("teacher_R", self.teacher_R)
-        check_range("sigma_obs", self.sigma_obs, *SIGMA_RANGE)
-        check_range("epsilon_obs", self.epsilon_obs, *EPSILON_RANGE, unit=" s")
+            self.teacher_R = check_cost("teacher_R", self.teacher_R)
+        self.sigma_obs = check_range("sigma_obs", self.sigma_obs, *SIGMA_RANGE)
+        self.epsilon_obs = check_range("epsilon_obs", self.epsilon_obs, *EPSILON_RANGE, unit=" s")
+        self.simulator = check_simulator(self.simulator, PAPER_DT, batched=self.engine == "batched")
 
     def plant_spec(self) -> PlantSpec:
+        """The plant's ``PlantSpec``, after :meth:`check` (the experiments call this on entry)."""
+        self.check()
         return plant_spec(self.plant)
 
     def learner_state(self) -> tuple[float, ...]:
         if self.learner_initial_state is not None:
-            return self.learner_initial_state
-        return self.plant_spec().learner_initial_state
+            return tuple(self.learner_initial_state)
+        return plant_spec(self.plant).learner_initial_state
 
     def teacher(self) -> "SwingUpConfig":
-        """The teacher candidates' config (its seed is set per candidate)."""
-        R = self.plant_spec().teacher_R if self.teacher_R is None else self.teacher_R
+        """The teacher candidates' config (its seed is set per candidate), after :meth:`check`."""
+        spec = self.plant_spec()
+        R = spec.teacher_R if self.teacher_R is None else self.teacher_R
         return SwingUpConfig(plant=self.plant, R=R, duration=self.duration,
-                             initial_state=self.teacher_initial_state)
+                             initial_state=self.teacher_initial_state, simulator=self.simulator)
 
     def learner(self, R: float) -> SwingUpConfig:
         return SwingUpConfig(plant=self.plant, R=R, duration=self.duration,
-                             initial_state=self.learner_state())
+                             initial_state=self.learner_state(), simulator=self.simulator)
 
     def observer(self, R: float) -> ObserveConfig:
         return ObserveConfig(plant=self.plant, R=R, sigma=self.sigma_obs, epsilon=self.epsilon_obs)
