@@ -303,3 +303,24 @@ def test_a_convertible_swingup_diagram_clones_and_the_clone_runs_the_same():
         simulator.AdvanceTo(2.0)
         runs.append(acrobot.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector())
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("simulator", [
+    dict(integration_scheme="runge_kutta3", use_error_control=True, accuracy=1e-6, max_step_size=0.01),
+    dict(integration_scheme="implicit_euler", use_error_control=True, accuracy=1e-4, max_step_size=0.01),
+])
+def test_the_runner_takes_an_error_controlled_simulator_and_its_guard_stops_a_diverging_run(simulator):
+    from pydrake.systems.analysis import SimulatorConfig
+
+    from mosaic_drake.core.errors import SimulationFailedError
+
+    config = SwingUpConfig(duration=2.0, simulator=SimulatorConfig(**simulator))
+    run = SwingUpRunner(config).run()
+    assert len(run.t) == 200 and np.all(np.isfinite(run.x))
+    # Module 4's gain with its sign flipped pumps energy in at the top: the state runs away, and the
+    # guard (state bound, step budget) or the mixer ends the run by name instead of looping for ever.
+    wrong = [m if m.index != 4 else type(m)(**{**m.__dict__, "K": -1e3 * m.K}) for m in acrobot_modules(0.002)]
+    top = SwingUpConfig(duration=0.2, simulator=SimulatorConfig(**simulator), noise=False,  # a small budget
+                        initial_state=[np.pi - 0.01, 0.0, 0.0, 0.0])
+    with pytest.raises(SimulationFailedError):
+        SwingUpRunner(top, wrong).run()

@@ -81,7 +81,7 @@ def test_non_finite_input_stops_the_mixer_with_a_clear_message():
     [("initial_state", [np.nan, 0, 0, 0]), ("initial_state", [0, 0]), ("R", 0.0), ("sigma", -1.0),
      ("dt", 0.0), ("duration", -1.0), ("seed", -1), ("torque_limit", 0.0),
      ("simulator", SimulatorConfig(integration_scheme="rk4", max_step_size=0.01, use_error_control=False)),
-     ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.01)),
+     ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.01, accuracy=0.0)),
      ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.03,
                                    use_error_control=False))],
 )

@@ -7,6 +7,7 @@ on that diagram: :meth:`SwingUpRunner.run` resets the context, simulates one tri
 ``simulate_swingup(config=SwingUpConfig())`` runs one trial; for many, build a runner once.
 """
 
+import copy
 from dataclasses import dataclass, replace
 from typing import Optional
 
@@ -41,7 +42,8 @@ from ..systems.noise import AddTorqueNoise, TorqueNoise
 from ..systems.symbolic_prior import SymbolicPrior
 from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
 from ..viz.recording import HtmlRecording
-from .config import SwingUpConfig
+from .config import EXPLICIT_INTEGRATORS, SwingUpConfig, is_fixed_step
+from .guard import install_divergence_guard, step_budget
 
 @dataclass
 class SwingUpResult:
@@ -183,7 +185,8 @@ def MakeSwingUpDiagram(
     """
     if not isinstance(config, SwingUpConfig):
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
-    spec = config.plant_spec()
+    config = copy.deepcopy(config)  # configs are mutable: the diagram keeps the one it was built from
+    spec = config.plant_spec()  # checks the config first (a YAML-loaded or changed one, too)
     modules = check_modules(spec.modules(config.R) if modules is None else modules)
     if modules[0].num_states != spec.num_states:
         raise InvalidParameterError(
@@ -296,7 +299,7 @@ class SwingUpRunner:
                  meshcat=None, ghost=None, learner=None, recording=None):
         self.parts = MakeSwingUpDiagram(config, modules, prior=prior, learner=learner, meshcat=meshcat,
                                         ghost=ghost, recording=recording)
-        self.config = config
+        self.config = self.parts.config
         self.spec = self.parts.spec
         self.modules = list(self.parts.modules)
         self.diagram = self.parts.diagram
@@ -305,8 +308,14 @@ class SwingUpRunner:
         self._ticks = int(round(config.duration / config.dt))
         self._prior = prior
         self.simulator = Simulator(self.diagram)
-        ApplySimulatorConfig(config.simulator, self.simulator)
-        self.simulator.get_mutable_integrator().set_fixed_step_mode(True)
+        ApplySimulatorConfig(config.simulator, self.simulator)  # fixed step or error-controlled, as it says
+        # Any integrator may run, so no run may loop for ever: under error control or an implicit scheme
+        # a non-finite or runaway state, or more steps than the run could need, ends it with a
+        # SimulationFailedError. A fixed-step explicit run takes one known step per tick and the mixer
+        # stops it on a non-finite value, so it keeps its speed without a monitor.
+        simulator = config.simulator
+        if not (is_fixed_step(simulator) and simulator.integration_scheme in EXPLICIT_INTEGRATORS):
+            install_divergence_guard(self.simulator, max_steps=step_budget(config.duration, config.dt))
 
     def run(
         self, *, initial_state=None, seed: Optional[int] = None, record: bool = False,
@@ -330,7 +339,7 @@ class SwingUpRunner:
         self.spec.configure(self.plant, plant_context)
         plant_context.SetContinuousState(x0)
         # x_{−1} = x0 − dt·f(x0, 0): the first measured derivative (x0 − x_{−1})/dt is then f(x0, u_{−1} = 0),
-        # the one DESIGN.md asks for at tick 0, from rest or mid-motion.
+        # the one the loop break asks for at tick 0, from rest or mid-motion.
         previous = x0 - config.dt * self.spec.rest_derivative(x0)
         self.parts.controller.SetInitialState(context, previous)
         if self.parts.learner_hold is not None:
