@@ -324,3 +324,28 @@ def test_the_runner_takes_an_error_controlled_simulator_and_its_guard_stops_a_di
                         initial_state=[np.pi - 0.01, 0.0, 0.0, 0.0])
     with pytest.raises(SimulationFailedError):
         SwingUpRunner(top, wrong).run()
+
+
+def test_publishing_every_step_changes_no_logged_number():
+    from pydrake.systems.analysis import SimulatorConfig
+
+    runs = []
+    for publish in (False, True):
+        simulator = SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=DT, use_error_control=False,
+                                    publish_every_time_step=publish)
+        runs.append(SwingUpRunner(SwingUpConfig(duration=6.0, simulator=simulator)).run(seed=2))
+    for name in ("t", "x", "lam", "u", "errors", "u_applied", "log_lam", "final_state"):
+        np.testing.assert_array_equal(getattr(runs[0], name), getattr(runs[1], name), err_msg=name)
+    assert runs[0].symbols == runs[1].symbols
+
+
+def test_the_configs_target_realtime_rate_is_the_runs():
+    from pydrake.systems.analysis import SimulatorConfig
+
+    simulator = SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=DT, use_error_control=False,
+                                target_realtime_rate=50.0)
+    runner = SwingUpRunner(SwingUpConfig(duration=0.5, simulator=simulator))
+    runner.run()
+    assert runner.simulator.get_target_realtime_rate() == 50.0
+    runner.run(realtime_rate=0.0)  # a run can still say otherwise
+    assert runner.simulator.get_target_realtime_rate() == 0.0

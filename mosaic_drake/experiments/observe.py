@@ -14,7 +14,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
@@ -122,8 +122,9 @@ def MakeObserverDiagram(teacher: Teacher, config: ObserveConfig, modules: Sequen
         builder, observed_state=replay.get_output_port(), modules=modules, dt=config.dt,
         sigma=config.sigma, epsilon=config.epsilon,
     )
-    lam_log = LogVectorOutput(observer.get_responsibility_output_port(), builder, config.dt)
-    err_log = LogVectorOutput(observer.get_prediction_errors_output_port(), builder, config.dt)
+    periodic = {TriggerType.kPeriodic}  # not on forced publishes: one sample per tick, always
+    lam_log = LogVectorOutput(observer.get_responsibility_output_port(), builder, periodic, config.dt)
+    err_log = LogVectorOutput(observer.get_prediction_errors_output_port(), builder, periodic, config.dt)
     lam_log.set_name("log_responsibility")
     err_log.set_name("log_prediction_errors")
     # The ports a user would log, exported: the replayed state, λ_obs and log λ_obs, E_obs.

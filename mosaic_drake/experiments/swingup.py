@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorStatus
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, TriggerType
 from pydrake.systems.primitives import (
     LogVectorOutput,
     Multiplexer,
@@ -254,7 +254,9 @@ def MakeSwingUpDiagram(
         builder.Connect(applied, torque_hold.get_input_port())
         builder.Connect(torque_hold.get_output_port(), learner_system.GetInputPort("applied_torque"))
         builder.Connect(responsibility, learner_system.GetInputPort("responsibility"))
-    logger = LogVectorOutput(stack.get_output_port(), builder, config.dt)
+    # Logged on its period only: a forced publish (SimulatorConfig's publish_every_time_step) must not
+    # add samples, or the realignment below would pair x_k with another tick's λ.
+    logger = LogVectorOutput(stack.get_output_port(), builder, {TriggerType.kPeriodic}, config.dt)
     logger.set_name("log")
     period = 4 * config.dt  # the views' publish period: a power-of-two multiple of the tick (no extra steps)
     replay = None
@@ -319,7 +321,7 @@ class SwingUpRunner:
 
     def run(
         self, *, initial_state=None, seed: Optional[int] = None, record: bool = False,
-        realtime_rate: float = 0.0,
+        realtime_rate: Optional[float] = None,
     ) -> SwingUpResult:
         """Simulates one trial from ``initial_state`` (default: the config's) with noise ``seed``.
 
@@ -331,6 +333,8 @@ class SwingUpRunner:
         x0 = config.initial() if initial_state is None else check_finite_array(
             "initial_state", initial_state, (self.spec.num_states,))
         seed = config.seed if seed is None else check_seed("seed", seed)
+        if realtime_rate is None:  # the config's simulator says (0: as fast as possible)
+            realtime_rate = config.simulator.target_realtime_rate
         realtime_rate = check_positive("realtime_rate", realtime_rate, allow_zero=True)
         context = self.simulator.get_mutable_context()
         self.diagram.SetDefaultContext(context)
