@@ -186,7 +186,7 @@ def test_a_diverged_episode_keeps_what_it_learned(monkeypatch):
     """The run stops (here: its result is refused) after the learner has taken in a whole episode."""
     from mosaic_drake.core.errors import SimulationFailedError
 
-    def fail(self, context, x0, seed):
+    def fail(self, context, x0, seed, stopped=None):
         raise SimulationFailedError(f"The swing-up (seed {seed}) produced a non-finite state.")
 
     monkeypatch.setattr(SwingUpRunner, "_result", fail)

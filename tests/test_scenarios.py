@@ -395,3 +395,12 @@ def test_extract_simulator_config_aborts_on_a_fixed_step_error_estimating_integr
               "use_error_control=False), s)\nExtractSimulatorConfig(s)\n")
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert result.returncode != 0 and "accuracy_in_use" in result.stderr
+
+
+def test_a_duration_that_is_not_a_whole_number_of_ticks_is_refused_by_name():
+    from mosaic_drake.core.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match="whole number of ticks") as refused:
+        SwingUpConfig(duration=0.025)  # 2.5 ticks: it ran 2 and said 0.025
+    assert refused.value.parameter == "duration"
+    assert SwingUpConfig(duration=0.07).duration == 0.07  # 7 ticks, whatever its last bit

@@ -110,6 +110,15 @@ def default_simulator(dt: float = PAPER_DT, scheme: str = "runge_kutta3") -> Sim
     return SimulatorConfig(integration_scheme=scheme, max_step_size=dt, use_error_control=False)
 
 
+def _check_whole_ticks(duration: float, dt: float) -> None:
+    """A run is a whole number of ticks: 0.025 s at dt = 0.01 s would run 2 ticks (or 3) and say 0.025."""
+    ticks = duration / dt
+    if abs(ticks - round(ticks)) > 1e-9 * max(1.0, ticks):
+        raise InvalidParameterError(
+            "duration", f"duration must be a whole number of ticks (dt = {dt:g} s), got {duration:g} s "
+            f"({ticks:.6g} ticks).")
+
+
 def is_fixed_step(simulator: SimulatorConfig) -> bool:
     """Does ``simulator`` take fixed steps (error control off, or a scheme without an error estimate)?"""
     return not simulator.use_error_control or simulator.integration_scheme in FIXED_STEP_INTEGRATORS
@@ -436,6 +445,7 @@ class SwingUpConfig(Config):
             raise InvalidParameterError(
                 "duration", f"duration must be at least one tick (dt = {self.dt}), got {self.duration}.")
         check_ticks("duration", self.duration, self.dt)
+        _check_whole_ticks(self.duration, self.dt)
         self.initial_state = _start("initial_state", spec, self.initial_state)
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
@@ -572,6 +582,7 @@ class SweepConfig(Config):
         self.teacher_initial_state = _start("teacher_initial_state", spec, self.teacher_initial_state)
         self.duration = check_positive("duration", self.duration)
         check_ticks("duration", self.duration, PAPER_DT)
+        _check_whole_ticks(self.duration, PAPER_DT)
         if self.teacher_R is not None:
             self.teacher_R = check_cost("teacher_R", self.teacher_R)
         self.sigma_obs = check_range("sigma_obs", self.sigma_obs, *SIGMA_RANGE)
