@@ -6,32 +6,90 @@ resources"): a CLI refusal exits 2 with ONE line on stderr naming the parameter 
 API refusal raises InvalidParameterError (or TeacherFileError) naming it; nothing the user had is
 changed (bytes, mtime, file type). Where the right answer is a sensible result, that is asserted.
 
-Everything that could hang, fork or abort runs in a subprocess (its own session, an address-space
-limit, a timeout), so a hang or a C++ abort is a failing case, not a stuck or dead suite.
+What runs where, and why:
+
+* In the test process (tests/_inprocess.py), so that a case costs its own work and not a pydrake
+  import: every CLI refusal (sections 1-3) and the observe runs of section 5, through
+  ``mosaic_drake.cli.main(argv)`` in the case's folder, with its exit status and what reaches file
+  descriptors 1 and 2 taken as a child's would be (an escaping exception is a traceback and status 1;
+  warnings print as a fresh interpreter prints them); every Python-API case (sections 2 and 4) as a
+  direct call; --help (section 9: argparse reads COLUMNS each time it formats a page, so the width is
+  set per case). Each call runs under a watchdog (a hang fails the case), an address-space limit like
+  a child's (a memory blow-up is a MemoryError, not a dead test process) and a check that it left the
+  working directory, the environment, the SIGTERM/SIGINT handlers and sys.stdout/stderr as they were.
+  Section 2's hostile teachers are read with zlib's inflation metered and capped (InflateMeter), so a
+  zip bomb that were not refused would be stopped at 64 MiB, not inflated into the test process.
+* In processes of their own, where the process boundary is the point:
+  - a closed stdout (section 6), where the exit status of the process is what is checked: an
+    interpreter that starts with descriptor 1 closed is a child of its own per case; a stdout pipe
+    whose read end goes away before anything is written is a child forked from one server
+    (tests/_inprocess.py serve: its own process and exit status, the streams its interpreter start
+    made, only the pydrake import shared);
+  - a terminal's encoding (section 7): PYTHONIOENCODING and the C locale act when an interpreter
+    starts, so one server is started with each environment and each command runs in a child forked
+    from it;
+  - the network (section 8): the listening sockets a process holds, read from /proc; one child per case.
+  Every child has its own session, an address-space limit and a timeout that only catches hangs.
+
+No case is bounded in seconds: "refused before reading it all" is asserted on the work done (bytes
+the process read, bytes inflated, memory allocated), each meter shown to see what it measures.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
-import math
 import os
 import resource
 import signal
 import stat
 import subprocess
 import sys
-import textwrap
 import time
+import tracemalloc
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pydrake.examples import AcrobotPlant
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.framework import DiagramBuilder
+
+from mosaic_drake import (
+    ACROBOT_EQUILIBRIA,
+    AddAcrobot,
+    AddMosaicController,
+    AddMosaicModule,
+    AddTorqueNoise,
+    LearnConfig,
+    ObserveConfig,
+    SweepConfig,
+    SwingUpConfig,
+    acrobot_modules,
+    build_modules,
+    imitate,
+    learner_config,
+    load_config,
+    load_teacher,
+    observe,
+    responsibility,
+    run_sweep,
+    save_teacher,
+)
+from mosaic_drake.experiments.batch import run_batch
+from mosaic_drake.io.teacher import Teacher
+from mosaic_drake.systems.batched import BatchTrial
+
+from ._inprocess import Hung, InflateMeter, OverBudget, bytes_read, call_api, run_main
 
 PY = sys.executable
-TIMEOUT = 120  # s: for commands that do real work
-REFUSAL_TIMEOUT = 30  # s: a refusal comes before any work, so this only catches hangs
+#: Timeouts only turn a hang into a failing case; they bound nothing a busy machine could exceed.
+WORK_TIMEOUT = 600  # s: for commands that do real work
+REFUSAL_TIMEOUT = 300  # s: a refusal comes before any work
 MEMORY_LIMIT = 4 * 2**30  # bytes of address space per child: a memory blow-up fails, not the machine
+INFLATE_BUDGET = 64 * 2**20  # bytes an in-process teacher case may inflate before it is stopped
 
 
 # --- helpers -------------------------------------------------------------------------------------
@@ -41,17 +99,17 @@ def _limits():
 
 
 class Run:
-    def __init__(self, returncode, stdout, stderr, elapsed):
-        self.returncode, self.stdout, self.stderr, self.elapsed = returncode, stdout, stderr, elapsed
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
     def __repr__(self):
         return f"<exit {self.returncode}; stderr {self.stderr[-600:]!r}; stdout {self.stdout[-300:]!r}>"
 
 
 def run(argv, cwd, *, env=None, timeout=REFUSAL_TIMEOUT, stdout=subprocess.PIPE, prefix=None) -> Run:
-    """Runs ``argv`` in its own session with a memory limit; on timeout kills that session and fails."""
+    """Runs ``argv`` in a child, in its own session with a memory limit; on timeout kills that session
+    and fails. For the cases where the process boundary is the point; the rest use :func:`cli`."""
     full = (prefix or [PY, "-m", "mosaic_drake"]) + [str(a) for a in argv]
-    start = time.monotonic()
     proc = subprocess.Popen(full, cwd=cwd, env=env, stdout=stdout, stderr=subprocess.PIPE,
                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_limits, text=True,
                             errors="replace")
@@ -61,7 +119,25 @@ def run(argv, cwd, *, env=None, timeout=REFUSAL_TIMEOUT, stdout=subprocess.PIPE,
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
         pytest.fail(f"hung: {' '.join(full[2:])} ran over {timeout} s and was killed")
-    return Run(proc.returncode, out or "", err or "", time.monotonic() - start)
+    return Run(proc.returncode, out or "", err or "")
+
+
+def cli(argv, cwd, *, timeout=REFUSAL_TIMEOUT):
+    """``mosaic-drake argv`` in ``cwd``, in this process (see tests/_inprocess.py): its exit status,
+    stdout and stderr as a child's would be. A hang or an inflation over budget fails the case."""
+    try:
+        return run_main(argv, cwd, timeout=timeout)
+    except (Hung, OverBudget) as exc:
+        pytest.fail(f"mosaic-drake {' '.join(map(str, argv))}: {exc!r}")
+
+
+def api(function, cwd: Path, timeout=REFUSAL_TIMEOUT) -> dict:
+    """``function()`` in ``cwd``, in this process: ``{"ok": True, "value"}`` or the exception's
+    ``type``, ``kinds`` (its classes' names), ``parameter`` and ``message``."""
+    try:
+        return call_api(function, cwd, timeout=timeout)
+    except (Hung, OverBudget) as exc:
+        pytest.fail(f"{getattr(function, '__qualname__', function)}: {exc!r}")
 
 
 def lines(text):
@@ -75,7 +151,7 @@ def _names(stderr, words):
         assert any(o.lower() in low for o in options), f"stderr does not name {options}: {stderr!r}"
 
 
-def assert_refused(r: Run, *words):
+def assert_refused(r, *words):
     assert "Traceback" not in r.stderr, r
     assert r.returncode == 2, r
     assert len(lines(r.stderr)) == 1, f"want one line on stderr: {r}"
@@ -110,23 +186,27 @@ def assert_unchanged(before: dict, after: dict, *, allow_new=False):
 def teacher_file(tmp_path_factory):
     """A successful swing-up saved as a teacher (t, x, u, lam, config), made once."""
     folder = tmp_path_factory.mktemp("teacher")
-    r = run(["swingup", "--duration", "15", "--save", "t.npz", "--json"], folder, timeout=TIMEOUT)
+    r = cli(["swingup", "--duration", "15", "--save", "t.npz", "--json"], folder, timeout=WORK_TIMEOUT)
     assert r.returncode == 0 and json.loads(r.stdout)["success"], r
     return folder / "t.npz"
+
+
+def _fill_work(folder: Path, teacher_file: Path) -> Path:
+    (folder / "t.npz").write_bytes(teacher_file.read_bytes())
+    with np.load(teacher_file) as a:
+        rows = np.column_stack([a["t"], a["x"]])
+    (folder / "t.csv").write_text("t,theta1,theta2,theta1dot,theta2dot\n"
+                                  + "\n".join(",".join(repr(float(v)) for v in row) for row in rows[:300]) + "\n")
+    (folder / "s.yaml").write_text("R: 0.002\nduration: 1\n")
+    (folder / "d").mkdir()
+    (folder / "f.txt").write_text("keep me\n")
+    return folder
 
 
 @pytest.fixture
 def work(tmp_path, teacher_file):
     """tmp_path holding t.npz (the teacher), t.csv, s.yaml, a folder d/ and a regular file f.txt."""
-    (tmp_path / "t.npz").write_bytes(teacher_file.read_bytes())
-    with np.load(teacher_file) as a:
-        rows = np.column_stack([a["t"], a["x"]])
-    (tmp_path / "t.csv").write_text("t,theta1,theta2,theta1dot,theta2dot\n"
-                                    + "\n".join(",".join(repr(float(v)) for v in row) for row in rows[:300]) + "\n")
-    (tmp_path / "s.yaml").write_text("R: 0.002\nduration: 1\n")
-    (tmp_path / "d").mkdir()
-    (tmp_path / "f.txt").write_text("keep me\n")
-    return tmp_path
+    return _fill_work(tmp_path, teacher_file)
 
 
 def _npz_bytes(**arrays):
@@ -195,13 +275,28 @@ def _declared_size_lie(path: Path):
 def big_files(tmp_path_factory):
     """The expensive hostile files, made once: a >1 GB zip bomb and a CSV of 10⁷ rows."""
     folder = tmp_path_factory.mktemp("big")
-    _make_bomb(folder / "bomb.npz", 2**25 + 2**21)  # 1.13 GB of zeros, ~1 MB on disk
-    with open(folder / "rows.csv", "w") as f:
-        f.write("t,theta1,theta2,theta1dot,theta2dot\n")
-        block = 10**6
-        for start in range(0, 10**7, block):
-            f.write("".join(f"{i},0,0,0,0\n" for i in range(start, start + block)))
+    _make_bomb(folder / "bomb.npz", 2**25 + 2**21)  # 1.13 GB of zeros, ~5 MB on disk
+    _write_counting_csv(folder / "rows.csv", 10**7)
     return folder
+
+
+def _write_counting_csv(path: Path, rows: int) -> None:
+    """The teacher header, then the rows f"{i},0,0,0,0" for i = 0 … rows-1, their digits made with numpy
+    a block at a time (numbers of one length, at most 10⁶ of them), not formatted one by one."""
+    suffix = np.frombuffer(b",0,0,0,0\n", dtype=np.uint8)
+    with open(path, "wb") as f:
+        f.write(b"t,theta1,theta2,theta1dot,theta2dot\n")
+        lo = 0
+        while lo < rows:
+            digits = len(str(lo))
+            hi = min(rows, 10**digits, lo + 10**6)
+            numbers = np.arange(lo, hi, dtype=np.int64)
+            block = np.empty((hi - lo, digits + suffix.size), dtype=np.uint8)
+            for k in range(digits):
+                block[:, digits - 1 - k] = 48 + (numbers // 10**k) % 10
+            block[:, digits:] = suffix
+            f.write(block.tobytes())
+            lo = hi
 
 
 def hostile_file(kind: str, folder: Path, big: Path | None = None) -> Path:
@@ -377,58 +472,74 @@ def test_cli_refuses(work, argv, words):
     for name, text in CONFIG_FILES.items():
         (work / name).write_text(text)
     before = snapshot(work)
-    r = run([a.replace("{tmp}", str(work)) for a in argv], work)
+    r = cli([a.replace("{tmp}", str(work)) for a in argv], work)
     assert_refused(r, *words)
     assert_unchanged(before, snapshot(work))
 
 
 # --- 2. files: hostile teachers through the CLI and the API -----------------------------------
 
+def _meter_reads(path: Path) -> None:
+    """bytes_read() sees what this process reads: reading 1 MiB of ``path`` counts at least 1 MiB."""
+    start = bytes_read()
+    with open(path, "rb", buffering=0) as f:
+        got = len(f.read(2**20))
+    assert got == 2**20 and bytes_read() - start >= got, "/proc/self/io rchar does not count reads"
+
+
+def _refused_before_reading_it_all(path: Path, read: int) -> None:
+    """The 10⁷-row CSV is refused at the sample limit (2·10⁶ rows by default): well before its end."""
+    size = path.stat().st_size
+    assert read < size / 2, f"read {read} bytes of the {size}-byte CSV before refusing it"
+
+
+@contextlib.contextmanager
+def _without_cyclic_gc(kind: str):
+    """For the 10⁷-row CSV: the package parses 2·10⁶ rows (4·10⁶ new lists and tuples, none in a
+    cycle) before it refuses, and each of those allocations counts towards a pass of the cyclic
+    collector over this test process's whole heap; that doubles the case's time and changes nothing
+    it asserts (the memory they hold is freed by reference counting all the same)."""
+    paused = kind == "csv-10M-rows" and gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if paused:
+            gc.enable()
+
+
+def _refused_before_inflating(meter: InflateMeter) -> None:
+    assert meter.inflated <= 2**20, f"inflated {meter.inflated} bytes of a >1 GB bomb before refusing it"
+
+
 @pytest.mark.parametrize("kind", FILE_KINDS)
-def test_cli_refuses_hostile_teacher(work, big_files, kind):
+def test_cli_refuses_hostile_teacher(work, big_files, kind, monkeypatch):
     path = hostile_file(kind, work, big_files)
+    if kind == "csv-10M-rows":
+        _meter_reads(path)
     before = snapshot(work)
-    r = run(["observe", path, "--json"], work)
+    meter = InflateMeter(monkeypatch, INFLATE_BUDGET)
+    start = bytes_read()
+    with _without_cyclic_gc(kind):
+        r = cli(["observe", path, "--json"], work)
+    read = bytes_read() - start
     assert_refused(r, path.name, *FILE_WORDS.get(kind, ()))
     assert_unchanged(before, snapshot(work))
+    if kind == "csv-10M-rows":
+        _refused_before_reading_it_all(path, read)
+    if kind == "zip-bomb":
+        _refused_before_inflating(meter)
 
 
 @pytest.mark.parametrize("kind", ["spans-1e6-s", "zip-bomb", "pickled-object"])
-def test_cli_imitate_refuses_hostile_teacher(work, big_files, kind):
+def test_cli_imitate_refuses_hostile_teacher(work, big_files, kind, monkeypatch):
     path = hostile_file(kind, work, big_files)
-    r = run(["imitate", "--teacher", path, "--json"], work)
+    meter = InflateMeter(monkeypatch, INFLATE_BUDGET)
+    r = cli(["imitate", "--teacher", path, "--json"], work)
     assert_refused(r, path.name, *FILE_WORDS.get(kind, ()))
-
-
-API_PRELUDE = """
-import json, os, sys, traceback
-import numpy as np
-from mosaic_drake import *
-from mosaic_drake.io.teacher import TeacherFileError, Teacher
-from mosaic_drake.experiments.batch import run_batch
-from mosaic_drake.systems.batched import BatchTrial
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.analysis import SimulatorConfig
-TMP = os.environ["HOSTILE_TMP"]
-def case():
-{body}
-try:
-    value = case()
-    print(json.dumps({{"ok": True, "value": value}}, default=repr))
-except BaseException as exc:
-    print(json.dumps({{"ok": False, "type": type(exc).__name__,
-                      "kinds": [k.__name__ for k in type(exc).__mro__],
-                      "parameter": getattr(exc, "parameter", None), "message": str(exc)}}))
-"""
-
-
-def api(body: str, cwd: Path, timeout=REFUSAL_TIMEOUT) -> dict:
-    code = API_PRELUDE.format(body=textwrap.indent(textwrap.dedent(body), "    "))
-    env = dict(os.environ, HOSTILE_TMP=str(cwd))
-    r = run(["-c", code], cwd, env=env, timeout=timeout, prefix=[PY])
-    out = lines(r.stdout)
-    assert r.returncode == 0 and out, f"the API case crashed the interpreter: {r}"
-    return json.loads(out[-1])
+    if kind == "zip-bomb":
+        _refused_before_inflating(meter)
 
 
 def assert_api_refused(result: dict, word, kinds=("InvalidParameterError",)):
@@ -440,26 +551,58 @@ def assert_api_refused(result: dict, word, kinds=("InvalidParameterError",)):
 
 
 @pytest.mark.parametrize("kind", FILE_KINDS)
-def test_api_load_teacher_refuses(work, big_files, kind):
+def test_api_load_teacher_refuses(work, big_files, kind, monkeypatch):
     path = hostile_file(kind, work, big_files)
+    if kind == "csv-10M-rows":
+        _meter_reads(path)
     before = snapshot(work)
     if kind in ("spans-1e6-s", "csv-spans-1e6-s"):  # loading is fine; observing it must not run 10⁸ ticks
-        body = f"return observe(load_teacher({str(path)!r})).duration"
+        def case():
+            return observe(load_teacher(str(path))).duration
     else:
-        body = f"return repr(load_teacher({str(path)!r}))[:80]"
-    result = api(body, work)
+        def case():
+            return repr(load_teacher(str(path)))[:80]
+    meter = InflateMeter(monkeypatch, INFLATE_BUDGET)
+    start = bytes_read()
+    with _without_cyclic_gc(kind):
+        result = api(case, work)
+    read = bytes_read() - start
     assert_api_refused(result, (path.name,), kinds=("TeacherFileError", "InvalidParameterError"))
     for extra in FILE_WORDS.get(kind, ()):
         assert any(e in result["message"].lower() for e in extra), result
     assert_unchanged(before, snapshot(work))
+    if kind == "csv-10M-rows":
+        _refused_before_reading_it_all(path, read)
+    if kind == "zip-bomb":
+        _refused_before_inflating(meter)
 
 
-def test_zip_bomb_is_refused_before_loading(work, big_files):
-    """The members' declared sizes are checked first: refusing takes well under the time to inflate."""
-    start = time.monotonic()
-    result = api(f"return load_teacher({str(big_files / 'bomb.npz')!r}).x.shape", work)
+def test_zip_bomb_is_refused_before_loading(work, big_files, monkeypatch):
+    """The members' declared sizes are checked first: refusing the bomb inflates (next to) none of its
+    1.13 GB and allocates a sliver of it. Both meters are shown to see what they measure first."""
+    bomb = big_files / "bomb.npz"
+    with zipfile.ZipFile(bomb) as z:
+        declared = sum(m.file_size for m in z.infolist())
+    assert declared > 2**30 and declared > 100 * bomb.stat().st_size
+    meter = InflateMeter(monkeypatch, INFLATE_BUDGET)
+    with zipfile.ZipFile(bomb) as z, z.open("x.npy") as f:  # the meter sees zipfile inflate
+        f.read(2**20)
+    assert meter.inflated >= 2**20, meter.inflated
+    meter.inflated = 0
+    tracemalloc.start()
+    try:
+        seen = np.ones(2**22)  # tracemalloc sees numpy's arrays: 32 MiB
+        assert tracemalloc.get_traced_memory()[1] >= seen.nbytes
+        del seen
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        result = api(lambda: load_teacher(bomb).x.shape, work)
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
     assert_api_refused(result, ("uncompress", "expand", "size"), kinds=("TeacherFileError",))
-    assert time.monotonic() - start < 5.0
+    _refused_before_inflating(meter)
+    assert peak < 16 * 2**20, f"refusing the bomb allocated {peak} bytes"
 
 
 # --- 3. outputs ----------------------------------------------------------------------------------
@@ -513,7 +656,7 @@ def test_outputs_never_destroy(work, argv, words):
     null = _null_device(work)
     null_kind = stat.S_IFMT(os.stat(null).st_mode)
     before = snapshot(work)
-    r = run([a.replace("{null}", str(null)) for a in argv], work)
+    r = cli([a.replace("{null}", str(null)) for a in argv], work)
     assert_refused(r, *words)
     assert_unchanged(before, snapshot(work))
     assert stat.S_IFMT(os.stat(null).st_mode) == null_kind == stat.S_IFCHR
@@ -523,102 +666,123 @@ def test_a_refused_output_leaves_the_previous_file(work):
     """An existing plot survives a run whose other output cannot be written."""
     (work / "a.png").write_bytes(b"previous")
     before = snapshot(work)
-    r = run(["swingup", "--duration", "1", "--plot", "a.png", "--html", "/proc/hostile/x.html"], work)
+    r = cli(["swingup", "--duration", "1", "--plot", "a.png", "--html", "/proc/hostile/x.html"], work)
     assert_refused(r, "--html")
     assert_unchanged(before, snapshot(work))
 
 
 # --- 4. the Python API ---------------------------------------------------------------------------
 
-MODS = "acrobot_modules(0.002)"
+def _mods():
+    return acrobot_modules(0.002)
+
+
+def _acrobot():
+    builder = DiagramBuilder()
+    return builder, AddAcrobot(builder)
+
+
+def _controller(**kwargs):
+    builder, plant = _acrobot()
+    kwargs.setdefault("modules", _mods())
+    return AddMosaicController(builder, plant_state=plant.get_output_port(), plant_torque=plant.get_input_port(),
+                               **kwargs)
+
+
+def _noise(std):
+    builder, plant = _acrobot()
+    return AddTorqueNoise(builder, torque_input=plant.get_input_port(), std=std)
+
+
+def _trial(**kwargs):
+    return BatchTrial(**{"modules": tuple(_mods()), "x0": (0.5, 0, 0, 0), "seed": 0, **kwargs})
+
+
+def _long_teacher(theta1):
+    return Teacher(t=np.linspace(0, 1e6, 10), x=np.tile([theta1, 0, 0, 0], (10, 1)))
+
+
+def _onto_fifo(tmp):
+    os.mkfifo(tmp / "p.npz")
+    return save_teacher(str(tmp / "p.npz"), Teacher(t=np.arange(3.0), x=np.zeros((3, 4))))
+
+
+#: (id, the call given the case's folder, the parameter its refusal names). Each runs in the case's
+#: folder, so that a YAML tag that ran ``touch pwned`` would leave a file there.
 API_CASES = [
-    ("SwingUpConfig-R-1e308", "SwingUpConfig(R=1e308)", "R"),
-    ("SwingUpConfig-R-1e-300", "SwingUpConfig(R=1e-300)", "R"),
-    ("SwingUpConfig-sigma-1e-300", "SwingUpConfig(sigma=1e-300)", "sigma"),
-    ("SwingUpConfig-sigma-1e300", "SwingUpConfig(sigma=1e300)", "sigma"),
-    ("SwingUpConfig-epsilon-1e300", "SwingUpConfig(epsilon=1e300)", "epsilon"),
-    ("SwingUpConfig-duration-1e9", "SwingUpConfig(duration=1e9)", "duration"),
-    ("SwingUpConfig-dt-1e-9", "SwingUpConfig(dt=1e-9, simulator=SimulatorConfig(integration_scheme="
-     "'runge_kutta3', max_step_size=1e-9, use_error_control=False))", ("dt", "tick")),
-    ("SwingUpConfig-theta1-1e20", "SwingUpConfig(initial_state=[1e20, 0, 0, 0])", "initial_state"),
-    ("SwingUpConfig-R-string", "SwingUpConfig(R='0.002; rm -rf')", "R"),
-    ("ObserveConfig-R-1e308", "ObserveConfig(R=1e308)", "R"),
-    ("ObserveConfig-sigma-1e-300", "ObserveConfig(sigma=1e-300)", "sigma"),
-    ("ObserveConfig-sigma-1e300", "ObserveConfig(sigma=1e300)", "sigma"),
-    ("ObserveConfig-epsilon-1e300", "ObserveConfig(epsilon=1e300)", "epsilon"),
-    ("SweepConfig-duplicate-R", "SweepConfig(R_values=[0.001, 0.001])", "R_values"),
-    ("SweepConfig-workers-10000", "SweepConfig(workers=10000)", "workers"),
-    ("SweepConfig-trials-1e9", "SweepConfig(trials=10**9)", "trials"),
-    ("SweepConfig-R-1e308", "SweepConfig(R_values=[1e308])", "R"),
-    ("SweepConfig-duration-1e9", "SweepConfig(duration=1e9)", "duration"),
-    ("LearnConfig-episodes-1e9", "LearnConfig(episodes=10**9)", "episodes"),
-    ("LearnConfig-duration-1e9", "LearnConfig(duration=1e9)", "duration"),
-    ("LearnConfig-perturb-1e300", "LearnConfig(perturb=1e300)", "perturb"),
-    ("load_config-tiny-dt", "load_config(SwingUpConfig, data='dt: 1.0e-9\\nsimulator: {max_step_size: 1.0e-9}')",
-     ("dt", "tick")),
-    ("load_config-R-nan", "load_config(SwingUpConfig, data='R: .nan')", "R"),
-    ("load_config-duration-1e9", "load_config(SwingUpConfig, data='duration: 1.0e+9')", "duration"),
-    ("load_config-python-tag", "load_config(SwingUpConfig, data=\"!!python/object/apply:os.system ['touch pwned']\")",
-     "config"),
-    ("load_config-malformed", "load_config(SwingUpConfig, data='R: [')", "config"),
-    ("observe-long-teacher", "observe(Teacher(t=np.linspace(0, 1e6, 10), x=np.tile([0.5, 0, 0, 0], (10, 1))))",
-     ("duration", "tick")),
-    ("imitate-long-teacher", "imitate(Teacher(t=np.linspace(0, 1e6, 10), x=np.tile([3.14, 0, 0, 0], (10, 1))))",
-     ("duration", "tick")),
-    ("imitate-config-duration-1e9", "imitate(os.path.join(TMP, 't.npz'), config=learner_config(duration=1e9))",
+    ("SwingUpConfig-R-1e308", lambda tmp: SwingUpConfig(R=1e308), "R"),
+    ("SwingUpConfig-R-1e-300", lambda tmp: SwingUpConfig(R=1e-300), "R"),
+    ("SwingUpConfig-sigma-1e-300", lambda tmp: SwingUpConfig(sigma=1e-300), "sigma"),
+    ("SwingUpConfig-sigma-1e300", lambda tmp: SwingUpConfig(sigma=1e300), "sigma"),
+    ("SwingUpConfig-epsilon-1e300", lambda tmp: SwingUpConfig(epsilon=1e300), "epsilon"),
+    ("SwingUpConfig-duration-1e9", lambda tmp: SwingUpConfig(duration=1e9), "duration"),
+    ("SwingUpConfig-dt-1e-9", lambda tmp: SwingUpConfig(dt=1e-9, simulator=SimulatorConfig(
+        integration_scheme="runge_kutta3", max_step_size=1e-9, use_error_control=False)), ("dt", "tick")),
+    ("SwingUpConfig-theta1-1e20", lambda tmp: SwingUpConfig(initial_state=[1e20, 0, 0, 0]), "initial_state"),
+    ("SwingUpConfig-R-string", lambda tmp: SwingUpConfig(R="0.002; rm -rf"), "R"),
+    ("ObserveConfig-R-1e308", lambda tmp: ObserveConfig(R=1e308), "R"),
+    ("ObserveConfig-sigma-1e-300", lambda tmp: ObserveConfig(sigma=1e-300), "sigma"),
+    ("ObserveConfig-sigma-1e300", lambda tmp: ObserveConfig(sigma=1e300), "sigma"),
+    ("ObserveConfig-epsilon-1e300", lambda tmp: ObserveConfig(epsilon=1e300), "epsilon"),
+    ("SweepConfig-duplicate-R", lambda tmp: SweepConfig(R_values=[0.001, 0.001]), "R_values"),
+    ("SweepConfig-workers-10000", lambda tmp: SweepConfig(workers=10000), "workers"),
+    ("SweepConfig-trials-1e9", lambda tmp: SweepConfig(trials=10**9), "trials"),
+    ("SweepConfig-R-1e308", lambda tmp: SweepConfig(R_values=[1e308]), "R"),
+    ("SweepConfig-duration-1e9", lambda tmp: SweepConfig(duration=1e9), "duration"),
+    ("LearnConfig-episodes-1e9", lambda tmp: LearnConfig(episodes=10**9), "episodes"),
+    ("LearnConfig-duration-1e9", lambda tmp: LearnConfig(duration=1e9), "duration"),
+    ("LearnConfig-perturb-1e300", lambda tmp: LearnConfig(perturb=1e300), "perturb"),
+    ("load_config-tiny-dt",
+     lambda tmp: load_config(SwingUpConfig, data="dt: 1.0e-9\nsimulator: {max_step_size: 1.0e-9}"), ("dt", "tick")),
+    ("load_config-R-nan", lambda tmp: load_config(SwingUpConfig, data="R: .nan"), "R"),
+    ("load_config-duration-1e9", lambda tmp: load_config(SwingUpConfig, data="duration: 1.0e+9"), "duration"),
+    ("load_config-python-tag",
+     lambda tmp: load_config(SwingUpConfig, data="!!python/object/apply:os.system ['touch pwned']"), "config"),
+    ("load_config-malformed", lambda tmp: load_config(SwingUpConfig, data="R: ["), "config"),
+    ("observe-long-teacher", lambda tmp: observe(_long_teacher(0.5)), ("duration", "tick")),
+    ("imitate-long-teacher", lambda tmp: imitate(_long_teacher(3.14)), ("duration", "tick")),
+    ("imitate-config-duration-1e9", lambda tmp: imitate(str(tmp / "t.npz"), config=learner_config(duration=1e9)),
      "duration"),
-    ("run_sweep-trials-1e9", "run_sweep(SweepConfig(trials=10**9), progress=False)", "trials"),
-    ("run_sweep-workers-10000", "run_sweep(SweepConfig(workers=10000, trials=1), progress=False)", "workers"),
-    ("build_modules-R-1e308", "plant = AcrobotPlant()\nreturn len(build_modules(plant, ACROBOT_EQUILIBRIA, "
-     "[np.eye(4)] * 4, 1e308))", "R"),
-    ("build_modules-R-1e-300", "plant = AcrobotPlant()\nreturn len(build_modules(plant, ACROBOT_EQUILIBRIA, "
-     "[np.eye(4)] * 4, 1e-300))", "R"),
-    ("build_modules-points-nan", "plant = AcrobotPlant()\nreturn len(build_modules(plant, [[np.nan, 0, 0, 0]], "
-     "[np.eye(4)], 0.002))", "operating_points"),
-    ("responsibility-prior-all-zero", "responsibility([0.0, 1.0], 1.0, prior=[0.0, 0.0])", "prior"),
-    ("responsibility-errors-empty", "responsibility([], 1.0)", "errors"),
-    ("responsibility-errors-nan", "responsibility([np.nan, 1.0], 1.0)", "errors"),
-    ("responsibility-sigma-0", "responsibility([0.0, 1.0], 0.0)", "sigma"),
-    ("AddMosaicController-sigma-1e-300", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
-     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, sigma=1e-300)", "sigma"),
-    ("AddMosaicController-sigma-1e300", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
-     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, sigma=1e300)", "sigma"),
-    ("AddMosaicController-epsilon-1e300", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
-     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, epsilon=1e300)",
-     "epsilon"),
-    ("AddMosaicController-no-modules", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
-     "plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules=[])", "modules"),
-    ("AddMosaicController-dt-nan", "b = DiagramBuilder(); p = AddAcrobot(b)\nAddMosaicController(b, "
-     f"plant_state=p.get_output_port(), plant_torque=p.get_input_port(), modules={MODS}, dt=float('nan'))", "dt"),
-    ("AddMosaicModule-dt-0", f"AddMosaicModule(DiagramBuilder(), {MODS}[0], dt=0.0)", "dt"),
-    ("AddMosaicModule-mode-bogus", f"AddMosaicModule(DiagramBuilder(), {MODS}[0], dt=0.01, mode='bogus')", "mode"),
-    ("AddTorqueNoise-std-negative", "b = DiagramBuilder(); p = AddAcrobot(b)\n"
-     "AddTorqueNoise(b, torque_input=p.get_input_port(), std=-1.0)", "std"),
-    ("AddTorqueNoise-std-1e300", "b = DiagramBuilder(); p = AddAcrobot(b)\n"
-     "AddTorqueNoise(b, torque_input=p.get_input_port(), std=1e300)", "std"),
-    ("run_batch-duration-1e9", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(0.5, 0, 0, 0), seed=0)], "
-     "duration=1e9)", "duration"),
-    ("run_batch-dt-1e-9", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(0.5, 0, 0, 0), seed=0)], "
-     "dt=1e-9, duration=1.0)", ("dt", "tick")),
-    ("run_batch-sigma-1e-300", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(0.5, 0, 0, 0), seed=0, "
-     "sigma=1e-300)], duration=0.5)", "sigma"),
-    ("run_batch-x0-1e20", f"run_batch([BatchTrial(modules=tuple({MODS}), x0=(1e20, 0, 0, 0), seed=0)], "
-     "duration=0.5)", "x0"),
-    ("run_batch-no-trials", "run_batch([], duration=0.5)", "trials"),
-    ("save_teacher-empty-path", "save_teacher('', Teacher(t=np.arange(3.0), x=np.zeros((3, 4))))",
+    ("run_sweep-trials-1e9", lambda tmp: run_sweep(SweepConfig(trials=10**9), progress=False), "trials"),
+    ("run_sweep-workers-10000", lambda tmp: run_sweep(SweepConfig(workers=10000, trials=1), progress=False),
+     "workers"),
+    ("build_modules-R-1e308", lambda tmp: len(build_modules(AcrobotPlant(), ACROBOT_EQUILIBRIA, [np.eye(4)] * 4,
+                                                            1e308)), "R"),
+    ("build_modules-R-1e-300", lambda tmp: len(build_modules(AcrobotPlant(), ACROBOT_EQUILIBRIA, [np.eye(4)] * 4,
+                                                             1e-300)), "R"),
+    ("build_modules-points-nan", lambda tmp: len(build_modules(AcrobotPlant(), [[np.nan, 0, 0, 0]], [np.eye(4)],
+                                                               0.002)), "operating_points"),
+    ("responsibility-prior-all-zero", lambda tmp: responsibility([0.0, 1.0], 1.0, prior=[0.0, 0.0]), "prior"),
+    ("responsibility-errors-empty", lambda tmp: responsibility([], 1.0), "errors"),
+    ("responsibility-errors-nan", lambda tmp: responsibility([np.nan, 1.0], 1.0), "errors"),
+    ("responsibility-sigma-0", lambda tmp: responsibility([0.0, 1.0], 0.0), "sigma"),
+    ("AddMosaicController-sigma-1e-300", lambda tmp: _controller(sigma=1e-300), "sigma"),
+    ("AddMosaicController-sigma-1e300", lambda tmp: _controller(sigma=1e300), "sigma"),
+    ("AddMosaicController-epsilon-1e300", lambda tmp: _controller(epsilon=1e300), "epsilon"),
+    ("AddMosaicController-no-modules", lambda tmp: _controller(modules=[]), "modules"),
+    ("AddMosaicController-dt-nan", lambda tmp: _controller(dt=float("nan")), "dt"),
+    ("AddMosaicModule-dt-0", lambda tmp: AddMosaicModule(DiagramBuilder(), _mods()[0], dt=0.0), "dt"),
+    ("AddMosaicModule-mode-bogus", lambda tmp: AddMosaicModule(DiagramBuilder(), _mods()[0], dt=0.01, mode="bogus"),
+     "mode"),
+    ("AddTorqueNoise-std-negative", lambda tmp: _noise(-1.0), "std"),
+    ("AddTorqueNoise-std-1e300", lambda tmp: _noise(1e300), "std"),
+    ("run_batch-duration-1e9", lambda tmp: run_batch([_trial()], duration=1e9), "duration"),
+    ("run_batch-dt-1e-9", lambda tmp: run_batch([_trial()], dt=1e-9, duration=1.0), ("dt", "tick")),
+    ("run_batch-sigma-1e-300", lambda tmp: run_batch([_trial(sigma=1e-300)], duration=0.5), "sigma"),
+    ("run_batch-x0-1e20", lambda tmp: run_batch([_trial(x0=(1e20, 0, 0, 0))], duration=0.5), "x0"),
+    ("run_batch-no-trials", lambda tmp: run_batch([], duration=0.5), "trials"),
+    ("save_teacher-empty-path", lambda tmp: save_teacher("", Teacher(t=np.arange(3.0), x=np.zeros((3, 4)))),
      ("path", "teacher")),
-    ("save_teacher-onto-fifo", "os.mkfifo(os.path.join(TMP, 'p.npz'))\n"
-     "save_teacher(os.path.join(TMP, 'p.npz'), Teacher(t=np.arange(3.0), x=np.zeros((3, 4))))", "p.npz"),
-    ("load_teacher-plant-bogus", "load_teacher(os.path.join(TMP, 't.npz'), plant='bogus')", "plant"),
+    # A regression that opened the FIFO to write would block: the watchdog turns that into a failure.
+    ("save_teacher-onto-fifo", _onto_fifo, "p.npz"),
+    ("load_teacher-plant-bogus", lambda tmp: load_teacher(str(tmp / "t.npz"), plant="bogus"), "plant"),
 ]
 
 
-@pytest.mark.parametrize("body, word", [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES])
-def test_api_refuses(work, body, word):
-    body = body if "return" in body else "\n".join(body.split("\n")[:-1] + ["return repr(" + body.split("\n")[-1] + ")"])
+@pytest.mark.parametrize("case, word", [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES])
+def test_api_refuses(work, case, word):
     before = snapshot(work)
-    result = api(body.replace("AcrobotPlant()", "__import__('pydrake.examples', fromlist=['x']).AcrobotPlant()"),
-                 work)
+    result = api(lambda: case(work), work)
     assert_api_refused(result, word, kinds=("InvalidParameterError", "TeacherFileError"))
     after = snapshot(work)
     after.pop("p.npz", None)  # the FIFO this case made itself
@@ -628,21 +792,18 @@ def test_api_refuses(work, body, word):
 
 
 SENSIBLE_API = [
-    ("responsibility-sigma-1e-300-is-a-probability",
-     "lam = responsibility([0.0, 1.0], 1e-300)\nreturn [float(v) for v in lam]"),
-    ("responsibility-sigma-1e300-is-a-probability",
-     "lam = responsibility([0.0, 1.0], 1e300)\nreturn [float(v) for v in lam]"),
-    ("responsibility-errors-1e308-is-a-probability",
-     "lam = responsibility([1e308, 1e308, 0.0], 1e-3)\nreturn [float(v) for v in lam]"),
+    ("responsibility-sigma-1e-300-is-a-probability", lambda: responsibility([0.0, 1.0], 1e-300)),
+    ("responsibility-sigma-1e300-is-a-probability", lambda: responsibility([0.0, 1.0], 1e300)),
+    ("responsibility-errors-1e308-is-a-probability", lambda: responsibility([1e308, 1e308, 0.0], 1e-3)),
     ("responsibility-prior-1e308-is-a-probability",
-     "lam = responsibility([0.0, 1.0], 1.0, prior=[1e308, 1e308])\nreturn [float(v) for v in lam]"),
+     lambda: responsibility([0.0, 1.0], 1.0, prior=[1e308, 1e308])),
 ]
 
 
-@pytest.mark.parametrize("body", [c[1] for c in SENSIBLE_API], ids=[c[0] for c in SENSIBLE_API])
-def test_api_sensible_or_refused(work, body):
+@pytest.mark.parametrize("case", [c[1] for c in SENSIBLE_API], ids=[c[0] for c in SENSIBLE_API])
+def test_api_sensible_or_refused(work, case):
     """Either a clean refusal naming sigma/errors/prior, or a finite probability vector."""
-    result = api(body, work)
+    result = api(lambda: [float(v) for v in case()], work)
     if not result["ok"]:
         assert_api_refused(result, ("sigma", "errors", "prior"))
         return
@@ -661,7 +822,7 @@ def test_non_probability_lam_gets_no_agreement(work, lam):
     arrays["lam"] = {"rows-sum-to-5": 5 * base, "rows-sum-to-0.1": 0.1 * base, "ones": np.ones((n, 4))}[lam]
     np.savez(work / "bad.npz", **arrays)
     before = snapshot(work)
-    r = run(["observe", "bad.npz", "--json"], work)
+    r = cli(["observe", "bad.npz", "--json"], work, timeout=WORK_TIMEOUT)
     assert "Traceback" not in r.stderr, r
     if r.returncode == 2:
         assert_refused(r, "lam")
@@ -673,7 +834,7 @@ def test_non_probability_lam_gets_no_agreement(work, lam):
 
 def test_teacher_of_huge_states_gives_no_nan(work):
     path = hostile_file("x-1e300", work)
-    r = run(["observe", path, "--json"], work)
+    r = cli(["observe", path, "--json"], work, timeout=WORK_TIMEOUT)
     assert "Traceback" not in r.stderr, r
     if r.returncode == 2:
         assert_refused(r, path.name)
@@ -681,27 +842,58 @@ def test_teacher_of_huge_states_gives_no_nan(work):
         assert r.returncode == 0 and "NaN" not in r.stdout and "Infinity" not in r.stdout, r
 
 
+# --- children forked from one interpreter start (sections 6 and 7) ----------------------------
+
+@pytest.fixture(scope="module")
+def forked(tmp_path_factory, teacher_file):
+    """``get(key, cases, env, work=True, broken_pipe=False)`` -> (the encoding that interpreter start
+    gave sys.stdout, {name: Run}): each (name, argv) of ``cases`` run in its own child forked from one
+    server started with ``env`` (tests/_inprocess.py, serve), in a folder of its own (a work folder,
+    or empty), its stdout a file or (broken_pipe) a pipe whose read end is closed. Run once per key."""
+    done = {}
+
+    def get(key, cases, env, *, work=True, broken_pipe=False):
+        if key not in done:
+            root = tmp_path_factory.mktemp("forked")
+            jobs = []
+            for name, argv in cases:
+                folder = root / name
+                folder.mkdir()
+                if work:
+                    _fill_work(folder, teacher_file)
+                jobs.append({"argv": argv, "cwd": str(folder),
+                             "stdout": None if broken_pipe else str(root / f"{name}.out"),
+                             "stderr": str(root / f"{name}.err"), "timeout": WORK_TIMEOUT})
+            (root / "jobs.json").write_text(json.dumps(jobs))
+            server = run([Path(__file__).with_name("_inprocess.py"), root / "jobs.json", root / "results.json"],
+                         root, env=env, timeout=WORK_TIMEOUT * (len(jobs) + 1), prefix=[PY])
+            assert server.returncode == 0, server
+            results = json.loads((root / "results.json").read_text())
+            done[key] = results["stdout_encoding"], {
+                name: Run(status, "" if broken_pipe else (root / f"{name}.out").read_text(errors="replace"),
+                          (root / f"{name}.err").read_text(errors="replace"))
+                for (name, _), status in zip(cases, results["statuses"])}
+        return done[key]
+
+    return get
+
+
 # --- 6. a closed stdout ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("argv", [["modules", "--json"], ["swingup", "--duration", "1", "--json"],
-                                  ["modules"]], ids=["modules-json", "swingup-json", "modules-text"])
+CLOSED_STDOUT_CASES = [("modules-json", ["modules", "--json"]),
+                       ("swingup-json", ["swingup", "--duration", "1", "--json"]),
+                       ("modules-text", ["modules"])]
+
+
+@pytest.mark.parametrize("name, argv", CLOSED_STDOUT_CASES, ids=[c[0] for c in CLOSED_STDOUT_CASES])
 @pytest.mark.parametrize("how", ["fd-closed", "pipe-read-end-closed"])
-def test_closed_stdout_is_not_success(tmp_path, argv, how):
-    if how == "fd-closed":
-        r = run(argv, tmp_path, stdout=None,
+def test_closed_stdout_is_not_success(tmp_path, forked, name, argv, how):
+    if how == "fd-closed":  # the interpreter starts without a descriptor 1: a child of its own
+        r = run(argv, tmp_path, stdout=None, timeout=WORK_TIMEOUT,
                 prefix=["sh", "-c", 'exec "$@" >&-', "sh", PY, "-m", "mosaic_drake"])
-    else:
-        full = [PY, "-m", "mosaic_drake", *argv]
-        proc = subprocess.Popen(full, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                start_new_session=True, preexec_fn=_limits)
-        proc.stdout.close()  # before the child writes anything
-        try:
-            err = proc.stderr.read().decode(errors="replace")
-            proc.wait(timeout=TIMEOUT)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            pytest.fail("hung")
-        r = Run(proc.returncode, "", err, 0)
+    else:  # stdout a pipe whose read end is gone before anything is written: a forked child
+        r = forked("broken-pipe", CLOSED_STDOUT_CASES, dict(os.environ), work=False, broken_pipe=True)[1][name]
+        assert r.returncode is not None, f"hung: {r}"
     assert r.returncode != 0, f"success reported with nowhere to write: {r}"
     assert "Traceback" not in r.stderr, r
     assert len(lines(r.stderr)) <= 1, r
@@ -727,12 +919,19 @@ ENCODING_CASES = [
     ("learn", ["learn", "--episodes", "1", "--duration", "1"], 0),
     ("refusal", ["swingup", "--R", "-1"], 2),
 ]
+ENCODINGS = {"PYTHONIOENCODING=ascii": "ascii", "C-locale": None}
 
 
-@pytest.mark.parametrize("encoding", ["ascii", None], ids=["PYTHONIOENCODING=ascii", "C-locale"])
-@pytest.mark.parametrize("argv, status", [c[1:] for c in ENCODING_CASES], ids=[c[0] for c in ENCODING_CASES])
-def test_non_utf8_terminal(work, argv, status, encoding):
-    r = run(argv, work, env=_c_env(encoding), timeout=TIMEOUT)
+@pytest.mark.parametrize("encoding", list(ENCODINGS))
+@pytest.mark.parametrize("name, status", [(c[0], c[2]) for c in ENCODING_CASES], ids=[c[0] for c in ENCODING_CASES])
+def test_non_utf8_terminal(forked, name, status, encoding):
+    # PYTHONIOENCODING and the locale act when an interpreter starts: one is started with them, and each
+    # command runs in a child forked from it, in a work folder of its own.
+    stdout_encoding, runs = forked(encoding, [c[:2] for c in ENCODING_CASES], _c_env(ENCODINGS[encoding]))
+    if ENCODINGS[encoding]:  # the environment took effect
+        assert stdout_encoding == ENCODINGS[encoding]
+    r = runs[name]
+    assert r.returncode is not None, f"hung: {r}"
     assert "UnicodeEncodeError" not in r.stderr and "Traceback" not in r.stderr, r
     assert r.returncode == status, r
     if status == 2:
@@ -754,6 +953,8 @@ def _listening(pid: int) -> list[str]:
                 inodes.add(target[8:-1])
     except OSError:
         return []
+    if not inodes:  # no socket at all: none listening (and no need to read the tables)
+        return []
     found = []
     for table in ("/proc/net/tcp", "/proc/net/tcp6"):
         try:
@@ -771,7 +972,7 @@ def _watch_ports(argv, cwd):
     proc = subprocess.Popen([PY, "-m", "mosaic_drake", *argv], cwd=cwd, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, start_new_session=True, preexec_fn=_limits)
     seen = set()
-    deadline = time.monotonic() + TIMEOUT
+    deadline = time.monotonic() + WORK_TIMEOUT  # catches a hang; bounds nothing else
     while proc.poll() is None:
         seen.update(_listening(proc.pid))
         if time.monotonic() > deadline:
@@ -834,8 +1035,10 @@ def _options(help_text: str) -> dict:
 
 @pytest.mark.parametrize("command", ["swingup", "observe", "imitate", "sweep", "learn", "modules", "diagrams",
                                      "study"])
-def test_help_shows_every_default(tmp_path, command):
-    r = run([command, "--help"], tmp_path, env=dict(os.environ, COLUMNS="200"))
+def test_help_shows_every_default(tmp_path, command, monkeypatch):
+    # In this process: argparse takes the width from COLUMNS each time it formats a page.
+    monkeypatch.setenv("COLUMNS", "200")
+    r = cli([command, "--help"], tmp_path)
     assert r.returncode == 0, r
     options = _options(r.stdout)
     assert options, r.stdout
