@@ -22,12 +22,12 @@ def chromium():
     return CHROMIUM
 
 
-def screenshot(chromium, page, png, tmp_path, attempts=2):
+def screenshot(chromium, page, png, tmp_path, attempts=3):
     """Loads ``page`` headless, saves a screenshot, returns Chromium's log (console messages).
 
     A headless Chromium process now and then fails to exit (one full CI-like run took 180 s more than
     usual, the old timeout); such a hang is the browser's, not the page's, so it is retried once with
-    a fresh profile after 60 s.
+    a fresh profile after 90 s (up to three tries), unless it had already written the screenshot.
     """
     for attempt in range(attempts):
         # Its own process group, so that a hang is ended with all of Chromium's child processes.
@@ -40,15 +40,19 @@ def screenshot(chromium, page, png, tmp_path, attempts=2):
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )
         try:
-            _, stderr = proc.communicate(timeout=60)
+            _, stderr = proc.communicate(timeout=90)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
+            _, stderr = proc.communicate()
+            if png.exists() and png.stat().st_size > 0:
+                # It drew and wrote the screenshot, then failed to exit (seen on a busy machine): the
+                # page is done; the log up to the kill holds its console messages.
+                return stderr
             png.unlink(missing_ok=True)
             continue
         assert png.exists(), stderr[-2000:]
         return stderr
-    pytest.fail(f"headless Chromium did not finish loading {page.name} in 60 s, {attempts} times")
+    pytest.fail(f"headless Chromium did not finish loading {page.name} in 90 s, {attempts} times")
 
 
 def js_errors(log: str) -> list[str]:
