@@ -43,27 +43,12 @@ from .module import AddMosaicModule, MosaicModule
 from .wiring import check_wiring
 
 
-class HoldsPreviousState:
-    """For parts with a ``state_hold`` (ZOH of x_{k−1}) and ``modules``: how to start the hold."""
-
-    def SetInitialState(self, root_context: Context, x0) -> None:
-        """Sets the held previous state x_{−1} that tick 0's backward difference uses."""
-        x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
-        self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
-
-    def SetParameters(self, root_context: Context, **values) -> None:
-        """Sets the mixer's σ, ε [s] or torque limit (None: none) in ``root_context``, for this run only
-        (see :meth:`~mosaic_drake.systems.mixer.ResponsibilityMixer_.SetParameters`)."""
-        self.mixer.SetParameters(self.mixer.GetMyMutableContextFromRoot(root_context), **values)
-
-
 @dataclass(frozen=True)
-class MosaicController(HoldsPreviousState):
-    """One MOSAIC controller (:func:`MakeMosaicController`) and handles to what is inside it.
+class _MosaicPart:
+    """What a MOSAIC controller and observer share: one ``Diagram`` and handles to what is inside it.
 
     Attributes:
-        system: the controller, one ``Diagram``: ``state`` (and ``log_prior``) in; ``torque``,
-            ``responsibility`` and ``prediction_errors`` out. Connect and log these.
+        system: the part, one ``Diagram``; connect and log its exported ports.
         mixer: the :class:`~mosaic_drake.systems.mixer.ResponsibilityMixer` inside it.
         module_systems: each module's ``module_i`` system and ports, in the mixer's order.
         state_hold: the ``ZeroOrderHold`` inside it that keeps x_{k−1}.
@@ -76,14 +61,15 @@ class MosaicController(HoldsPreviousState):
     state_hold: ZeroOrderHold
     modules: tuple[Module, ...]
 
-    def get_state_input_port(self) -> InputPort:
-        return self.system.GetInputPort("state")
+    def SetInitialState(self, root_context: Context, x0) -> None:
+        """Sets the held previous state x_{−1} that tick 0's backward difference uses."""
+        x0 = check_finite_array("x0", x0, (self.modules[0].num_states,))
+        self.state_hold.GetMyMutableContextFromRoot(root_context).SetDiscreteState(x0)
 
-    def get_log_prior_input_port(self) -> InputPort:
-        return self.system.GetInputPort("log_prior")
-
-    def get_torque_output_port(self) -> OutputPort:
-        return self.system.GetOutputPort("torque")
+    def SetParameters(self, root_context: Context, **values) -> None:
+        """Sets the mixer's σ, ε [s] or torque limit (None: none) in ``root_context``, for this run only
+        (see :meth:`~mosaic_drake.systems.mixer.ResponsibilityMixer_.SetParameters`)."""
+        self.mixer.SetParameters(self.mixer.GetMyMutableContextFromRoot(root_context), **values)
 
     def get_responsibility_output_port(self) -> OutputPort:
         return self.system.GetOutputPort("responsibility")
@@ -93,28 +79,30 @@ class MosaicController(HoldsPreviousState):
 
 
 @dataclass(frozen=True)
-class MosaicObserver(HoldsPreviousState):
-    """One MOSAIC observer (:func:`MakeMosaicObserver`): ``observed_state`` in; ``responsibility``
-    (λ_obs), ``log_responsibility`` (log λ_obs) and ``prediction_errors`` out. Attributes as
-    :class:`MosaicController`'s."""
+class MosaicController(_MosaicPart):
+    """One MOSAIC controller (:func:`MakeMosaicController`): ``state`` (and ``log_prior``) in;
+    ``torque``, ``responsibility`` and ``prediction_errors`` out. Attributes as :class:`_MosaicPart`'s."""
 
-    system: Diagram
-    mixer: object
-    module_systems: tuple[MosaicModule, ...]
-    state_hold: ZeroOrderHold
-    modules: tuple[Module, ...]
+    def get_state_input_port(self) -> InputPort:
+        return self.system.GetInputPort("state")
+
+    def get_log_prior_input_port(self) -> InputPort:
+        return self.system.GetInputPort("log_prior")
+
+    def get_torque_output_port(self) -> OutputPort:
+        return self.system.GetOutputPort("torque")
+
+
+@dataclass(frozen=True)
+class MosaicObserver(_MosaicPart):
+    """One MOSAIC observer (:func:`MakeMosaicObserver`): ``observed_state`` in; ``responsibility``
+    (λ_obs), ``log_responsibility`` (log λ_obs) and ``prediction_errors`` out."""
 
     def get_observed_state_input_port(self) -> InputPort:
         return self.system.GetInputPort("observed_state")
 
-    def get_responsibility_output_port(self) -> OutputPort:
-        return self.system.GetOutputPort("responsibility")
-
     def get_log_responsibility_output_port(self) -> OutputPort:
         return self.system.GetOutputPort("log_responsibility")
-
-    def get_prediction_errors_output_port(self) -> OutputPort:
-        return self.system.GetOutputPort("prediction_errors")
 
 
 def _add_modules(builder, modules, dt, mode, mixer, sizes, convertible):
@@ -141,11 +129,6 @@ def _check_name(name) -> str:
     if not isinstance(name, str) or not name.strip() or "/" in name:
         raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
     return name
-
-
-def _handles(kind, diagram, modules, parts, mixer, hold):
-    # The handles name the systems inside the built diagram (each is its own Python object there).
-    return kind(system=diagram, mixer=mixer, module_systems=parts, state_hold=hold, modules=modules)
 
 
 def MakeMosaicController(
@@ -215,7 +198,7 @@ def MakeMosaicController(
         builder.ExportOutput(mixer.GetOutputPort(port), port)
     diagram = builder.Build()
     diagram.set_name(name)
-    return _handles(MosaicController, diagram, modules, parts, mixer, hold)
+    return MosaicController(system=diagram, mixer=mixer, module_systems=parts, state_hold=hold, modules=modules)
 
 
 def MakeMosaicObserver(
@@ -260,7 +243,7 @@ def MakeMosaicObserver(
         builder.ExportOutput(mixer.GetOutputPort(port), port)
     diagram = builder.Build()
     diagram.set_name(name)
-    return _handles(MosaicObserver, diagram, modules, parts, mixer, hold)
+    return MosaicObserver(system=diagram, mixer=mixer, module_systems=parts, state_hold=hold, modules=modules)
 
 
 def AddMosaicController(
