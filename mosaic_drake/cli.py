@@ -1,7 +1,15 @@
 """The ``mosaic-drake`` command line: a thin layer over the experiment functions.
 
-Every misuse (bad flags, bad files, output paths that cannot be written) exits with status 2 and one
-line on stderr; no traceback.
+Every misuse (bad flags, bad files, output paths that cannot be written, an output folder another run
+holds, a cluster that is not one) exits with status 2 and one line on stderr; no traceback. A sweep or
+study whose work was partly lost (a worker killed, the scheduler gone) exits with status 1 and one
+line saying how many trials (readings) were not run; what ran is kept, and rerunning the same command
+runs only the missing ones. Ctrl-C (SIGTERM) exits with status 130 (143) and one line, from the first
+moment of start-up on; further signals while it stops are ignored.
+
+Cluster options: ``--scheduler`` must answer as a Dask scheduler within ``MOSAIC_DRAKE_CLUSTER_TIMEOUT``
+seconds (default 30), and have a worker within as long again; lost work is tried again up to
+``MOSAIC_DRAKE_RETRIES`` times (default 2).
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -19,16 +28,16 @@ from typing import Optional, Sequence
 
 from pydrake.geometry import Meshcat, MeshcatParams
 
-from .core.errors import MosaicError, check_int
-from .experiments.pool import max_workers
+from .core.errors import IncompleteRunError, MosaicError, check_int
+from .experiments.pool import check_scheduler_address, max_workers
 from .experiments.config import ObserveConfig, SweepConfig, SwingUpConfig, load_config_and_keys
 from .experiments.diagrams import write_diagrams
 from .experiments.imitate import imitate
 from .experiments.learn import LearnConfig, run_learning
 from .experiments.observe import observe
 from .experiments.study import StudySettings, figure_study, grid, report_markdown, run_study
-from .experiments.sweep import TrialsFile, run_sweep, write_sweep
-from .io.files import atomic_write, check_outputs
+from .experiments.sweep import TrialsFile, run_sweep, sweep_key, write_sweep
+from .io.files import LOCK_NAME, atomic_write, check_outputs, output_lock
 from .experiments.swingup import SwingUpRunner
 from .io.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
 from .plants import PLANTS, PlantSpec, plant_choices, plant_spec
@@ -248,8 +257,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--batch-size", type=int, default=None,
                     help="the most trials per batch; default 0 = split evenly over the workers (≤ 1000)")
     sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                    help="run the batches on a dask.distributed cluster (e.g. tcp://host:8786); "
-                         "default local worker processes")
+                    help="run the batches on a dask.distributed cluster (e.g. tcp://host:8786), refused "
+                         "unless it answers as a scheduler and has a worker within MOSAIC_DRAKE_CLUSTER_TIMEOUT "
+                         "seconds (30) each; default local worker processes")
     sw.add_argument("--out", default="mosaic-output/sweep",
                     help="where sweep.csv/json/png and trials.csv go; default mosaic-output/sweep")
     sw.add_argument("--json", action="store_true", help="print {\"cells\": [...]} as JSON")
@@ -265,7 +275,8 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="how imitation feeds the observation back; default time (the paper's)")
     st.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
     st.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                    help="run the readings on a dask.distributed cluster; default local processes")
+                    help="run the readings on a dask.distributed cluster (as sweep's --scheduler); default "
+                         "local processes")
     st.add_argument("--out", default="mosaic-output/study",
                     help="where study.json, report.md, study.png and readings/ go; default mosaic-output/study")
     st.add_argument("--json", action="store_true", help='print {"readings": [...], "best": {...}} as JSON')
@@ -419,30 +430,59 @@ def _cmd_imitate(args) -> int:
     return 0
 
 
+def _check_scheduler(args, command: str) -> None:
+    """--scheduler's form, and that dask.distributed is there, before any work."""
+    if args.scheduler is None:
+        return
+    check_scheduler_address(args.scheduler, "--scheduler")
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise _UsageError(f"mosaic-drake {command}: --scheduler needs dask.distributed: "
+                          "pip install -e '.[distributed]'") from None
+    import logging
+
+    # The client logs a lost scheduler with a traceback; the command says what was lost in one line.
+    names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    for logger in map(logging.getLogger, names):
+        _RESTORE.append(lambda logger=logger, level=logger.level: logger.setLevel(level))
+        logger.setLevel(logging.CRITICAL)
+
+
+def _incomplete(exc: IncompleteRunError, kept, done: int) -> int:
+    print(f"mosaic-drake: error: {exc}; the {done} that ran are kept in {kept}: rerun the same command "
+          f"to run the {exc.missing} missing.", file=sys.stderr)
+    return 1
+
+
 def _cmd_sweep(args) -> int:
     config = _config(SweepConfig, args, dict(
         plant=args.plant, R_values=args.R_values, trials=args.trials, workers=args.workers, seed=args.seed,
         engine=args.engine, batch_size=args.batch_size, prior=args.prior))
     _explicit("--out", args.out)
     _check_outputs({f"--out ({name})": f"{args.out}/{name}" for name in
-                    ("sweep.csv", "sweep.json", "sweep.png", "trials.csv", "trials.csv.partial")},
+                    ("sweep.csv", "sweep.json", "sweep.png", "trials.csv", "trials.csv.partial",
+                     "trials.csv.partial.json", LOCK_NAME)},
                    {"--config": args.config})
-    if args.scheduler is not None:
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            raise _UsageError("mosaic-drake sweep: --scheduler needs dask.distributed: "
-                              "pip install -e '.[distributed]'") from None
+    _check_scheduler(args, "sweep")
     total = config.trials * len(config.R_values) * 2
-    with TrialsFile(f"{args.out}/trials.csv") as rows:
-        _INTERRUPT.update(done=0, total=total, what="trials", kept=rows.partial)
+    with output_lock(args.out, "--out"):  # held until the results are written
+        try:
+            with TrialsFile(f"{args.out}/trials.csv", key=sweep_key(config), name="--out") as rows:
+                if rows.done:
+                    print(f"sweep: {len(rows.done)} of {total} trials already ran ({rows.partial}); running "
+                          f"the {total - len(rows.done)} missing", file=sys.stderr, flush=True)
+                _INTERRUPT.update(done=len(rows.done), total=total, what="trials", kept=rows.partial)
 
-        def stream(outcomes):
-            rows.write(outcomes)
-            _INTERRUPT["done"] += len(outcomes)
+                def stream(outcomes):
+                    rows.write(outcomes)
+                    _INTERRUPT["done"] += len(outcomes)
 
-        result = run_sweep(config, progress=not args.no_progress, scheduler=args.scheduler, on_trials=stream)
-    paths = write_sweep(result, args.out)
+                result = run_sweep(config, progress=not args.no_progress, scheduler=args.scheduler,
+                                   on_trials=stream, done=rows.done)
+        except IncompleteRunError as exc:  # the rows that ran stay in the partial file
+            return _incomplete(exc, rows.partial, exc.total - exc.missing)
+        paths = write_sweep(result, args.out)
     paths["trials"] = rows.path
     if args.json:
         print(json.dumps({"cells": [asdict(c) for c in result.cells],
@@ -512,19 +552,29 @@ def _cmd_modules(args) -> int:
 _INTERRUPT: dict = {}
 
 
+#: Things to put back when ``main`` returns (e.g. a logger's level).
+_RESTORE: list = []
+
+
 class _Terminated(BaseException):
     """SIGTERM, raised in the main thread like KeyboardInterrupt for Ctrl-C."""
 
 
-def _on_sigterm(signum, frame):
+def _on_signal(signum, frame):
+    """The first Ctrl-C or SIGTERM stops the command; any after it, while it stops, is ignored."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise _Terminated()
 
 
 def _interrupted(status: int) -> int:
     note = ""
     if _INTERRUPT:
-        note = (f"; {_INTERRUPT['done']} of {_INTERRUPT['total']} {_INTERRUPT['what']} done, "
-                f"results kept in {_INTERRUPT['kept']}")
+        note = f"; {_INTERRUPT['done']} of {_INTERRUPT['total']} {_INTERRUPT['what']} done"
+        if _INTERRUPT["done"] and Path(_INTERRUPT["kept"]).exists():
+            note += f", results kept in {_INTERRUPT['kept']}"
     print(f"mosaic-drake: interrupted{note}", file=sys.stderr)
     return status
 
@@ -535,15 +585,10 @@ def _cmd_study(args) -> int:
     settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior)
     out = Path(_explicit("--out", args.out))
     _check_outputs({f"--out ({name})": str(out / name) for name in ("study.json", "report.md", "study.png",
-                                                                   "readings/x.json")}, {})
+                                                                   "readings/x.json", LOCK_NAME)}, {})
     if args.workers is not None:
         check_int("--workers", args.workers, minimum=0, maximum=max_workers())
-    if args.scheduler is not None:
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            raise _UsageError("mosaic-drake study: --scheduler needs dask.distributed: "
-                              "pip install -e '.[distributed]'") from None
+    _check_scheduler(args, "study")
     _INTERRUPT.update(done=0, total=len(readings), what="readings", kept=out / "readings")
 
     def progress(done, total):
@@ -551,11 +596,15 @@ def _cmd_study(args) -> int:
         if not args.no_progress:
             print(f"reading {done} of {total} done", file=sys.stderr, flush=True)
 
-    study = run_study(readings, settings, out, workers=args.workers or 0, scheduler=args.scheduler,
-                      progress=progress)
-    atomic_write(out / "study.json", json.dumps(study, indent=1))
-    atomic_write(out / "report.md", report_markdown(study))
-    save_figure(figure_study(study), out / "study.png")
+    with output_lock(out, "--out"):  # held until the results are written
+        try:
+            study = run_study(readings, settings, out, workers=args.workers or 0, scheduler=args.scheduler,
+                              progress=progress)
+        except IncompleteRunError as exc:
+            return _incomplete(exc, out / "readings", exc.total - exc.missing)
+        atomic_write(out / "study.json", json.dumps(study, indent=1))
+        atomic_write(out / "report.md", report_markdown(study))
+        save_figure(figure_study(study), out / "study.png")
     if args.json:
         print(json.dumps({"readings": study["readings"], "best": study["best"]}))
         return 0
@@ -567,17 +616,46 @@ def _cmd_study(args) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Entry point of ``mosaic-drake``; returns the exit status."""
-    parser = _build_parser()
-    _INTERRUPT.clear()
-    for stream in (sys.stdout, sys.stderr):  # a terminal that is not UTF-8 gets θ and · replaced
-        if stream is not None and hasattr(stream, "reconfigure"):
-            stream.reconfigure(errors="replace")
-    if sys.stdout is None:  # started with its standard output closed: nothing it prints would arrive
-        print("mosaic-drake: error: standard output is closed; nothing could be reported.", file=sys.stderr)
-        return 2
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    """Entry point of ``mosaic-drake``; returns the exit status.
+
+    Ctrl-C and SIGTERM are handled from its first line (and, in the command's own process, from the
+    first import: see :mod:`mosaic_drake.core.errors`); a signal the process was started ignoring stays
+    ignored. Called with ``argv`` (from Python), it puts the previous handlers back when it returns;
+    called without (the command itself, whose process then exits), it leaves both signals ignored, so
+    a late signal cannot interrupt the exit.
+    """
+    in_main_thread = threading.current_thread() is threading.main_thread()  # where signals can be set
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)} if in_main_thread else {}
     try:
+        for sig, handler in handlers.items():
+            if handler != signal.SIG_IGN:
+                signal.signal(sig, _on_signal)
+        return _main(argv)
+    except KeyboardInterrupt:  # before _main's own handling began
+        return _interrupted(130)
+    except _Terminated:
+        return _interrupted(143)
+    finally:
+        while _RESTORE:
+            _RESTORE.pop()()
+        if argv is not None:
+            for sig, handler in handlers.items():
+                signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        else:
+            for sig in handlers:
+                signal.signal(sig, signal.SIG_IGN)
+
+
+def _main(argv: Optional[Sequence[str]]) -> int:
+    _INTERRUPT.clear()
+    try:
+        for stream in (sys.stdout, sys.stderr):  # a terminal that is not UTF-8 gets θ and · replaced
+            if stream is not None and hasattr(stream, "reconfigure"):
+                stream.reconfigure(errors="replace")
+        if sys.stdout is None:  # started with its standard output closed: nothing it prints would arrive
+            print("mosaic-drake: error: standard output is closed; nothing could be reported.", file=sys.stderr)
+            return 2
+        parser = _build_parser()
         args = parser.parse_args(argv)
         commands = {"swingup": _cmd_swingup, "modules": _cmd_modules, "observe": _cmd_observe,
                     "imitate": _cmd_imitate, "sweep": _cmd_sweep, "diagrams": _cmd_diagrams,
@@ -603,8 +681,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except OSError as exc:  # e.g. a disk that filled up while writing
         print(f"mosaic-drake: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -2,19 +2,77 @@
 
 Every check raises an error that names the offending parameter and says what was expected, so a
 misuse reads as one full sentence (cf. python-control's ``control/exception.py`` and ``_check_shape``).
+
+Every error of the package (:class:`MosaicError` and its subclasses, here and elsewhere) pickles and
+unpickles as itself, with its message and attributes (``parameter``, ...): a refusal raised in a worker
+process or on a Dask worker reaches the caller as the same error.
+
+This module is the first the package imports. When the process is the ``mosaic-drake`` command
+(``mosaic-drake ...`` or ``python -m mosaic_drake ...``), it first makes Ctrl-C and SIGTERM during the
+start-up imports end the command with one line (``mosaic-drake: interrupted``) and status 130 (143)
+instead of a traceback; the command's ``main`` replaces that handling with its own as it starts.
 """
 
 from __future__ import annotations
 
-import math
 import os
-from collections.abc import Sequence
+import signal
+import sys
 
-import numpy as np
+
+def _is_the_command() -> bool:
+    """Is this process the ``mosaic-drake`` command (its console script or ``python -m``)?"""
+    argv = list(getattr(sys, "orig_argv", None) or ())
+    for i, word in enumerate(argv[:-1]):
+        if word == "-m" and argv[i + 1] in ("mosaic_drake", "mosaic_drake.cli"):
+            return True
+    return bool(sys.argv) and os.path.basename(sys.argv[0] or "") == "mosaic-drake"
+
+
+def _interrupted_at_start(signum, frame):  # pragma: no cover - runs in the command's process only
+    os.write(2, b"mosaic-drake: interrupted\n")
+    os._exit(130 if signum == signal.SIGINT else 143)
+
+
+def _guard_the_start() -> None:
+    """Ctrl-C / SIGTERM while the command imports: one line and status 130 / 143, not a traceback. A
+    signal the command was started ignoring stays ignored."""
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _interrupted_at_start)
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, _interrupted_at_start)
+    except ValueError:  # not the main thread: nothing to guard
+        pass
+
+
+if _is_the_command():
+    _guard_the_start()  # before the heavy imports (numpy here, then pydrake)
+
+import math  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def _rebuild(kind, args, state):
+    """Unpickles a package error without calling its ``__init__`` (whose signature may differ from
+    its ``args``): the same type, message (``args``) and attributes."""
+    error = kind.__new__(kind, *args)
+    error.args = args
+    error.__dict__.update(state)
+    return error
 
 
 class MosaicError(Exception):
-    """Base class of every error this package raises on purpose."""
+    """Base class of every error this package raises on purpose.
+
+    It and every subclass pickle as themselves, with their message and attributes, so an error raised
+    in a worker process arrives in the parent unchanged.
+    """
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), self.args, dict(self.__dict__)))
 
 
 class InvalidParameterError(MosaicError, ValueError):
@@ -31,6 +89,27 @@ class InvalidParameterError(MosaicError, ValueError):
 
 class SimulationFailedError(MosaicError, RuntimeError):
     """A simulation stopped before its end (e.g. its state became non-finite)."""
+
+
+class IncompleteRunError(MosaicError, RuntimeError):
+    """Some of a run's work was lost and could not be run again: its worker process was killed, the
+    Dask scheduler went away, the cluster had no worker left, or the task failed on every try. What ran
+    is kept (a sweep's rows, a study's readings), nothing lost is counted as a result, and a rerun with
+    the same output folder runs only what is missing.
+
+    Attributes:
+        what: what the run is made of (``"trials"``, ``"readings"``).
+        missing: how many were not run. total: how many the run has.
+        reasons: why, one short line per distinct cause.
+        result: what ran, when the caller can use it (a sweep's :class:`SweepResult` of the trials that
+            ran, the lost ones in its ``not_run``); None otherwise.
+    """
+
+    def __init__(self, what: str, missing: int, total: int, reasons=(), result=None):
+        reasons = list(dict.fromkeys(reasons))
+        why = "; ".join(reasons[:3]) + (f"; and {len(reasons) - 3} more" if len(reasons) > 3 else "")
+        super().__init__(f"{missing} of {total} {what} were not run ({why or 'their work was lost'})")
+        self.what, self.missing, self.total, self.reasons, self.result = what, missing, total, reasons, result
 
 
 def check_finite_array(

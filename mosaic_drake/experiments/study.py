@@ -10,14 +10,20 @@ the batched engine, and scores each claim (:data:`CLAIMS`) with Wilson 95 % inte
 Each finished reading is stored as its own JSON file under ``OUT/readings/`` at once, named by a
 digest of the reading and the study's settings, so a rerun reuses it and a study stopped part-way
 resumes where it stopped, with identical results (every trial's noise comes from its own seed).
+
+A study holds the lock of its folder while it runs (a second study on it is refused, naming this one's
+PID). A reading whose work is lost (its worker process killed, the Dask scheduler gone) is run again
+where it can be (:func:`~mosaic_drake.experiments.pool.run_tasks`); one that still did not run is not a
+result: the study raises :class:`~mosaic_drake.core.errors.IncompleteRunError` after storing the others,
+and a rerun runs only the missing readings.
 """
 
+import contextlib
 import hashlib
 import itertools
 import json
 import math
 import os
-from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Optional
@@ -25,8 +31,9 @@ from typing import Callable, Optional
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..core.errors import InvalidParameterError, MosaicError, check_int, check_seed, limit
-from ..io.files import atomic_write
+from ..core.errors import (MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_int, check_seed,
+                           limit)
+from ..io.files import atomic_write, output_lock
 from ..io.teacher import Teacher
 from ..plants import plant_spec
 from ..systems.batched import BatchTrial
@@ -34,7 +41,7 @@ from .batch import BatchResult, run_batch
 from ..core.symbolic import symbolic_schedule
 from .config import PAPER_R_VALUES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
-from .pool import worker_pool
+from .pool import check_scheduler_address, cluster, run_tasks
 from .sweep import summarize
 
 #: The claims of Sec. 3.2.2 and 3.3.2, by id.
@@ -115,6 +122,11 @@ class StudySettings:
             raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
         check_int("trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // 20))
         check_seed("seed", self.seed)
+        last = self.seed + self.trials - 1
+        if last > MAX_SEED:
+            raise InvalidParameterError(
+                "seed", f"seed + trials - 1 must be <= {MAX_SEED} (trial j uses noise seed seed + j), got "
+                f"{self.seed} + {self.trials} - 1 = {last}; lower seed or trials.")
         check_int("candidates", self.candidates, minimum=1)
 
 
@@ -264,42 +276,56 @@ def run_study(
     scheduler: Optional[str] = None,
     progress: Optional[Callable[[int, int], None]] = None,
 ) -> dict:
-    """Runs (or reuses) every reading, storing each as it finishes; returns the study as a dict."""
-    store = Path(out_dir) / "readings"
-    store.mkdir(parents=True, exist_ok=True)
-    done, todo = {}, []
-    for reading in readings:
-        path = store / f"{reading_key(reading, settings)}.json"
-        if path.is_file():
-            done[reading] = json.loads(path.read_text())
-        else:
-            todo.append(reading)
+    """Runs (or reuses) every reading, storing each as it finishes; returns the study as a dict.
 
-    def finished(reading, result):
-        atomic_write(store / f"{reading_key(reading, settings)}.json", json.dumps(result, indent=1))
-        done[reading] = result
-        if progress is not None:
-            progress(len(done), len(readings))
+    ``out_dir`` is locked while it runs (:func:`~mosaic_drake.io.files.output_lock`). ``scheduler``: a
+    Dask scheduler's address, checked and connected to before any work (see
+    :func:`~mosaic_drake.experiments.pool.cluster`).
 
-    workers = workers or os.cpu_count() or 1
-    tasks = [(reading, settings) for reading in todo]
+    Raises:
+        IncompleteRunError: some readings were lost and could not be run again (the others are stored;
+            a rerun runs only the missing ones).
+        InvalidParameterError: a bad argument, or the output folder in use by another run; a worker's
+            refusal, as itself.
+    """
     if scheduler is not None:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
+        scheduler = check_scheduler_address(scheduler)
+    with output_lock(out_dir, "out_dir"):
+        store = Path(out_dir) / "readings"
+        store.mkdir(parents=True, exist_ok=True)
+        done, todo = {}, []
+        for reading in readings:
+            path = store / f"{reading_key(reading, settings)}.json"
+            if path.is_file():
+                done[reading] = json.loads(path.read_text())
+            else:
+                todo.append(reading)
 
-        with Client(scheduler, timeout="30s") as client:
-            for future in dask_completed([client.submit(_task, t, pure=False, retries=2) for t in tasks]):
-                finished(*future.result())
-    elif workers == 1 or len(tasks) <= 1:
-        for task in tasks:
-            finished(*_task(task))
-    else:
-        with worker_pool(min(workers, len(tasks))) as pool:
-            for future in as_completed([pool.submit(_task, t) for t in tasks]):
-                finished(*future.result())
-    results = [done[r] for r in readings]
-    best = max(results, key=lambda r: (r["score"], -readings.index(Reading(**r["params"]))))
-    return {"settings": asdict(settings), "readings": results, "best": best}
+        def finished(task, value):
+            reading, result = value
+            atomic_write(store / f"{reading_key(reading, settings)}.json", json.dumps(result, indent=1))
+            done[reading] = result
+            if progress is not None:
+                progress(len(done), len(readings))
+
+        lost = []
+        tasks = [(reading, settings) for reading in todo]
+        workers = workers or os.cpu_count() or 1
+        if len(tasks) <= 1:
+            workers = 1
+        with (cluster(scheduler) if scheduler is not None else _no_cluster()) as client:
+            run_tasks(tasks, _task, workers=workers, client=client, on_done=finished,
+                      on_lost=lambda task, reason: lost.append(reason))
+        if lost:
+            raise IncompleteRunError("readings", len(lost), len(readings), lost)
+        results = [done[r] for r in readings]
+        best = max(results, key=lambda r: (r["score"], -readings.index(Reading(**r["params"]))))
+        return {"settings": asdict(settings), "readings": results, "best": best}
+
+
+@contextlib.contextmanager
+def _no_cluster():
+    yield None
 
 
 def report_markdown(study: dict) -> str:

@@ -6,17 +6,26 @@ result (``teacher_skipped``, ``sweep.json``). For each R, the learner observes i
 then runs ``trials`` noisy swing-ups from θ1 = π/12 with the same seeds with and without imitation. Trials
 run in parallel worker processes, each reusing one diagram per (R, imitation) cell; a trial that raises
 is recorded with its error, counted as a failure (and as not successful), and the sweep goes on.
+
+A trial is a result only if it ran. A batch whose work is lost (its worker process killed, the Dask
+scheduler gone, the batch itself raising) is run again where the engine can (see
+:func:`~mosaic_drake.experiments.pool.run_tasks`); its trials that still did not run are *not run*: they
+are in no cell's rates or counts, :func:`run_sweep` lists them (``SweepResult.not_run``) and raises
+:class:`~mosaic_drake.core.errors.IncompleteRunError`. :class:`TrialsFile` keeps the rows of the trials
+that ran, and a rerun of the same sweep on the same file runs only the missing ones (``done=``).
 """
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import math
 import os
+import stat
 import sys
+import tempfile
 import time
-from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
@@ -24,16 +33,16 @@ from typing import Callable, Optional
 import numpy as np
 from tqdm import tqdm
 
-from ..core.errors import InvalidParameterError, MosaicError
+from ..core.errors import MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_seed
 from ..systems.batched import BatchTrial
-from ..io.files import atomic_write
+from ..io.files import atomic_write, output_lock
 from ..io.teacher import Teacher
 from ..viz.plots import figure_fig8, figure_png
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from ..core.symbolic import SymbolicBelief, symbolic_schedule
 from .observe import observe, prior_from_samples
-from .pool import worker_pool
+from .pool import check_scheduler_address, cluster, run_tasks
 from .swingup import SwingUpRunner
 
 @dataclass
@@ -80,6 +89,12 @@ class SweepResult:
     trials: list[TrialOutcome]
     elapsed: float
     teacher_skipped: list = field(default_factory=list)  # {"seed", "reason"} per candidate passed over
+    not_run: list = field(default_factory=list)  # {"R", "imitation", "seed", "reason"} per trial lost
+
+    @property
+    def complete(self) -> bool:
+        """Did every trial of the sweep run (none is in ``not_run``)?"""
+        return not self.not_run
 
     def to_dict(self) -> dict:
         return {
@@ -90,6 +105,7 @@ class SweepResult:
             "recognized_symbols": {str(k): v for k, v in self.recognized_symbols.items()},
             "cells": [asdict(c) for c in self.cells],
             "failed_trials": [asdict(t) for t in self.trials if t.error is not None],
+            "not_run": list(self.not_run),
             "elapsed_seconds": self.elapsed,
         }
 
@@ -107,6 +123,8 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
 
 
 def summarize(R: float, imitation: bool, outcomes: list[TrialOutcome]) -> CellSummary:
+    """A cell's summary over the trials that ran (``outcomes``); a trial that raised counts as a
+    failure and as unsuccessful."""
     n = len(outcomes)
     successes = [o for o in outcomes if o.success]
     times = [o.time_to_goal for o in successes]
@@ -239,11 +257,19 @@ def _run_batch_task(task) -> list[TrialOutcome]:
 MAX_BATCH = 1000
 
 
-def _batched_tasks(config: SweepConfig, tables: dict, workers: int, schedules: Optional[dict]) -> list:
+def _cells(config: SweepConfig) -> list:
+    """Every trial of the sweep as (R, imitation, seed), in the sweep's order."""
+    return [(R, imitation, config.seed + j) for R in config.R_values for imitation in (False, True)
+            for j in range(config.trials)]
+
+
+def _batched_tasks(config: SweepConfig, tables: dict, workers: int, schedules: Optional[dict],
+                   cells: Optional[list] = None) -> list:
     spec = config.plant_spec()
     modules = {R: tuple(spec.modules(R)) for R in config.R_values}
-    cells = [(R, imitation, config.seed + j) for R in config.R_values for imitation in (False, True)
-             for j in range(config.trials)]
+    cells = _cells(config) if cells is None else cells
+    if not cells:
+        return []
     if config.batch_size:
         size = config.batch_size
     else:
@@ -251,32 +277,43 @@ def _batched_tasks(config: SweepConfig, tables: dict, workers: int, schedules: O
     return [(config, cells[i:i + size], modules, tables, schedules) for i in range(0, len(cells), size)]
 
 
-def _execute(tasks, function, workers: int, scheduler, on_done) -> None:
-    """Runs ``function`` over ``tasks`` in this process, in local worker processes or on a Dask
-    cluster; ``on_done(task, outcomes or exception)`` as each finishes."""
-    if scheduler is not None:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
+def sweep_key(config: SweepConfig, trial: Callable = run_trial) -> str:
+    """What a sweep's trials depend on, as a short digest: its config but the workers and the batch
+    size (which never change a trial's numbers), and the trial function of the per-trial engine. Two
+    sweeps of one key give every trial the same outcome, so one may complete the other's rows."""
+    fields = {k: v for k, v in config.to_dict().items() if k not in ("workers", "batch_size")}
+    if config.engine == "per-trial":
+        fields["trial"] = f"{getattr(trial, '__module__', '?')}.{getattr(trial, '__qualname__', repr(trial))}"
+    return hashlib.sha256(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
-        with Client(scheduler, timeout="30s") as client:
-            futures = {client.submit(function, task, pure=False, retries=2): task for task in tasks}
-            for future in dask_completed(futures):
-                try:
-                    on_done(futures[future], future.result())
-                except Exception as exc:  # the task itself failed on every try
-                    on_done(futures[future], exc)
-        return
-    if workers == 1:
-        for task in tasks:
-            on_done(task, function(task))
-        return
-    with worker_pool(workers) as pool:
-        futures = {pool.submit(function, task): task for task in tasks}
-        for future in as_completed(futures):
-            try:
-                on_done(futures[future], future.result())
-            except Exception as exc:  # the worker itself died
-                on_done(futures[future], exc)
+
+def _check_ranges(config: SweepConfig) -> None:
+    """The derived ranges, before any work: the last trial's seed ``seed + trials - 1``."""
+    last = config.seed + config.trials - 1
+    if last > MAX_SEED:
+        raise InvalidParameterError(
+            "seed", f"seed + trials - 1 must be <= {MAX_SEED} (trial j uses noise seed seed + j), got "
+            f"{config.seed} + {config.trials} - 1 = {last}; lower seed or trials.")
+    check_seed("seed", config.seed)
+
+
+def _check_done(config: SweepConfig, done) -> list:
+    cells = set(_cells(config))
+    kept, seen = [], set()
+    for o in done:
+        if not isinstance(o, TrialOutcome):
+            raise InvalidParameterError("done", f"done must hold TrialOutcome rows, got {type(o).__name__}.")
+        cell = (o.R, o.imitation, o.seed)
+        if cell not in cells:
+            raise InvalidParameterError(
+                "done", f"done holds a trial that is not of this sweep: R = {o.R!r}, imitation = "
+                f"{o.imitation!r}, seed = {o.seed!r}.")
+        if cell in seen:
+            raise InvalidParameterError(
+                "done", f"done holds the trial R = {o.R!r}, imitation = {o.imitation!r}, seed = {o.seed!r} twice.")
+        seen.add(cell)
+        kept.append(o)
+    return kept
 
 
 def run_sweep(
@@ -287,6 +324,7 @@ def run_sweep(
     chunk: int = 5,
     scheduler: Optional[str] = None,
     on_trials: Optional[Callable[[list], None]] = None,
+    done=(),
 ) -> SweepResult:
     """Runs the Fig. 8 sweep.
 
@@ -297,13 +335,38 @@ def run_sweep(
         trial: with the per-trial engine, a picklable function of (runner, seed) that runs one trial.
         chunk: with the per-trial engine, trials per task.
         scheduler: the address of a running ``dask.distributed`` scheduler (e.g. ``tcp://host:8786``):
-            the batches run there as tasks; None: local worker processes.
+            the batches run there as tasks; None: local worker processes. It is checked and connected to
+            before any work (see :func:`~mosaic_drake.experiments.pool.cluster`: refused in one
+            sentence when it does not answer as a scheduler, or has no worker, within
+            ``MOSAIC_DRAKE_CLUSTER_TIMEOUT`` seconds, default 30).
         on_trials: called with each finished task's :class:`TrialOutcome` list, as it finishes.
+        done: trials of this sweep that already ran (:class:`TrialOutcome` rows, e.g. a
+            :class:`TrialsFile`'s ``done``, kept from an earlier run of the same :func:`sweep_key`):
+            they are not run again, and are part of the result.
+
+    Raises:
+        IncompleteRunError: some trials were lost and could not be run again; ``exc.result`` is the
+            :class:`SweepResult` of the trials that ran (the lost ones in its ``not_run``, in no cell).
+        InvalidParameterError: a bad config or argument, before any work (a task's refusal too).
     """
     config = SweepConfig() if config is None else config
     if trial is not run_trial and config.engine != "per-trial":
         raise InvalidParameterError("trial", "a custom trial function needs engine='per-trial'.")
+    _check_ranges(config)
+    done = _check_done(config, done)
+    if scheduler is not None:
+        scheduler = check_scheduler_address(scheduler)
     start = time.perf_counter()
+    with (cluster(scheduler) if scheduler is not None else _no_cluster()) as client:
+        return _run_sweep(config, progress, trial, chunk, client, on_trials, done, start)
+
+
+@contextlib.contextmanager
+def _no_cluster():
+    yield None
+
+
+def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -> SweepResult:
     teacher_seed, teacher_run, skipped = search_teacher(config, on_skip=_say_skipped if progress else None)
     teacher = Teacher.from_result(teacher_run)
 
@@ -319,48 +382,61 @@ def run_sweep(
         recognized[R] = observation.symbols
 
     workers = config.workers or os.cpu_count() or 1
+    ran = {(o.R, o.imitation, o.seed) for o in done}
+    missing = [cell for cell in _cells(config) if cell not in ran]
     if config.engine == "per-trial":
-        seeds = [config.seed + j for j in range(config.trials)]
-        tasks = [
-            (config, R, imitation, priors[R] if imitation else None, seeds[i:i + chunk], trial)
-            for R in config.R_values for imitation in (False, True) for i in range(0, len(seeds), chunk)
-        ]
+        tasks = []
+        for R in config.R_values:
+            for imitation in (False, True):
+                seeds = [s for R_, i_, s in missing if R_ == R and i_ == imitation]
+                tasks += [(config, R, imitation, priors[R] if imitation else None, seeds[i:i + chunk], trial)
+                          for i in range(0, len(seeds), chunk)]
         function, cells_of = _run_task, lambda task: [(task[1], task[2], s) for s in task[4]]
     else:
         schedules = {R: p[1] for R, p in priors.items()} if config.prior == "symbolic" else None
-        tasks = _batched_tasks(config, tables, workers, schedules)
+        tasks = _batched_tasks(config, tables, workers, schedules, missing)
         function, cells_of = _run_batch_task, lambda task: task[1]
-    outcomes: list[TrialOutcome] = []
-    bar = _progress(config.trials * len(config.R_values) * 2, progress)
+    outcomes: list[TrialOutcome] = list(done)
+    not_run: list[dict] = []
+    bar = _progress(config.trials * len(config.R_values) * 2, progress, initial=len(done))
 
-    def done(task, result):
-        if isinstance(result, Exception):
-            result = [TrialOutcome(R=R, imitation=imitation, seed=seed,
-                                   error=f"worker failed: {type(result).__name__}: {result}")
-                      for R, imitation, seed in cells_of(task)]
+    def finished(task, result):
         outcomes.extend(result)
         if on_trials is not None:
             on_trials(result)
         bar.update(len(result))
 
-    _execute(tasks, function, workers, scheduler, done)
-    bar.close()
-    outcomes.sort(key=lambda o: (config.R_values.index(o.R), o.imitation, o.seed))
+    def lost(task, reason):
+        not_run.extend({"R": R, "imitation": imitation, "seed": seed, "reason": reason}
+                       for R, imitation, seed in cells_of(task))
+
+    try:
+        run_tasks(tasks, function, workers=workers, client=client, on_done=finished, on_lost=lost)
+    finally:
+        bar.close()
+    order = {R: k for k, R in enumerate(config.R_values)}
+    outcomes.sort(key=lambda o: (order[o.R], o.imitation, o.seed))
+    not_run.sort(key=lambda t: (order[t["R"]], t["imitation"], t["seed"]))
     cells = [
         summarize(R, imitation, [o for o in outcomes if o.R == R and o.imitation == imitation])
         for R in config.R_values for imitation in (False, True)
     ]
-    return SweepResult(
+    result = SweepResult(
         config=config, teacher_seed=teacher_seed, teacher_symbols=teacher_run.symbols,
         teacher_time_to_goal=teacher_run.time_to_goal, recognized_symbols=recognized,
         cells=cells, trials=outcomes, elapsed=time.perf_counter() - start, teacher_skipped=skipped,
+        not_run=not_run,
     )
+    if not_run:
+        raise IncompleteRunError("trials", len(not_run), len(outcomes) + len(not_run),
+                                 [t["reason"] for t in not_run], result=result)
+    return result
 
 
-def _progress(total: int, enabled: bool):
+def _progress(total: int, enabled: bool, initial: int = 0):
     tqdm.monitor_interval = 0  # no monitor thread: the worker pool forks after this
-    return tqdm(total=total, desc="sweep trials", unit="trial", disable=not enabled, leave=False,
-                smoothing=0.1)  # the bar shows trials/s and the time left
+    return tqdm(total=total, initial=initial, desc="sweep trials", unit="trial", disable=not enabled,
+                leave=False, smoothing=0.1)  # the bar shows trials/s and the time left
 
 
 # --- writing results ---------------------------------------------------------------------------
@@ -390,34 +466,157 @@ class TrialsFile:
 
     CSV, not Parquet: it needs no extra library, appends row groups as they come without rewriting, and
     keeps memory bounded however many trials stream through. The rows go to ``path.partial`` and are
-    renamed onto ``path`` when the sweep ends, so an existing file is replaced only by a complete one.
+    renamed onto ``path`` when the block ends without an error, so an existing file is replaced only by
+    a complete one. Only trials that ran have a row.
+
+    While the block runs, the folder is locked (:func:`~mosaic_drake.io.files.output_lock`): a second
+    run on it is refused, naming this one's PID. ``path.partial`` is made under a temporary name and
+    renamed into place, so it is never written through a link; an existing one that is a link, or not a
+    regular file, is refused.
+
+    Resuming: ``key`` (the sweep's :func:`sweep_key`) is kept beside the partial file, in
+    ``path.partial.json``. Opened on a partial file of the same key (a sweep that was interrupted, or
+    ended with trials not run), the block reads its complete rows back as ``done`` (pass them to
+    :func:`run_sweep`'s ``done``) and keeps them in the new partial file; a partial file of another key,
+    or of none, is refused, never overwritten. A block that ends on an error before any row leaves no
+    partial file.
     """
 
-    COLUMNS = ("R", "imitation", "seed", "success", "stays", "time_to_goal", "peak_torque", "error")
+    COLUMNS = ("R", "imitation", "seed", "success", "stays", "time_to_goal", "peak_torque", "error", "symbols")
 
-    def __init__(self, path):
+    def __init__(self, path, key: Optional[str] = None, *, name: str = "path"):
         self.path = Path(path)
+        self.key = key
+        self.name = name
         self._partial = self.path.with_name(self.path.name + ".partial")
-        self._file = None
+        self._meta = self.path.with_name(self.path.name + ".partial.json")
+        self._fd = None
+        self._lock = None
+        self.done: list[TrialOutcome] = []
+        self.written = 0
 
     def __enter__(self):
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self._partial, "w", newline="")
-        self._writer = csv.writer(self._file, lineterminator="\n")
-        self._writer.writerow(self.COLUMNS)
+        self._lock = output_lock(self.path.parent, self.name)
+        self._lock.__enter__()
+        try:
+            self.done = self._read_back()
+            self._start()
+        except BaseException:
+            self._lock.__exit__(*sys.exc_info())
+            raise
         return self
 
+    def _refuse(self, why: str):
+        raise InvalidParameterError(self.name, f"{self.name} {self.path.parent}: {why}")
+
+    def _read_back(self) -> list:
+        """The complete rows of an existing partial file of this key (none when there is no file)."""
+        try:
+            mode = os.lstat(self._partial).st_mode
+        except FileNotFoundError:
+            return []
+        if stat.S_ISLNK(mode):
+            self._refuse(f"{self._partial} is a symbolic link; rows are never written through a link "
+                         "(remove it).")
+        if not stat.S_ISREG(mode):
+            self._refuse(f"{self._partial} is not a regular file (remove it).")
+        key = None
+        try:
+            if stat.S_ISREG(os.lstat(self._meta).st_mode):
+                key = json.loads(self._meta.read_text()).get("key")
+        except (OSError, ValueError, AttributeError):
+            key = None
+        if self.key is None or key != self.key:
+            self._refuse(f"{self._partial} holds the rows of another sweep (interrupted or incomplete, with "
+                         "other settings); rerun that sweep to complete it, or move the file away.")
+        fd = os.open(self._partial, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        with os.fdopen(fd, "rb") as f:
+            text = f.read().decode("utf-8", errors="replace")
+        text = text[:text.rfind("\n") + 1]  # a row cut short by a kill has no newline yet: dropped
+        rows = csv.reader(io.StringIO(text))
+        if next(rows, None) != list(self.COLUMNS):
+            self._refuse(f"{self._partial} is not a trials file of this version (remove it or move it away).")
+        done, seen = [], set()
+        for row in rows:
+            outcome = _row_outcome(row)
+            if outcome is not None and (outcome.R, outcome.imitation, outcome.seed) not in seen:
+                seen.add((outcome.R, outcome.imitation, outcome.seed))
+                done.append(outcome)
+        return done
+
+    def _start(self) -> None:
+        folder = self.path.parent
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{self._partial.name}.", suffix=".tmp")
+        try:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.fchmod(fd, 0o666 & ~umask)
+            self._fd = fd
+            self._append([self.COLUMNS])
+            self._append(_row(o) for o in self.done)
+            if self.key is not None:
+                atomic_write(self._meta, json.dumps({"key": self.key}))  # before the rows are in place
+            os.replace(tmp, self._partial)
+        except BaseException:
+            self._fd = None
+            os.close(fd)
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    def _append(self, rows) -> None:
+        buffer = io.StringIO()
+        csv.writer(buffer, lineterminator="\n").writerows(rows)
+        data = buffer.getvalue().encode()
+        while data:  # whole rows in one write: an interruption cuts no row in two
+            data = data[os.write(self._fd, data):]
+
     def write(self, outcomes) -> None:
-        for o in outcomes:
-            self._writer.writerow(["" if getattr(o, c) is None else getattr(o, c) for c in self.COLUMNS])
-        self._file.flush()
+        outcomes = list(outcomes)
+        self._append(_row(o) for o in outcomes)
+        self.written += len(outcomes)
 
     def __exit__(self, kind, value, traceback):
-        self._file.close()
-        if kind is None:
-            os.replace(self._partial, self.path)
+        try:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
+                if kind is None:
+                    os.replace(self._partial, self.path)
+                    self._meta.unlink(missing_ok=True)
+                elif not self.written and not self.done:  # stopped before any row: nothing to keep
+                    self._partial.unlink(missing_ok=True)
+                    self._meta.unlink(missing_ok=True)
+        finally:
+            self._lock.__exit__(kind, value, traceback)
         return False  # stopped part-way: the rows so far stay in ``partial``
 
     @property
     def partial(self) -> Path:
         return self._partial
+
+
+def _row(o: TrialOutcome) -> list:
+    values = []
+    for column in TrialsFile.COLUMNS:
+        value = getattr(o, column)
+        values.append("" if value is None else " ".join(str(value).split()) if isinstance(value, str) else value)
+    return values
+
+
+def _row_outcome(row: list) -> Optional[TrialOutcome]:
+    """A row of a trials file as the trial's outcome; None for a row that is not well formed."""
+    flags = {"True": True, "False": False}
+    if len(row) != len(TrialsFile.COLUMNS):
+        return None
+    R, imitation, seed, success, stays, time_to_goal, peak_torque, error, symbols = row
+    try:
+        outcome = TrialOutcome(
+            R=float(R), imitation=flags[imitation], seed=int(seed), success=flags[success],
+            stays=flags[stays], time_to_goal=float(time_to_goal) if time_to_goal else None,
+            peak_torque=float(peak_torque) if peak_torque else None, symbols=symbols or None,
+            error=error or None)
+    except (KeyError, ValueError):
+        return None
+    if not math.isfinite(outcome.R) or (outcome.time_to_goal is not None and not math.isfinite(outcome.time_to_goal)):
+        return None
+    return outcome

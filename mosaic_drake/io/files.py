@@ -3,15 +3,30 @@
 An output goes onto a regular file or a new path only (never a device, a FIFO or a folder), never onto
 an input of the same command, and never two onto one path (:func:`check_outputs`). It is written
 atomically (a temporary file in the same folder, then a rename), so a failed write leaves the previous
-file as it was.
+file as it was, and a link at its path is replaced, never written through.
+
+A long run that owns an output folder (a sweep's or a study's ``--out``) holds :func:`output_lock` on
+it: an exclusive ``flock`` on the folder's lock file, :data:`LOCK_NAME`, which holds the owner's PID. A
+second run on the same folder is refused in one sentence naming that PID; the lock goes with the
+process, however it ends.
 """
 
+import contextlib
+import errno
+import fcntl
 import os
 import stat
 import tempfile
+import threading
 from pathlib import Path
 
 from ..core.errors import InvalidParameterError
+
+#: The lock file a run keeps in the output folder it owns (it holds the owner's PID).
+LOCK_NAME = ".mosaic-drake.lock"
+
+_HELD: dict = {}  # real path of a locked folder -> [fd, depth]: this process's locks (reentrant)
+_HELD_GUARD = threading.Lock()
 
 
 def _kind(path: Path) -> str:
@@ -92,3 +107,74 @@ def atomic_write(path, data) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _holder(fd: int) -> str:
+    try:
+        text = os.pread(fd, 64, 0).decode(errors="replace").strip()
+    except OSError:
+        text = ""
+    return f"PID {text}" if text.isdigit() else "PID unknown"
+
+
+@contextlib.contextmanager
+def output_lock(folder, name: str = "--out"):
+    """Holds the exclusive lock of output folder ``folder`` (created if new) for the block; yields the
+    lock file's path. Reentrant within a process (an inner block on a folder this process holds just
+    nests); released when the outermost block ends, or when the process dies.
+
+    Raises:
+        InvalidParameterError (``name``): another process holds the folder (its PID is named), or the
+            lock file cannot be made (a link, not a regular file, no permission, no lock support).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    key = os.path.realpath(folder)
+    with _HELD_GUARD:
+        held = _HELD.get(key)
+        if held is not None:
+            held[1] += 1
+    if held is not None:
+        try:
+            yield folder / LOCK_NAME
+        finally:
+            with _HELD_GUARD:
+                held[1] -= 1
+        return
+    path = folder / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    except OSError as exc:
+        why = "it is a symbolic link" if exc.errno == errno.ELOOP else (exc.strerror or str(exc))
+        raise InvalidParameterError(name, f"{name} {folder}: cannot use its lock file {path} ({why}).") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise InvalidParameterError(name, f"{name} {folder}: its lock file {path} is not a regular file.")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InvalidParameterError(
+                name, f"{name} {folder} is in use by another run ({_holder(fd)}, lock file {path}); wait for "
+                f"it to end or give another {name}.") from None
+        except OSError as exc:
+            raise InvalidParameterError(
+                name, f"{name} {folder}: cannot lock {path} ({exc.strerror or exc}).") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    except BaseException:
+        os.close(fd)
+        raise
+    entry = [fd, 1]
+    with _HELD_GUARD:
+        _HELD[key] = entry
+    try:
+        yield path
+    finally:
+        with _HELD_GUARD:
+            _HELD.pop(key, None)
+        try:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)  # for forked children that share the descriptor, too
+        finally:
+            os.close(fd)

@@ -11,7 +11,8 @@ point mass 0.5 m *below* the pin at q = 0, and the pin's axis is −y, so the po
 (x + L sin θ, −L cos θ) and θ = π is upright. Only θ is an angle (wrapped); the cart position is not.
 Input: the force F [N] on the cart along +x (the SDF's only actuator, on ``CartSlider``).
 
-Parameters, read once from the parsed SDF (:func:`cartpole_parameters`):
+Parameters, read from the parsed SDF (:func:`cartpole_parameters`) when first used; nothing is parsed
+at import (Drake's parser needs a working directory, and importing the package must not):
 
 =========  ========  ==========================================================
 symbol     value     meaning
@@ -24,7 +25,11 @@ b_x, b_θ   0         joint damping of ``CartSlider`` / ``PolePin``
 g          9.81      gravity [m/s²]
 =========  ========  ==========================================================
 
-Modules (DESIGN.md): pole down (x_1 = 0) and pole up (x_2 = (0, π, 0, 0)), both equilibria. The reward
+The spec's reward models (made at import) take m·L from the SDF's values as declared here
+(:data:`CARTPOLE_POLE_MASS`, :data:`CARTPOLE_POLE_COM`); the first parse checks the SDF against them and
+refuses a model that differs.
+
+Modules: pole down (x_1 = 0) and pole up (x_2 = (0, π, 0, 0)), both equilibria. The reward
 has the shape of the paper's Eq. 19: r(θ) = −½·m·L·cos θ (½·m·height of the pole's centre of mass, no
 g), so Q_θθ = −∂²r/∂θ² = −½·m·L·cos θ_i = ∓0.25 at the two points; the down module's negative entry is
 flipped by Appendix 2's sign trick (a pumping controller), the up module balances. A small cart-position
@@ -43,6 +48,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from ..core.errors import MosaicError
 from ..core.modules import build_modules
 from .base import PlantSpec
 
@@ -66,6 +72,12 @@ CARTPOLE_DEFAULT_INITIAL_STATE = (0.0, 0.0, 0.0, 0.0)  # at rest, hanging: the n
 #: The swing-up region (our choice): |wrap(θ − π)| < 0.3 rad and |ẋ|, |θ̇| < 1.5 (m/s, rad/s); the cart's
 #: position does not count (the track is unbounded and the cart travels metres during a swing).
 CARTPOLE_SUCCESS_POSITION_INDICES = (1,)
+
+
+#: The pole's mass [kg] and the pin-to-centre-of-mass distance [m] of Drake's SDF, for the spec's reward
+#: models; :func:`cartpole_parameters` checks the parsed model against them.
+CARTPOLE_POLE_MASS = 1.0
+CARTPOLE_POLE_COM = 0.5
 
 
 def _parse_cartpole() -> MultibodyPlant:
@@ -116,6 +128,11 @@ def cartpole_parameters() -> CartPoleParameters:
     I_com = I_Bo - m * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
     gravity = np.asarray(plant.gravity_field().gravity_vector())
     assert np.allclose(gravity[:2], 0.0) and gravity[2] < 0.0, gravity
+    if not (np.isclose(m, CARTPOLE_POLE_MASS, rtol=1e-12) and np.isclose(L, CARTPOLE_POLE_COM, rtol=1e-12)):
+        raise MosaicError(
+            f"{CARTPOLE_SDF} has a pole of m = {m:g} kg at L = {L:g} m; the cart-pole's reward models "
+            f"assume m = {CARTPOLE_POLE_MASS:g} kg and L = {CARTPOLE_POLE_COM:g} m (CARTPOLE_POLE_MASS, "
+            "CARTPOLE_POLE_COM).")
     return CartPoleParameters(
         M=float(cart.default_mass()),
         m=m,
@@ -138,6 +155,7 @@ def MakeCartPole(name: str = "cartpole") -> Diagram:
         output_ports:
         - state
     """
+    cartpole_parameters()  # the model the reward models assume (parsed and checked once)
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem("plant", MultibodyPlant(time_step=0.0))
     Parser(plant).AddModels(FindResourceOrThrow(CARTPOLE_SDF))
@@ -161,8 +179,12 @@ def cartpole_reward_model(x, q_x: float = CARTPOLE_DEFAULT_QX,
     Q = diag(q_x, −½·m·L·cos θ, 0, 0): ∓0.25 for θ at the bottom / top; velocities free.
     """
     p = cartpole_parameters() if params is None else params
+    return _reward_model(x, q_x, p.m * p.L)
+
+
+def _reward_model(x, q_x: float, mL: float) -> np.ndarray:
     x = np.asarray(x, dtype=float)
-    return np.diag([float(q_x), -0.5 * p.m * p.L * np.cos(x[1]), 0.0, 0.0])
+    return np.diag([float(q_x), -0.5 * mL * np.cos(x[1]), 0.0, 0.0])
 
 
 def cartpole_derivative(X, U, params: Optional[CartPoleParameters] = None) -> np.ndarray:
@@ -209,7 +231,8 @@ PLANT = PlantSpec(
     state_symbols=("x", "θ", "ẋ", "θ̇"),
     angle_indices=CARTPOLE_ANGLE_INDICES,
     operating_points=CARTPOLE_OPERATING_POINTS,
-    reward_models=np.array([cartpole_reward_model(x) for x in CARTPOLE_OPERATING_POINTS]),
+    reward_models=np.array([_reward_model(x, CARTPOLE_DEFAULT_QX, CARTPOLE_POLE_MASS * CARTPOLE_POLE_COM)
+                            for x in CARTPOLE_OPERATING_POINTS]),  # nothing parsed at import
     goal=CARTPOLE_GOAL,
     default_initial_state=CARTPOLE_DEFAULT_INITIAL_STATE,
     module_names=("pole down", "pole up"),
