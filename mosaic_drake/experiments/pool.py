@@ -69,36 +69,31 @@ def max_workers() -> int:
     return 4 * (os.cpu_count() or 1)
 
 
+def _from_environment(variable: str, default, parse, ok, expected: str):
+    """``variable`` parsed by ``parse`` when set (``default`` when not), refused naming it unless ``ok``."""
+    text = os.environ.get(variable)
+    if text is None:
+        return default
+    try:
+        value = parse(text)
+    except ValueError:
+        value = None
+    if value is None or not ok(value):
+        raise InvalidParameterError(variable, f"{variable} must be {expected}, got {text!r}.")
+    return value
+
+
 def retries() -> int:
     """How many more times lost work is tried: 2, or ``MOSAIC_DRAKE_RETRIES`` (an integer >= 0)."""
-    text = os.environ.get("MOSAIC_DRAKE_RETRIES")
-    if text is None:
-        return DEFAULT_RETRIES
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 100:
-        raise InvalidParameterError(
-            "MOSAIC_DRAKE_RETRIES", f"MOSAIC_DRAKE_RETRIES must be an integer in [0, 100], got {text!r}.")
-    return value
+    return _from_environment("MOSAIC_DRAKE_RETRIES", DEFAULT_RETRIES, int, lambda v: 0 <= v <= 100,
+                             "an integer in [0, 100]")
 
 
 def cluster_timeout() -> float:
     """Seconds a scheduler has to answer (and then to have a worker): 30, or
     ``MOSAIC_DRAKE_CLUSTER_TIMEOUT`` (a number of seconds > 0)."""
-    text = os.environ.get("MOSAIC_DRAKE_CLUSTER_TIMEOUT")
-    if text is None:
-        return DEFAULT_CLUSTER_TIMEOUT
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 < value <= 86400):
-        raise InvalidParameterError(
-            "MOSAIC_DRAKE_CLUSTER_TIMEOUT",
-            f"MOSAIC_DRAKE_CLUSTER_TIMEOUT must be a number of seconds in (0, 86400], got {text!r}.")
-    return value
+    return _from_environment("MOSAIC_DRAKE_CLUSTER_TIMEOUT", DEFAULT_CLUSTER_TIMEOUT, float,
+                             lambda v: math.isfinite(v) and 0 < v <= 86400, "a number of seconds in (0, 86400]")
 
 
 # --- local worker processes --------------------------------------------------------------------

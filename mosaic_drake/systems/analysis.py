@@ -25,17 +25,14 @@ import numpy as np
 import pydrake.math as drake_math
 from pydrake.symbolic import Expression
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem_
-from pydrake.systems.primitives import ConstantVectorSource, Linearize, Multiplexer
+from pydrake.systems.primitives import ConstantVectorSource, Linearize
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..core.errors import InvalidParameterError, check_finite_array, check_int
 from ..core.modules import Module, check_modules
-from .controller import _check_name
-from .module import AddMosaicModule
-
-
-def _value(x) -> float:
-    return x if isinstance(x, float) else (x.value() if hasattr(x, "value") else x.Evaluate())
+from .controller import _add_modules
+from .mixer import _value
+from .wiring import check_name
 
 
 @TemplateSystem.define("PriorMixer_")
@@ -116,18 +113,13 @@ def MakeUnsampledMosaicController(
         name: the diagram's name.
     """
     modules = check_modules(modules)
-    name = _check_name(name)
+    name = check_name(name)
     n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
     builder = DiagramBuilder()
-    stack = builder.AddNamedSystem("module_inputs", Multiplexer([nx, nx, nu]))
     zero = builder.AddNamedSystem("no_torque", ConstantVectorSource(np.zeros(nu)))
-    outputs = builder.AddNamedSystem("module_predictions", Multiplexer([nx + nu] * n))
     mixer = builder.AddNamedSystem("prior_mixer", PriorMixer_[float](n, nx, nu))
-    for i, module in enumerate(modules):
-        part = AddMosaicModule(builder, module, dt=1.0, mode="control", convertible=True)
-        builder.Connect(stack.get_output_port(), part.inputs)
-        builder.Connect(part.prediction, outputs.get_input_port(i))
-    builder.Connect(outputs.get_output_port(), mixer.GetInputPort("module_predictions"))
+    # The controller's own module stack, with convertible modules (dt is unused: only u_i is read).
+    _, stack = _add_modules(builder, modules, 1.0, "control", mixer, [nx, nx, nu], convertible=True)
     # [x; x; 0]: the controller rows read x; the forward model's rows are not used here.
     builder.ExportInput(stack.get_input_port(0), "state")
     builder.ConnectInput("state", stack.get_input_port(1))
@@ -135,11 +127,8 @@ def MakeUnsampledMosaicController(
     if log_prior is None:
         builder.ExportInput(mixer.GetInputPort("log_prior"), "log_prior")
     else:
-        values = np.asarray(log_prior, dtype=float)
-        if values.shape != (n,) or np.any(np.isnan(values)) or np.any(values == np.inf):
-            raise InvalidParameterError(
-                "log_prior", f"log_prior must be {n} log-probabilities (no NaN or +inf), got {values.tolist()!r}.")
-        values = check_finite_array("log_prior", values, (n,))
+        # Finite (no −inf either): the constant source's derivatives must stay defined.
+        values = check_finite_array("log_prior", log_prior, (n,))
         prior = builder.AddNamedSystem("log_prior", ConstantVectorSource(values))
         builder.Connect(prior.get_output_port(), mixer.GetInputPort("log_prior"))
     builder.ExportOutput(mixer.GetOutputPort("torque"), "torque")

@@ -40,7 +40,7 @@ from ..core.errors import InvalidParameterError, check_finite_array, check_posit
 from ..core.modules import Module, check_modules
 from .mixer import ResponsibilityMixer
 from .module import AddMosaicModule, MosaicModule
-from .wiring import check_wiring
+from .wiring import check_name, check_wiring
 
 
 @dataclass(frozen=True)
@@ -125,12 +125,6 @@ def _add_modules(builder, modules, dt, mode, mixer, sizes, convertible):
     return tuple(added), inputs
 
 
-def _check_name(name) -> str:
-    if not isinstance(name, str) or not name.strip() or "/" in name:
-        raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
-    return name
-
-
 def MakeMosaicController(
     modules: Sequence[Module],
     *,
@@ -178,7 +172,7 @@ def MakeMosaicController(
         simulating (the swing-up starts it at x0 − dt·f(x0, 0)).
     """
     modules = check_modules(modules)
-    name = _check_name(name)
+    name = check_name(name)
     nx, nu = modules[0].num_states, modules[0].num_inputs
     dt = check_positive("dt", dt)
     builder = DiagramBuilder()
@@ -228,7 +222,7 @@ def MakeMosaicObserver(
     ``module_1`` … ``module_n``, ``module_predictions`` and ``observation_mixer``.
     """
     modules = check_modules(modules)
-    name = _check_name(name)
+    name = check_name(name)
     n, nx, nu = len(modules), modules[0].num_states, modules[0].num_inputs
     dt = check_positive("dt", dt)
     builder = DiagramBuilder()
@@ -272,7 +266,7 @@ def AddMosaicController(
     """
     modules = check_modules(modules)
     check_wiring(builder, outputs={"plant_state": plant_state}, inputs={"plant_torque": plant_torque},
-                 names=(_check_name(name),))
+                 names=(check_name(name),))
     nx, nu = modules[0].num_states, modules[0].num_inputs
     if plant_state.size() != nx or plant_torque.size() != nu:
         raise InvalidParameterError(
@@ -302,7 +296,7 @@ def AddMosaicObserver(
     """Adds one :func:`MakeMosaicObserver` diagram named ``name`` fed by ``observed_state``; log its
     ``get_responsibility_output_port()`` for λ_obs."""
     modules = check_modules(modules)
-    check_wiring(builder, outputs={"observed_state": observed_state}, names=(_check_name(name),))
+    check_wiring(builder, outputs={"observed_state": observed_state}, names=(check_name(name),))
     nx = modules[0].num_states
     if observed_state.size() != nx:
         raise InvalidParameterError(

@@ -228,7 +228,7 @@ def ResponsibilityMixer_(T):
             u = [sum((lam[i] * v[i * w + nx + k] for i in range(1, n)), lam[0] * v[nx + k]) for k in range(nu)]
             if limit != math.inf:
                 u = [drake_math.min(drake_math.max(x, -limit), limit) for x in u]
-            discrete_state.set_value(self._u_state, np.array(u, dtype=object) if T != float else u)
+            discrete_state.set_value(self._u_state, np.array(u, dtype=object))
             discrete_state.set_value(self._lam_state, np.array(lam, dtype=object))
             discrete_state.set_value(self._err_state, np.array(e, dtype=object))
             return None

@@ -9,8 +9,8 @@ from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.systems.framework import Context, DiagramBuilder, InputPort
 from pydrake.systems.primitives import Adder, Gain, RandomSource
 
-from ..core.errors import InvalidParameterError, check_positive, check_range, check_seed
-from .wiring import check_wiring
+from ..core.errors import check_positive, check_range, check_seed
+from .wiring import check_name, check_wiring
 
 
 @dataclass(frozen=True)
@@ -48,8 +48,7 @@ def AddTorqueNoise(
     ``name_plus`` (``torque_noise``, ``torque_noise_scale`` and ``torque_plus_noise`` by default), so
     each plant in one builder can have its own.
     """
-    if not isinstance(name, str) or not name.strip() or "/" in name:
-        raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
+    name = check_name(name)
     names = (name, f"{name}_scale", "torque_plus_noise" if name == "torque_noise" else f"{name}_plus")
     check_wiring(builder, inputs={"torque_input": torque_input}, names=names)
     dt = check_positive("dt", dt)

@@ -34,3 +34,10 @@ def check_wiring(builder, *, outputs=None, inputs=None, names=()) -> None:
             raise InvalidParameterError(
                 "builder", f"builder already has a system named {name!r}; build this part in a "
                 "diagram of its own.")
+
+
+def check_name(name) -> str:
+    """A system name a builder can take: a non-empty string without '/' (Drake's path separator)."""
+    if not isinstance(name, str) or not name.strip() or "/" in name:
+        raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
+    return name
