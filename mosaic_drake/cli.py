@@ -22,7 +22,8 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import asdict, replace
+from dataclasses import MISSING, asdict, fields, replace
+from fractions import Fraction
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -96,27 +97,71 @@ def _float_vector(text: str) -> list[float]:
     return values
 
 
-def _add_swingup_options(p: argparse.ArgumentParser) -> None:
+def _default(schema, name: str):
+    """Field ``name``'s default in the dataclass ``schema`` (what a config made without it holds)."""
+    for f in fields(schema):
+        if f.name == name:
+            if f.default is not MISSING:
+                return f.default
+            if f.default_factory is not MISSING:
+                return f.default_factory()
+    raise KeyError(name)
+
+
+def _angle(value: float) -> str:
+    """An angle as help text: a simple fraction of π when it is one (π/12, 2π/3), else the number."""
+    if value == 0:
+        return "0"
+    ratio = Fraction(value / math.pi).limit_denominator(48)
+    if abs(float(ratio) * math.pi - value) < 1e-12:
+        num, den = ratio.numerator, ratio.denominator
+        text = ("−" if num < 0 else "") + ("" if abs(num) == 1 else str(abs(num))) + "π"
+        return text if den == 1 else f"{text}/{den}"
+    return repr(float(value))
+
+
+def _start_help(learner: bool) -> str:
+    """Each shipped plant's start (the learner's for ``imitate``), by its first joint angle."""
+    parts = []
+    for name, spec in PLANTS.items():
+        x0 = spec.learner_initial_state if learner else spec.default_initial_state
+        a = spec.angle_indices[0]
+        parts.append(f"{name}: {spec.state_symbols[a]} = {_angle(x0[a])}")
+    return "; ".join(parts)
+
+
+def _add_swingup_options(p: argparse.ArgumentParser, learner: bool = False) -> None:
+    """The swing-up's flags; their defaults are read from :class:`SwingUpConfig` and the plants, so the
+    help says what a run without the flag does (``learner``: the imitating learner's start)."""
     _plant_option(p)
     _config_option(p, "SwingUpConfig")
+    whose = "the learner's start (the plant's imitation start)" if learner else "the plant's start"
     p.add_argument("--R", type=_finite_float, default=None,
                    help="torque cost R (> 0); default the plant's: " + ", ".join(
                        f"{spec.default_R:g} ({name})" for name, spec in PLANTS.items()))
     p.add_argument("--theta1", type=_finite_float, default=None,
-                   help="initial angle of the plant's first joint [rad]; default the plant's start "
-                        "(acrobot: θ1 = π/6)")
+                   help=f"initial angle of the plant's first joint [rad]; default {whose} "
+                        f"({_start_help(learner)})")
+    acrobot = PLANTS["acrobot"]
+    theta2 = (acrobot.learner_initial_state if learner else acrobot.default_initial_state)[1]
     p.add_argument("--theta2", type=_finite_float, default=None,
-                   help="initial θ2 [rad] (acrobot only); default 0")
+                   help=f"initial θ2 [rad] (acrobot only); default {whose} (θ2 = {_angle(theta2)})")
     p.add_argument("--initial-state", type=_float_vector, default=None, metavar="X1,X2,...",
-                   help="the whole initial state in the plant's order; default the plant's start")
-    p.add_argument("--duration", type=_finite_float, default=None, help="simulated time [s]; default 30")
-    p.add_argument("--seed", type=int, default=None, help="torque-noise seed; default 0")
+                   help=f"the whole initial state in the plant's order; default {whose}")
+    p.add_argument("--duration", type=_finite_float, default=None,
+                   help=f"simulated time [s]; default {_default(SwingUpConfig, 'duration'):g}")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"torque-noise seed; default {_default(SwingUpConfig, 'seed')}")
     p.add_argument("--no-noise", action="store_true", help="turn the torque noise N(0, dt) off")
+    limit = _default(SwingUpConfig, "torque_limit")
     p.add_argument("--torque-limit", type=_finite_float, default=None,
-                   help="clip |u| to this [N·m]; default none (the paper's)")
-    p.add_argument("--sigma", type=_finite_float, default=None, help="responsibility width σ; default 1")
+                   help="clip |u| to this (the plant's unit: N·m, N for the cart-pole); default "
+                        + ("none (the paper's)" if limit is None else f"{limit:g}"))
+    p.add_argument("--sigma", type=_finite_float, default=None,
+                   help=f"responsibility width σ; default {_default(SwingUpConfig, 'sigma'):g}")
+    epsilon = _default(SwingUpConfig, "epsilon")
     p.add_argument("--epsilon", type=_finite_float, default=None,
-                   help="brief-average time constant ε [s]; default 0 (off)")
+                   help=f"brief-average time constant ε [s]; default {epsilon:g}" + (" (off)" if epsilon == 0 else ""))
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
 
@@ -208,23 +253,29 @@ def _build_parser() -> argparse.ArgumentParser:
     _plant_option(obs)
     _config_option(obs, "ObserveConfig")
     obs.add_argument("--R", type=_finite_float, default=None,
-                     help="the observer's torque cost R; default the plant's (acrobot 0.002)")
-    obs.add_argument("--sigma", type=_finite_float, default=None, help="σ_obs; default 2")
-    obs.add_argument("--epsilon", type=_finite_float, default=None, help="ε [s]; default 0.02")
+                     help="the observer's torque cost R; default the plant's: " + ", ".join(
+                         f"{spec.default_R:g} ({name})" for name, spec in PLANTS.items()))
+    obs.add_argument("--sigma", type=_finite_float, default=None,
+                     help=f"σ_obs; default {_default(ObserveConfig, 'sigma'):g}")
+    obs.add_argument("--epsilon", type=_finite_float, default=None,
+                     help=f"ε [s]; default {_default(ObserveConfig, 'epsilon'):g}")
     obs.add_argument("--json", action="store_true", help="print JSON")
     obs.add_argument("--plot", metavar="FILE.png", help="write the observation's figure")
 
     lrn = sub.add_parser("learn", help="learn the modules from wrong ones over swing-up episodes")
     _plant_option(lrn)
     _config_option(lrn, "LearnConfig")
-    lrn.add_argument("--episodes", type=int, default=None, help="swing-up episodes; default 10")
+    lrn.add_argument("--episodes", type=int, default=None,
+                     help=f"swing-up episodes; default {_default(LearnConfig, 'episodes')}")
     lrn.add_argument("--perturb", type=_finite_float, default=None,
-                     help="relative error of each starting coefficient; default 0.3")
+                     help=f"relative error of each starting coefficient; default {_default(LearnConfig, 'perturb'):g}")
     lrn.add_argument("--seed", type=int, default=None,
-                     help="perturbation seed; episode e uses noise seed SEED + e; default 0")
-    lrn.add_argument("--duration", type=_finite_float, default=None, help="seconds per episode; default 30")
+                     help=f"perturbation seed; episode e uses noise seed SEED + e; default {_default(LearnConfig, 'seed')}")
+    lrn.add_argument("--duration", type=_finite_float, default=None,
+                     help=f"seconds per episode; default {_default(LearnConfig, 'duration'):g}")
     lrn.add_argument("--torque-limit", type=_finite_float, default=None,
-                     help="|u| limit [N·m] during the episodes; default 300")
+                     help=f"|u| limit (N·m; N for the cart-pole) during the episodes; default "
+                          f"{_default(LearnConfig, 'torque_limit'):g}")
     lrn.add_argument("--no-torque-limit", action="store_true", help="no torque limit, as in the paper")
     lrn.add_argument("--json", action="store_true",
                      help='print {"config": ..., "initial_model_error": [...], "episodes": [...]} as JSON')
@@ -238,7 +289,7 @@ def _build_parser() -> argparse.ArgumentParser:
     imi.add_argument("--prior", choices=["time", "symbolic"], default="time",
                      help="time: λ_obs(t) at the same t (the paper's, default); symbolic: a belief that follows "
                           "the recognized symbol sequence")
-    _add_swingup_options(imi)
+    _add_swingup_options(imi, learner=True)
     _add_view_options(imi, "imitate")
 
     sw = sub.add_parser("sweep", help="the Fig. 8 sweep over R, with and without imitation")
@@ -246,9 +297,12 @@ def _build_parser() -> argparse.ArgumentParser:
     _config_option(sw, "SweepConfig")
     sw.add_argument("--R-values", type=_float_list, default=None,
                     help="comma-separated R values; default the paper's seven")
-    sw.add_argument("--trials", type=int, default=None, help="noisy trials per cell; default 50")
-    sw.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
-    sw.add_argument("--seed", type=int, default=None, help="trial j uses seed SEED + j; default 0")
+    sw.add_argument("--trials", type=int, default=None,
+                    help=f"noisy trials per cell; default {_default(SweepConfig, 'trials')}")
+    sw.add_argument("--workers", type=int, default=None,
+                    help=f"worker processes; default {_default(SweepConfig, 'workers')} = all cores")
+    sw.add_argument("--seed", type=int, default=None,
+                    help=f"trial j uses seed SEED + j; default {_default(SweepConfig, 'seed')}")
     sw.add_argument("--engine", choices=["batched", "per-trial"], default=None,
                     help="batched: each batch of trials is one Drake system (default); per-trial: one "
                          "diagram per trial, the reference")
@@ -284,7 +338,8 @@ def _build_parser() -> argparse.ArgumentParser:
     modules = sub.add_parser("modules", help="a plant's modules (x_i, A, B, Q, K)")
     _plant_option(modules)
     modules.add_argument("--R", type=_finite_float, default=None,
-                         help="torque cost R (> 0); default the plant's (acrobot 0.002)")
+                         help="torque cost R (> 0); default the plant's: " + ", ".join(
+                             f"{spec.default_R:g} ({name})" for name, spec in PLANTS.items()))
     modules.add_argument("--json", action="store_true", help="print JSON")
     return parser
 
@@ -353,13 +408,15 @@ def _cmd_swingup(args) -> int:
     recording = HtmlRecording() if html else None
     runner = SwingUpRunner(config, meshcat=meshcat, recording=recording)
     result = runner.run(realtime_rate=1.0 if args.meshcat else 0.0)
+    _warn(result)
     if args.json:
         print(json.dumps(result.summary()))
     else:
+        spec = config.plant_spec()
         print(f"Swing-up of the {config.plant} (R = {config.R:g}, x0 = "
-              f"{[round(v, 4) for v in result.config.initial_state]}, seed {config.seed}): {_outcome(result)}.")
+              f"{_state_text(result.config.initial_state)}, seed {config.seed}): {_outcome(result)}.")
         print(f"Symbol sequence: {result.symbols}")
-        print(f"Peak torque: {result.peak_torque:.1f} N·m")
+        print(f"Peak {spec.input_name}: {result.peak_torque:.1f} {spec.input_unit}")
     if args.save:
         teacher = Teacher.from_result(result)
         written = (save_teacher_csv(save, teacher, config.plant) if save.lower().endswith(".csv")
@@ -370,10 +427,32 @@ def _cmd_swingup(args) -> int:
     return 0
 
 
+def _state_text(x0) -> str:
+    """A start as a list of Python floats at full precision: pasted back into --initial-state (as
+    X1,X2,...) or a config, it gives the same run."""
+    return "[" + ", ".join(repr(float(v)) for v in x0) + "]"
+
+
 def _outcome(run) -> str:
-    """"reached the goal at t = … s; stays up" and the like, for a swing-up result."""
-    goal = f"reached the goal at t = {run.time_to_goal:.2f} s" if run.success else "never reached the goal"
+    """Both times of a swing-up in words: "first reached the goal at t = 2.62 s, settled there from
+    t = 10.75 s; stays up" and the like."""
+    if not run.success:
+        goal = "never reached the goal"
+    elif run.settle_time is None:
+        goal = f"first reached the goal at t = {run.time_to_goal:.2f} s, but was outside it at the end"
+    elif run.settle_time == run.time_to_goal:
+        goal = f"reached the goal at t = {run.time_to_goal:.2f} s and never left it"
+    else:
+        goal = (f"first reached the goal at t = {run.time_to_goal:.2f} s, settled there from "
+                f"t = {run.settle_time:.2f} s")
     return f"{goal}; {'stays up' if run.stays else 'does not stay up'}"
+
+
+def _warn(run) -> None:
+    """A line on stderr per thing the plant declares physically absurd about the run."""
+    for warning in run.warnings:
+        print(f"mosaic-drake: warning: {warning}; the numbers are not physically meaningful.",
+              file=sys.stderr, flush=True)
 
 
 def _write_views(args, plot, html, recording, make_figure, title, spec: PlantSpec) -> None:
@@ -417,11 +496,12 @@ def _cmd_imitate(args) -> int:
     result = imitate(teacher, config=config, prior=args.prior, meshcat=meshcat, recording=recording,
                      realtime_rate=1.0 if args.meshcat else 0.0)
     run = result.swingup
+    _warn(run)
     if args.json:
         print(json.dumps(result.summary()))
     else:
         print(f"Imitating {teacher.source} (R = {config.R:g}, x0 = "
-              f"{[round(v, 4) for v in run.config.initial_state]}): {_outcome(run)}.")
+              f"{_state_text(run.config.initial_state)}): {_outcome(run)}.")
         print(f"Teacher's symbols:    {result.teacher_symbols}")
         print(f"Recognized symbols:   {result.recognized_symbols}")
         print(f"Learner's symbols:    {run.symbols}")
@@ -484,18 +564,27 @@ def _cmd_sweep(args) -> int:
             return _incomplete(exc, rows.partial, exc.total - exc.missing)
         paths = write_sweep(result, args.out)
     paths["trials"] = rows.path
+    for warning in result.warnings:
+        print(f"mosaic-drake: warning: {warning}; those numbers are not physically meaningful.",
+              file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps({"cells": [asdict(c) for c in result.cells],
-                          "teacher_seed": result.teacher_seed, "config": config.to_dict()}))
+                          "teacher_seed": result.teacher_seed, "config": config.to_dict(),
+                          "warnings": result.warnings}))
         return 0
+    unit = config.plant_spec().input_unit
     print(f"Teacher: R = {config.teacher().R:g}, seed {result.teacher_seed}, symbols {result.teacher_symbols}")
-    print(f"{'R':>8} {'imitation':>9} {'success':>9} {'95% CI':>13} {'mean t':>7} {'stay %':>6} "
-          f"{'peak u':>7} {'failed':>6}")
+    print("first: mean time of the successes' first entry into the goal region (Fig. 8(b)); settled: mean "
+          "time from which the trials that settled stayed inside to the end [s]")
+    print(f"{'R':>8} {'imitation':>9} {'success':>9} {'95% CI':>13} {'first':>7} {'settled':>7} {'stay %':>6} "
+          f"{'peak u':>7} {'failed':>6}   (peak u: median, {unit})")
     for c in result.cells:
         mean = f"{c.mean_time:7.2f}" if c.mean_time is not None else "      -"
+        settled = f"{c.mean_settle_time:7.2f}" if c.mean_settle_time is not None else "      -"
         peak = f"{c.peak_torque_median:7.0f}" if c.peak_torque_median is not None else "      -"
         print(f"{c.R:8g} {str(c.imitation):>9} {c.successes:4d}/{c.trials:<4d} "
-              f"[{c.ci_low:4.2f}, {c.ci_high:4.2f}] {mean} {100 * c.stays_rate:6.0f} {peak} {c.failures:6d}")
+              f"[{c.ci_low:4.2f}, {c.ci_high:4.2f}] {mean} {settled} {100 * c.stays_rate:6.0f} {peak} "
+              f"{c.failures:6d}")
     print(f"{len(result.trials)} trials in {result.elapsed:.1f} s; wrote {', '.join(str(p) for p in paths.values())}")
     return 0
 

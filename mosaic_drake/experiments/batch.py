@@ -22,7 +22,12 @@ from .config import SuccessRegion, default_simulator
 
 @dataclass(frozen=True)
 class BatchResult:
-    """One trial's outcome on the batched engine (what a sweep keeps of it)."""
+    """One trial's outcome on the batched engine (what a sweep keeps of it).
+
+    ``time_to_goal`` is the first entry into the goal region and ``settle_time`` the tick from which it
+    stays inside to the end of the run [s], as a single run's
+    (:func:`~mosaic_drake.experiments.swingup.goal_times`); None when there is none, or the trial failed.
+    """
 
     success: bool
     stays: bool
@@ -33,6 +38,7 @@ class BatchResult:
     error: Optional[str] = None
     excursion: tuple = ()
     states: Optional[np.ndarray] = field(default=None, compare=False, repr=False)
+    settle_time: Optional[float] = None
 
 
 def run_batch(
@@ -80,6 +86,7 @@ def run_batch(
     for j in range(len(trials)):
         code = int(out["failure"][j])
         first = int(out["first_tick"][j])
+        settle = int(out["settle_tick"][j])
         error = None
         if code:
             error = f"SimulationFailedError: {FAILURES[code]} at t = {out['failure_tick'][j] * dt:.2f} s"
@@ -87,6 +94,7 @@ def run_batch(
             success=first >= 0 and not code,
             stays=bool(out["run_at_end"][j] >= stay) and not code,
             time_to_goal=round(first * dt, 9) if first >= 0 and not code else None,
+            settle_time=round(settle * dt, 9) if settle >= 0 and not code else None,
             peak_torque=float(out["peak_torque"][j]),
             final_state=tuple(float(v) for v in out["final_state"][j]),
             symbols=None if not symbols else symbols_from_dominant(out["dominant"][j], dt, min_symbol_duration),

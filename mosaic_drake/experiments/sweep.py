@@ -1,5 +1,12 @@
 """The Fig. 8 sweep: success rate and time to goal against R, with and without imitation (Sec. 3.3).
 
+Two times per trial: ``time_to_goal``, the first entry into the goal region, and ``settle_time``, the
+tick from which it stays inside to the end of the run (see
+:func:`~mosaic_drake.experiments.swingup.goal_times`). Fig. 8(b)'s "average goal reaching time" is read
+as the mean first entry of the successes (``mean_time``): the paper counts a success "when the swing-up
+region is reached within 30 seconds", so the time of a success is the time it is reached. The mean
+settle time of the trials that settled (``mean_settle_time``) is reported beside it, and drawn dashed.
+
 The teacher is the first of ``teacher_candidates`` seeded swing-ups of the R = 0.001 controller from
 θ1 = π/6 that succeeds and stays up; candidates that diverge or fail are skipped, and named in the
 result (``teacher_skipped``, ``sweep.json``). For each R, the learner observes it with its own modules,
@@ -58,11 +65,19 @@ class TrialOutcome:
     peak_torque: Optional[float] = None
     symbols: Optional[str] = None
     error: Optional[str] = None
+    settle_time: Optional[float] = None  # from when it stays in the goal region to the end [s]
 
 
 @dataclass
 class CellSummary:
-    """Per (R, imitation): rates with a Wilson 95 % interval, times of the successes, peak torque."""
+    """Per (R, imitation): rates with a Wilson 95 % interval, times of the successes, peak torque.
+
+    ``mean_time`` and ``median_time`` are over the successes' first entries into the goal region (Fig.
+    8(b)'s reading); ``mean_settle_time`` and ``median_settle_time`` over the settle times of the
+    trials that settled (inside the region from then to the end of the run). ``implausible`` counts the
+    trials whose peak torque the plant declares physically absurd
+    (:attr:`~mosaic_drake.plants.base.PlantSpec.implausible_input`).
+    """
 
     R: float
     imitation: bool
@@ -76,6 +91,10 @@ class CellSummary:
     stays_rate: float
     peak_torque_median: Optional[float]
     failures: int
+    mean_settle_time: Optional[float] = None
+    median_settle_time: Optional[float] = None
+    settled: int = 0
+    implausible: int = 0
 
 
 @dataclass
@@ -90,6 +109,16 @@ class SweepResult:
     elapsed: float
     teacher_skipped: list = field(default_factory=list)  # {"seed", "reason"} per candidate passed over
     not_run: list = field(default_factory=list)  # {"R", "imitation", "seed", "reason"} per trial lost
+    teacher_settle_time: Optional[float] = None
+
+    @property
+    def warnings(self) -> list[str]:
+        """One sentence per cell with trials whose peak torque is physically absurd for the plant."""
+        spec = self.config.plant_spec()
+        return [f"R = {c.R:g}, {'with' if c.imitation else 'without'} imitation: {c.implausible} of "
+                f"{c.trials} trials command a peak {spec.input_name} above the {spec.implausible_input:g} "
+                f"{spec.input_unit} the {spec.name} declares plausible (median peak "
+                f"{c.peak_torque_median:.4g} {spec.input_unit})" for c in self.cells if c.implausible]
 
     @property
     def complete(self) -> bool:
@@ -101,11 +130,12 @@ class SweepResult:
             "config": self.config.to_dict(),
             "teacher": {"R": self.config.teacher().R, "seed": self.teacher_seed,
                         "symbols": self.teacher_symbols, "time_to_goal": self.teacher_time_to_goal,
-                        "skipped": list(self.teacher_skipped)},
+                        "settle_time": self.teacher_settle_time, "skipped": list(self.teacher_skipped)},
             "recognized_symbols": {str(k): v for k, v in self.recognized_symbols.items()},
             "cells": [asdict(c) for c in self.cells],
             "failed_trials": [asdict(t) for t in self.trials if t.error is not None],
             "not_run": list(self.not_run),
+            "warnings": self.warnings,
             "elapsed_seconds": self.elapsed,
         }
 
@@ -122,12 +152,15 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -
     return (max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half)))
 
 
-def summarize(R: float, imitation: bool, outcomes: list[TrialOutcome]) -> CellSummary:
+def summarize(R: float, imitation: bool, outcomes: list[TrialOutcome], *,
+              implausible_input: float = math.inf) -> CellSummary:
     """A cell's summary over the trials that ran (``outcomes``); a trial that raised counts as a
-    failure and as unsuccessful."""
+    failure and as unsuccessful. A trial whose peak torque exceeds ``implausible_input`` counts in
+    ``implausible``."""
     n = len(outcomes)
     successes = [o for o in outcomes if o.success]
     times = [o.time_to_goal for o in successes]
+    settles = [o.settle_time for o in successes if o.settle_time is not None]
     peaks = [o.peak_torque for o in outcomes if o.peak_torque is not None]
     low, high = wilson_interval(len(successes), n)
     return CellSummary(
@@ -138,6 +171,11 @@ def summarize(R: float, imitation: bool, outcomes: list[TrialOutcome]) -> CellSu
         stays_rate=sum(o.stays for o in outcomes) / n if n else 0.0,
         peak_torque_median=float(np.median(peaks)) if peaks else None,
         failures=sum(o.error is not None for o in outcomes),
+        mean_settle_time=float(np.mean(settles)) if settles else None,
+        median_settle_time=float(np.median(settles)) if settles else None,
+        settled=len(settles),
+        implausible=sum(o.peak_torque is not None and not o.peak_torque <= implausible_input
+                        for o in outcomes),
     )
 
 
@@ -159,7 +197,7 @@ def run_trial(runner: SwingUpRunner, seed: int) -> dict:
     """The default trial: one swing-up with noise ``seed``; returns the outcome's fields."""
     result = runner.run(seed=seed)
     return {"success": result.success, "stays": result.stays, "time_to_goal": result.time_to_goal,
-            "peak_torque": result.peak_torque, "symbols": result.symbols}
+            "settle_time": result.settle_time, "peak_torque": result.peak_torque, "symbols": result.symbols}
 
 
 def _run_task(task) -> list[TrialOutcome]:
@@ -249,7 +287,8 @@ def _run_batch_task(task) -> list[TrialOutcome]:
                         success=learner.success, dt=learner.dt, duration=config.duration,
                         simulator=learner.simulator)
     return [TrialOutcome(R=R, imitation=imitation, seed=seed, success=r.success, stays=r.stays,
-                         time_to_goal=r.time_to_goal, peak_torque=r.peak_torque, error=r.error)
+                         time_to_goal=r.time_to_goal, settle_time=r.settle_time, peak_torque=r.peak_torque,
+                         error=r.error)
             for (R, imitation, seed), r in zip(cells, results)]
 
 
@@ -417,15 +456,17 @@ def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -
     order = {R: k for k, R in enumerate(config.R_values)}
     outcomes.sort(key=lambda o: (order[o.R], o.imitation, o.seed))
     not_run.sort(key=lambda t: (order[t["R"]], t["imitation"], t["seed"]))
+    limit = config.plant_spec().implausible_input
     cells = [
-        summarize(R, imitation, [o for o in outcomes if o.R == R and o.imitation == imitation])
+        summarize(R, imitation, [o for o in outcomes if o.R == R and o.imitation == imitation],
+                  implausible_input=limit)
         for R in config.R_values for imitation in (False, True)
     ]
     result = SweepResult(
         config=config, teacher_seed=teacher_seed, teacher_symbols=teacher_run.symbols,
         teacher_time_to_goal=teacher_run.time_to_goal, recognized_symbols=recognized,
         cells=cells, trials=outcomes, elapsed=time.perf_counter() - start, teacher_skipped=skipped,
-        not_run=not_run,
+        not_run=not_run, teacher_settle_time=teacher_run.settle_time,
     )
     if not_run:
         raise IncompleteRunError("trials", len(not_run), len(outcomes) + len(not_run),
@@ -482,7 +523,10 @@ class TrialsFile:
     partial file.
     """
 
-    COLUMNS = ("R", "imitation", "seed", "success", "stays", "time_to_goal", "peak_torque", "error", "symbols")
+    COLUMNS = ("R", "imitation", "seed", "success", "stays", "time_to_goal", "peak_torque", "error", "symbols",
+               "settle_time")
+    #: The columns of a file written before ``settle_time`` (read back with no settle time).
+    OLD_COLUMNS = COLUMNS[:-1]
 
     def __init__(self, path, key: Optional[str] = None, *, name: str = "path"):
         self.path = Path(path)
@@ -534,7 +578,7 @@ class TrialsFile:
             text = f.read().decode("utf-8", errors="replace")
         text = text[:text.rfind("\n") + 1]  # a row cut short by a kill has no newline yet: dropped
         rows = csv.reader(io.StringIO(text))
-        if next(rows, None) != list(self.COLUMNS):
+        if next(rows, None) not in (list(self.COLUMNS), list(self.OLD_COLUMNS)):
             self._refuse(f"{self._partial} is not a trials file of this version (remove it or move it away).")
         done, seen = [], set()
         for row in rows:
@@ -606,17 +650,20 @@ def _row(o: TrialOutcome) -> list:
 def _row_outcome(row: list) -> Optional[TrialOutcome]:
     """A row of a trials file as the trial's outcome; None for a row that is not well formed."""
     flags = {"True": True, "False": False}
+    if len(row) == len(TrialsFile.OLD_COLUMNS):
+        row = row + [""]
     if len(row) != len(TrialsFile.COLUMNS):
         return None
-    R, imitation, seed, success, stays, time_to_goal, peak_torque, error, symbols = row
+    R, imitation, seed, success, stays, time_to_goal, peak_torque, error, symbols, settle_time = row
     try:
         outcome = TrialOutcome(
             R=float(R), imitation=flags[imitation], seed=int(seed), success=flags[success],
             stays=flags[stays], time_to_goal=float(time_to_goal) if time_to_goal else None,
             peak_torque=float(peak_torque) if peak_torque else None, symbols=symbols or None,
-            error=error or None)
+            error=error or None, settle_time=float(settle_time) if settle_time else None)
     except (KeyError, ValueError):
         return None
-    if not math.isfinite(outcome.R) or (outcome.time_to_goal is not None and not math.isfinite(outcome.time_to_goal)):
+    times = (outcome.time_to_goal, outcome.settle_time)
+    if not math.isfinite(outcome.R) or any(v is not None and not math.isfinite(v) for v in times):
         return None
     return outcome

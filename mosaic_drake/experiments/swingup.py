@@ -59,9 +59,13 @@ class SwingUpResult:
         final_state: x at the end of the run, shape (nx,).
         symbols: the symbol sequence, e.g. ``"1-2-1-3-4"``.
         success: the state entered the swing-up region.
-        time_to_goal: when it first did [s], or None.
+        time_to_goal: the *first entry*: the first tick inside the region [s], or None (see
+            :func:`goal_times`). The run may leave the region again after it.
+        settle_time: the *settle time*: the first tick from which the state stays inside the region at
+            every tick to the end of the run [s]; None when the run ends outside it (or ended early).
+            ``time_to_goal <= settle_time`` whenever both are set.
         stays: it was inside at every tick of the last ``config.success.stay`` seconds.
-        peak_torque: max |u_k| [N·m].
+        peak_torque: max |u_k| [N·m] (the plant's input unit: N for the cart-pole).
         u_applied: the torque that acted over [t_k, t_k + dt): u_k plus its noise [N·m], shape (N,).
         log_lam: log λ_k, the log-softmax of log λ̂_k − E_k/2σ² (finite where λ_k underflows to 0).
         stopped: None when the run went its whole duration; else why the ``Simulator`` ended it early
@@ -84,13 +88,19 @@ class SwingUpResult:
     u_applied: Optional[np.ndarray] = None
     log_lam: Optional[np.ndarray] = None
     stopped: Optional[str] = None
+    settle_time: Optional[float] = None
+    warnings: tuple = ()
 
     def summary(self) -> dict:
-        """The JSON-ready summary the CLI prints."""
+        """The JSON-ready summary the CLI prints: ``time_to_goal`` is the first entry into the goal
+        region, ``settle_time`` the time from which the run stays there to its end (None: it does not).
+        ``warnings`` (only when there are any) says what about the run is physically implausible for its
+        plant (:meth:`~mosaic_drake.plants.base.PlantSpec.implausible`)."""
         summary = {
             "success": bool(self.success),
             "stays": bool(self.stays),
             "time_to_goal": self.time_to_goal,
+            "settle_time": self.settle_time,
             "symbols": self.symbols,
             "peak_torque": float(self.peak_torque),
             "final_state": [float(v) for v in self.final_state],
@@ -98,7 +108,31 @@ class SwingUpResult:
         }
         if self.stopped is not None:  # only a run that ended early says so: the usual keys stay as they were
             summary["stopped"] = self.stopped
+        if self.warnings:  # only an implausible run carries them
+            summary["warnings"] = list(self.warnings)
         return summary
+
+
+def goal_times(inside, dt: float) -> tuple[Optional[float], Optional[float]]:
+    """(first entry, settle time) [s] of a run whose tick k (t_k = k·dt) is inside the goal region
+    where ``inside[k]`` is True.
+
+    The first entry is t_k of the first k inside; the settle time is t_k of the first k from which
+    every tick to the end of the run is inside (the run enters the region for good). Either is None
+    when there is no such tick: never inside, or outside at the last tick.
+    """
+    inside = np.asarray(inside, dtype=bool)
+    if inside.ndim != 1:
+        raise InvalidParameterError("inside", f"inside must be one flag per tick, got shape {inside.shape}.")
+    dt = check_positive("dt", dt)
+    if not inside.any():
+        return None, None
+    first = round(float(np.argmax(inside)) * dt, 9)
+    if not inside[-1]:
+        return first, None
+    outside = np.flatnonzero(~inside)
+    settle = 0 if outside.size == 0 else int(outside[-1]) + 1
+    return first, round(settle * dt, 9)
 
 
 @dataclass(frozen=True)
@@ -397,7 +431,9 @@ class SwingUpRunner:
         t = np.arange(ticks) * config.dt
         inside = config.success.inside(x_all, self.spec)
         success = bool(inside.any())
-        time_to_goal = round(float(np.argmax(inside) * config.dt), 9) if success else None
+        time_to_goal, settle_time = goal_times(inside, config.dt)
+        if stopped is not None:  # a run that ended early never showed that it stays
+            settle_time = None
         stay_ticks = max(1, int(round(config.success.stay / config.dt)))
         stays = stopped is None and bool(inside[-stay_ticks:].all())
         lam = data["lam"][1:ticks + 1]
@@ -410,6 +446,7 @@ class SwingUpRunner:
             log_prior = self._prior.run(errors)[0] if ticks else None
         elif self._prior is not None:
             log_prior = np.array([self._prior.value(k * config.dt)[:, 0] for k in range(ticks)])
+        peak = float(np.max(np.abs(u))) if u.size else 0.0
         return SwingUpResult(
             config=config,
             t=t,
@@ -424,9 +461,11 @@ class SwingUpRunner:
             symbols=symbol_sequence(lam, config.dt, config.min_symbol_duration),
             success=success,
             time_to_goal=time_to_goal,
+            settle_time=settle_time,
             stays=stays,
-            peak_torque=float(np.max(np.abs(u))) if u.size else 0.0,
+            peak_torque=peak,
             stopped=stopped,
+            warnings=self.spec.implausible(peak, x_all),
         )
 
 

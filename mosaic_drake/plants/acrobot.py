@@ -259,4 +259,7 @@ PLANT = PlantSpec(
     height=tip_height,
     top=PAPER_ACROBOT.l1 + PAPER_ACROBOT.l2,
     derivative=acrobot_derivative,
+    # The paper's small-R controllers command thousands of N·m on 1 kg links; 1e5 is beyond any of them.
+    implausible_input=1e5,
+    implausible_state=1e3,  # [rad/s]
 )

@@ -97,6 +97,14 @@ class PlantSpec:
             ``u_1 … u_nu`` for more).
         state_symbols: how figures write the state entries, e.g. ``("θ1", …)``; empty (default): the
             names.
+        input_name, input_unit: what input port 0 is and its unit, for messages, figures and the command
+            line (default ``"torque"`` in ``"N·m"``; the cart-pole's is a ``"force"`` in ``"N"``).
+        implausible_input: a peak |u| above this (in ``input_unit``) is physically absurd for the plant:
+            a result that reaches it carries a warning (default 1e5). Set it per plant, well above what
+            its honest runs command.
+        implausible_state: a state entry that is not an angle (velocities, a cart's position) above this
+            in magnitude, in the state's own units, is physically absurd (default 1e3). Angles are not
+            checked: a run may wind a joint round any number of times.
 
     ``__post_init__`` checks the shapes (naming the field) and fills the derived defaults. Everything
     else (the module count, plots, the CLI's ``--theta1``: the first angle) derives from these fields.
@@ -127,6 +135,10 @@ class PlantSpec:
     derivative: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None
     num_inputs: int = 1
     state_symbols: tuple[str, ...] = ()
+    input_name: str = "torque"
+    input_unit: str = "N·m"
+    implausible_input: float = 1e5
+    implausible_state: float = 1e3
 
     def __post_init__(self):
         name = self.name
@@ -164,10 +176,37 @@ class PlantSpec:
             raise InvalidParameterError(
                 "receptive_field", f"plant {name!r}: receptive_field has {len(self.receptive_field)} radii "
                 f"for {nx} states.")
+        for field in ("input_name", "input_unit"):
+            if not isinstance(getattr(self, field), str) or not getattr(self, field):
+                raise InvalidParameterError(field, f"plant {name!r}: {field} must be a non-empty string, got "
+                                                   f"{getattr(self, field)!r}.")
+        for field in ("implausible_input", "implausible_state"):
+            value = getattr(self, field)
+            if not isinstance(value, (int, float, np.floating, np.integer)) or not value > 0:
+                raise InvalidParameterError(field, f"plant {name!r}: {field} must be a number > 0, got {value!r}.")
         if not self.state_symbols:
             object.__setattr__(self, "state_symbols", tuple(self.state_names))
         if self.num_positions is None:
             object.__setattr__(self, "num_positions", nx // 2)
+
+    def implausible(self, peak_input: float, states=None) -> tuple[str, ...]:
+        """What about a run is physically absurd for this plant: one sentence per finding, empty when
+        nothing is. ``peak_input`` is the run's largest |u| (``input_unit``); ``states`` its states
+        (N, nx), optional: each entry that is not an angle is held to ``implausible_state``."""
+        found = []
+        if peak_input is not None and not abs(peak_input) <= self.implausible_input:
+            found.append(f"peak {self.input_name} {abs(peak_input):.4g} {self.input_unit} exceeds the "
+                         f"{self.implausible_input:g} {self.input_unit} the {self.name} declares plausible")
+        if states is not None:
+            x = np.asarray(states, dtype=float).reshape(-1, self.num_states)
+            for j in range(self.num_states):
+                if j in self.angle_indices or not x.size:
+                    continue
+                top = float(np.max(np.abs(x[:, j])))
+                if not top <= self.implausible_state:
+                    found.append(f"|{self.state_names[j]}| reaches {top:.4g}, beyond the "
+                                 f"{self.implausible_state:g} the {self.name} declares plausible")
+        return tuple(found)
 
     @property
     def learner_initial_state(self) -> tuple[float, ...]:

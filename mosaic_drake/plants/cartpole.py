@@ -243,4 +243,8 @@ PLANT = PlantSpec(
     height=cartpole_pole_height,
     top=0.5,
     derivative=cartpole_derivative,
+    input_name="force",
+    input_unit="N",
+    # A 10 kg cart: 1e5 N is 1000 g on it. Its swing-ups command a few hundred N.
+    implausible_input=1e5,
 )

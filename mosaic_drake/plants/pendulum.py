@@ -74,6 +74,9 @@ PLANT = PlantSpec(
     height=pendulum_height,
     top=LENGTH,
     derivative=pendulum_derivative,
+    # m·g·l ≈ 4.9 N·m lifts it; 1e4 N·m is thousands of times that.
+    implausible_input=1e4,
+    implausible_state=1e3,  # [rad/s]
     # [rad, rad/s]: wide enough to hold the start θ = π/6, where the pumping module 1 is in charge.
     receptive_field=(1.0, 4.0),
 )

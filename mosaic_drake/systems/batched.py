@@ -4,7 +4,8 @@
 derivative is the plant's vectorized numpy derivative (:attr:`~mosaic_drake.plants.base.PlantSpec.derivative`)
 under each trial's held torque, and one periodic update per tick dt that runs every trial's forward
 models, controllers and mixer at once, adds the trial's own noise, and accumulates the trial's
-statistics (first tick in the goal region, ticks inside at the end, peak |u|, the tick and reason it
+statistics (first tick in the goal region, ticks inside at the end, hence the tick it settled in the
+region for good, peak |u|, the tick and reason it
 failed, optionally its dominant module per tick). Integrated by Drake's ``Simulator`` with the same
 fixed-step Runge–Kutta scheme as a single run, as the Simulator's root system.
 
@@ -418,7 +419,10 @@ class _Tick:
             inside = self._inside(x) & ~frozen
             first = np.where(inside & (S[self.FIRST] < 0), k, S[self.FIRST])
             run = np.where(inside, S[self.RUN] + 1, 0.0)
+            # Inside at ticks k + 1 − run … k and not at k − run: it settled at k + 1 − run.
+            settle = np.where(run > 0, k + 1 - run, -1)
         return dict(final_state=x.T.copy(), first_tick=first.astype(int), run_at_end=run.astype(int),
+                    settle_tick=settle.astype(int),
                     peak_torque=S[self.PEAK].copy(), failure_tick=S[self.FTICK].astype(int),
                     failure=S[self.FCODE].astype(int),
                     excursion=S[self.EXCURSION:self.EXCURSION + len(self.spec.angle_indices)].T.copy(),
@@ -504,7 +508,9 @@ class BatchedMosaic(LeafSystem):
         context.get_mutable_discrete_state(self._S).SetFromVector(self.core.initial().ravel())
 
     def results(self, context) -> dict:
-        """Per-trial arrays: final_state (N, nx), first_tick, run_at_end, peak_torque, failure_tick,
+        """Per-trial arrays: final_state (N, nx), first_tick (the first tick inside the goal region, −1:
+        none), run_at_end (how many ticks it was inside at the end), settle_tick (the first tick from
+        which it was inside to the end, −1: outside at the end), peak_torque, failure_tick,
         failure (a :data:`FAILURES` code), excursion (N, angles: the largest |x_j − x0_j| of each angle)
         and, when recorded, dominant (N, ticks) and states (N, ticks, nx)."""
         x = context.get_continuous_state_vector().CopyToVector().reshape(self._shape)
