@@ -28,11 +28,12 @@ def test_swingup_figure_has_the_papers_panels():
     result = SwingUpRunner(SwingUpConfig(duration=4.0)).run()
     fig = figure_swingup(result)
     labels = [(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes]
-    assert labels == [("θ1 [rad]", "θ2 [rad]"), ("t [s]", "responsibility λ"),
+    assert labels == [("θ1 [rad]", "θ2 [rad]"), ("t [s]", "responsibility λ (stacked)"),
                       ("t [s]", "tip height [m]"), ("t [s]", "torque u [N·m]")]
     phase = fig.axes[0]
     assert {t.get_text() for t in phase.get_legend().get_texts()} <= {f"module {i}" for i in range(1, 5)}
-    assert len(fig.axes[1].get_lines()) == 4  # one λ curve per module
+    assert [t.get_text() for t in fig.axes[1].get_legend().get_texts()] == [f"λ{i}" for i in range(1, 5)]
+    assert len(fig.axes[1].collections) == 4  # one stacked area per module
 
 
 def test_swingup_plot_and_html_files(tmp_path):
