@@ -136,3 +136,119 @@ def test_a_sweep_stops_at_once_on_a_signal_and_leaves_no_worker(sig, status, tmp
         time.sleep(0.05)
     assert _alive_with(marker) == []
     assert partial.exists() and _rows(partial) >= 1
+
+
+# --- a study's stored readings: reused only when whole and its own -------------------------------
+
+def _stand_in_reading(reading, settings):
+    """A cheap stand-in for run_reading: a result shaped like one, its numbers a digest of the reading
+    and the settings (so every reading's differs, and the same reading always gives the same)."""
+    from dataclasses import asdict
+    import hashlib
+
+    digest = hashlib.sha256(json.dumps([asdict(reading), asdict(settings)], sort_keys=True).encode()).digest()
+    claims = [{"id": claim, "holds": bool(digest[k] & 1), "rate": digest[k] / 255} for k, claim in enumerate(CLAIMS)]
+    return {"params": asdict(reading), "claims": claims, "score": sum(c["holds"] for c in claims),
+            "teacher": {"seed": int(digest[10])}}
+
+
+def _damage(kind: str, files: list[Path]) -> list[Path]:
+    """Damages the stored readings ``files`` as ``kind``; returns the files damaged."""
+    first, second = files[0], files[1]
+    if kind == "swapped":
+        a, b = first.read_bytes(), second.read_bytes()
+        first.write_bytes(b)
+        second.write_bytes(a)
+        return [first, second]
+    if kind == "truncated":
+        data = first.read_bytes()
+        first.write_bytes(data[: len(data) // 2])
+    elif kind == "emptied":
+        first.write_bytes(b"")
+    elif kind == "binary":
+        first.write_bytes(bytes(range(256)) * 8)
+    elif kind == "edited":  # still valid JSON, but not what was computed
+        stored = json.loads(first.read_text())
+        stored["result"]["score"] += 1
+        first.write_text(json.dumps(stored))
+    elif kind == "another-reading":  # a whole file of another reading under this one's name
+        first.write_bytes(second.read_bytes())
+    return [first]
+
+
+@pytest.mark.parametrize("kind", ["swapped", "truncated", "emptied", "binary", "edited", "another-reading"])
+def test_a_damaged_stored_reading_is_run_again_and_the_study_is_a_clean_runs(tmp_path, monkeypatch, kind):
+    """The must-hold: a study folder with a reading file swapped, truncated, emptied, binary (or edited)
+    re-runs that reading, says so, keeps the bad file aside, and ends with the same study.json as a
+    clean run (the CLI, in this process: the readings are a stand-in, the store is the real one)."""
+    from mosaic_drake.experiments import study as study_module
+
+    from ._inprocess import run_main
+
+    ran = []
+
+    def counted(reading, settings):
+        ran.append(reading)
+        return _stand_in_reading(reading, settings)
+
+    monkeypatch.setattr(study_module, "run_reading", counted)
+    argv = ["study", "--trials", "3", "--workers", "1", "--no-progress", "--out"]
+    clean = run_main([*argv, "clean"], tmp_path, timeout=300)
+    assert clean.returncode == 0, clean
+    truth = (tmp_path / "clean" / "study.json").read_bytes()
+    assert len(ran) == len(grid("quick"))
+
+    damaged = run_main([*argv, "damaged"], tmp_path, timeout=300)
+    assert damaged.returncode == 0, damaged
+    assert (tmp_path / "damaged" / "study.json").read_bytes() == truth  # a clean run's, to the byte
+    files = sorted((tmp_path / "damaged" / "readings").glob("*.json"))
+    assert len(files) == len(grid("quick"))
+    hit = _damage(kind, files)
+    before = {p: p.read_bytes() for p in hit}
+    ran.clear()
+    again = run_main([*argv, "damaged"], tmp_path, timeout=300)
+    assert again.returncode == 0, again
+    assert "Traceback" not in again.stderr
+    assert (tmp_path / "damaged" / "study.json").read_bytes() == truth
+    assert len(ran) == len(hit)  # the damaged ones ran again, and only they
+    for path in hit:
+        assert path.name in again.stderr and "run again" in again.stderr
+        assert (path.parent / (path.name + ".rejected")).read_bytes() == before[path]  # kept, not lost
+    ran.clear()
+    last = run_main([*argv, "damaged"], tmp_path, timeout=300)  # and the store is whole again
+    assert last.returncode == 0 and not ran and "run again" not in last.stderr
+    assert (tmp_path / "damaged" / "study.json").read_bytes() == truth
+
+
+def test_a_stored_reading_of_other_settings_or_code_is_not_reused(tmp_path, monkeypatch):
+    """The file name is a digest of the reading, the settings and the code's version: other settings
+    or other code never find (or trust) this one's file."""
+    from mosaic_drake.experiments import study as study_module
+
+    monkeypatch.setattr(study_module, "run_reading", _stand_in_reading)
+    readings = grid("quick")[:2]
+    first = run_study(readings, StudySettings(trials=2), tmp_path, workers=1)
+    other = run_study(readings, StudySettings(trials=3), tmp_path, workers=1)
+    assert other["settings"]["trials"] == 3 and other["readings"] != first["readings"]
+    assert len(list((tmp_path / "readings").glob("*.json"))) == 4
+    monkeypatch.setattr(study_module, "code_version", lambda: "another version")
+    ran = []
+    monkeypatch.setattr(study_module, "run_reading", lambda r, s: ran.append(r) or _stand_in_reading(r, s))
+    again = run_study(readings, StudySettings(trials=2), tmp_path, workers=1)
+    assert len(ran) == 2 and again["readings"] == first["readings"]
+
+
+@pytest.mark.slow
+def test_a_truncated_real_reading_is_run_again_with_identical_results(tmp_path):
+    """As above with the real readings (two, one trial per cell): the rerun of a truncated one gives
+    the study a clean run gives."""
+    settings = StudySettings(trials=1)
+    readings = grid("quick")[:2]
+    clean = run_study(readings, settings, tmp_path / "clean", workers=1)
+    run_study(readings, settings, tmp_path / "damaged", workers=1)
+    victim = sorted((tmp_path / "damaged" / "readings").glob("*.json"))[0]
+    victim.write_bytes(victim.read_bytes()[:100])
+    notes = []
+    again = run_study(readings, settings, tmp_path / "damaged", workers=1, notice=notes.append)
+    assert json.dumps(again) == json.dumps(clean)
+    assert len(notes) == 1 and victim.name in notes[0]

@@ -112,6 +112,17 @@ class IncompleteRunError(MosaicError, RuntimeError):
         self.what, self.missing, self.total, self.reasons, self.result = what, missing, total, reasons, result
 
 
+def shown(value) -> str:
+    """``repr(value)`` as the user wrote it: numpy scalars and arrays as plain Python numbers and lists
+    (``2.99``, not ``np.float64(2.99)``), and cut to 80 characters."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    elif isinstance(value, np.ndarray):
+        value = value.tolist()
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def check_finite_array(
     name: str,
     value,
@@ -130,7 +141,7 @@ def check_finite_array(
     try:
         array = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(name, f"{name} must be numeric, got {value!r}.") from exc
+        raise InvalidParameterError(name, f"{name} must be numeric, got {shown(value)}.") from exc
     if shape is not None:
         ok = array.ndim == len(shape) and all(
             want is None or got == want for got, want in zip(array.shape, shape)
@@ -160,7 +171,7 @@ def check_int(name: str, value, *, minimum: int | None = None, maximum: int | No
         if maximum is not None:
             bounds.append(f"<= {maximum}")
         expected = "an integer" + (" " + " and ".join(bounds) if bounds else "")
-        raise InvalidParameterError(name, f"{name} must be {expected}, got {value!r}.")
+        raise InvalidParameterError(name, f"{name} must be {expected}, got {shown(value)}.")
     return value
 
 
@@ -178,11 +189,11 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
     try:
         number = float(value)
     except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(name, f"{name} must be a number, got {value!r}.") from exc
+        raise InvalidParameterError(name, f"{name} must be a number, got {shown(value)}.") from exc
     bad = not math.isfinite(number) or (number < 0 if allow_zero else number <= 0)
     if bad:
         expected = "finite and >= 0" if allow_zero else "finite and > 0"
-        raise InvalidParameterError(name, f"{name} must be {expected}, got {value!r}.")
+        raise InvalidParameterError(name, f"{name} must be {expected}, got {shown(value)}.")
     return number
 
 
@@ -211,9 +222,12 @@ def limit(name: str) -> int:
     if text is None:
         return LIMITS[name]
     try:
-        value = int(float(text))
-    except ValueError:
+        number = float(text)
+        value = int(number)
+    except (ValueError, OverflowError):  # not a number; inf
         raise InvalidParameterError(variable, f"{variable} must be an integer, got {text!r}.") from None
+    if number != value:
+        raise InvalidParameterError(variable, f"{variable} must be an integer, got {text!r}.")
     if value < 1:
         raise InvalidParameterError(variable, f"{variable} must be at least 1, got {value}.")
     return value
@@ -224,7 +238,7 @@ def check_range(name: str, value, low: float, high: float, *, unit: str = "") ->
     number = check_positive(name, value, allow_zero=low <= 0.0) if low >= 0 else _finite(name, value)
     if not low <= number <= high:
         raise InvalidParameterError(
-            name, f"{name} must lie in [{low:g}, {high:g}]{unit}, got {value!r}.")
+            name, f"{name} must lie in [{low:g}, {high:g}]{unit}, got {shown(value)}.")
     return number
 
 
@@ -232,9 +246,9 @@ def _finite(name: str, value) -> float:
     try:
         number = float(value)
     except (TypeError, ValueError):
-        raise InvalidParameterError(name, f"{name} must be a number, got {value!r}.") from None
+        raise InvalidParameterError(name, f"{name} must be a number, got {shown(value)}.") from None
     if not math.isfinite(number):
-        raise InvalidParameterError(name, f"{name} must be finite, got {value!r}.")
+        raise InvalidParameterError(name, f"{name} must be finite, got {shown(value)}.")
     return number
 
 

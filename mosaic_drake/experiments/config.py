@@ -100,6 +100,10 @@ ENGINES = ("batched", "per-trial")
 #: The paper's seven torque costs of Fig. 8.
 PAPER_R_VALUES = (0.0001, 0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01)
 
+#: The most teacher candidates a sweep or a study tries (each is a full run; the first that swings
+#: up and stays is taken, so more than a few hundred only costs time when none does).
+MAX_TEACHER_CANDIDATES = 1000
+
 #: The paper's controller tick [s] (the sweep's).
 PAPER_DT = 0.01
 
@@ -274,31 +278,220 @@ def load_config(schema, *, filename=None, data: Optional[str] = None):
     return load_config_and_keys(schema, filename=filename, data=data)[0]
 
 
+#: The largest config file read [bytes], and its longest line [characters]: a scenario is a few
+#: hundred bytes; both are checked before anything is parsed, so a huge file costs no more than this.
+MAX_CONFIG_BYTES = 1 * 2**20
+MAX_CONFIG_LINE = 10_000
+#: The most YAML nodes a config may expand to once its aliases are followed (a "billion laughs" file is
+#: a few lines that expand to 10⁹ nodes).
+MAX_CONFIG_NODES = 100_000
+
+
+def _read_config_text(filename) -> str:
+    path = Path(filename)
+    if not path.exists():
+        raise InvalidParameterError("config", f"config file {filename} does not exist.")
+    if not path.is_file():
+        raise InvalidParameterError("config", f"config file {filename} is {_path_kind(path)}, not a regular file.")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)  # never more than the limit, whatever the file claims
+    except OSError as exc:
+        raise InvalidParameterError("config", f"config file {filename} cannot be read: {exc.strerror or exc}.") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise InvalidParameterError(
+            "config", f"config file {filename} is larger than {MAX_CONFIG_BYTES} bytes, the limit for a config.")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InvalidParameterError(
+            "config", f"config file {filename} is not UTF-8 text (byte {exc.start}: {exc.reason}).") from None
+
+
+def _path_kind(path: Path) -> str:
+    import stat as _stat
+    mode = path.stat().st_mode
+    for test, name in ((_stat.S_ISDIR, "a folder"), (_stat.S_ISFIFO, "a FIFO"), (_stat.S_ISCHR, "a device"),
+                       (_stat.S_ISBLK, "a device"), (_stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _check_yaml_text(text: str, source: str) -> None:
+    """Before yaml_load_typed: the size and line length, then (composing, not constructing) duplicate
+    keys and the size the aliases expand to."""
+    import yaml
+
+    if len(text) > MAX_CONFIG_BYTES:
+        raise InvalidParameterError("config", f"config {source} is longer than {MAX_CONFIG_BYTES} characters.")
+    for number, line in enumerate(text.splitlines(), start=1):
+        if len(line) > MAX_CONFIG_LINE:
+            raise InvalidParameterError(
+                "config", f"config {source}: line {number} is {len(line)} characters long; the limit is "
+                f"{MAX_CONFIG_LINE}.")
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        raise InvalidParameterError("config", f"config {source} is not valid YAML: {_one_line(exc)}") from None
+    except RecursionError:
+        raise InvalidParameterError("config", f"config {source} is nested too deeply.") from None
+    if root is None:
+        return
+    sizes: dict = {}
+
+    def size(node, path, depth) -> int:  # memoized on the node: an alias is counted, not walked again
+        if depth > 100:
+            raise InvalidParameterError("config", f"config {source}: {path or 'the top level'} is nested more "
+                                        "than 100 levels deep.")
+        known = sizes.get(id(node))
+        if known is not None:
+            return known
+        total = 1
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key, value in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.value != "<<":
+                    where = f"{path}.{key.value}" if path else key.value
+                    if key.value in seen:
+                        raise InvalidParameterError(
+                            where, f"config {source}: {where} is given twice (lines {seen[key.value]} and "
+                            f"{key.start_mark.line + 1}); give each field once.")
+                    seen[key.value] = key.start_mark.line + 1
+                else:
+                    where = path
+                total += size(key, where, depth + 1) + size(value, where, depth + 1)
+        elif isinstance(node, yaml.SequenceNode):
+            for k, item in enumerate(node.value):
+                total += size(item, f"{path}[{k}]", depth + 1)
+        sizes[id(node)] = total
+        if total > MAX_CONFIG_NODES:
+            raise InvalidParameterError(
+                "config", f"config {source} expands to more than {MAX_CONFIG_NODES} values once its aliases "
+                "are followed.")
+        return total
+
+    size(root, "", 0)
+
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split())
+
+
+_NONE = type(None)
+
+
+def _expected(kind) -> tuple:
+    """(what a YAML value of a field of type ``kind`` must be, as words; a test of a value)."""
+    origin = typing.get_origin(kind)
+    if origin is typing.Union:
+        inner = [a for a in typing.get_args(kind) if a is not _NONE]
+        words, test = _expected(inner[0])
+        return f"{words} or null", (lambda v: v is None or test(v))
+    if kind is bool:
+        return "true or false", (lambda v: isinstance(v, bool))
+    if kind is int:
+        return "an integer", (lambda v: isinstance(v, int) and not isinstance(v, bool))
+    if kind is float:  # Drake reads a float field's string as a float (YAML 1.1 reads 1.0e9 as a string)
+        return "a number", (lambda v: (isinstance(v, (int, float)) and not isinstance(v, bool))
+                            or (isinstance(v, str) and _number_text(v)))
+    if kind is str:
+        return "a string", (lambda v: isinstance(v, str))
+    if origin is list:
+        words, test = _expected(typing.get_args(kind)[0])
+        return f"a list of {words.replace('a ', '', 1).replace('an ', '', 1)}s", (
+            lambda v: isinstance(v, list) and all(test(x) for x in v))
+    return None, None
+
+
+def _number_text(text: str) -> bool:
+    """Is ``text`` a plain decimal number (as ``float`` reads it, without ``_`` separators)?"""
+    if "_" in text:
+        return False
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _fields_of(kind) -> Optional[dict]:
+    """{field: type} of a config dataclass or a Drake config struct; None for anything else."""
+    if dataclasses.is_dataclass(kind):
+        return typing.get_type_hints(kind)
+    if hasattr(kind, "__fields__"):
+        return {f.name: f.type for f in kind.__fields__}
+    return None
+
+
+def _shown(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_yaml_fields(schema, data, source: str, path: str = "") -> None:
+    """Every key of ``data`` (as yaml_load gives it) a field of ``schema``, of the field's type; the
+    first that is not is refused naming the field (its dotted path) and the file."""
+    fields = _fields_of(schema)
+    name = typing.cast(type, schema).__name__.lstrip("_").replace("Yaml", "")
+    if not isinstance(data, dict):
+        what = path or "the top level"
+        raise InvalidParameterError(
+            path or "config", f"config {source}: {what} must be a mapping of {name}'s fields, got {_shown(data)}.")
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else str(key)
+        if key not in fields:
+            raise InvalidParameterError(
+                where, f"config {source}: {name} has no field {key!r}"
+                + (f" (at {path})" if path else "") + f"; its fields are {', '.join(fields)}.")
+        kind = fields[key]
+        if _fields_of(kind) is not None:
+            _check_yaml_fields(kind, value, source, where)
+            continue
+        words, test = _expected(kind)
+        if test is not None and not test(value):
+            raise InvalidParameterError(where, f"config {source}: {where} must be {words}, got {_shown(value)}.")
+
+
 def load_config_and_keys(schema, *, filename=None, data: Optional[str] = None):
-    """:func:`load_config`, and the top-level keys the YAML sets (the fields it gives), from one read."""
+    """:func:`load_config`, and the top-level keys the YAML sets (the fields it gives), from one read.
+
+    Before anything is parsed the text is checked for size (:data:`MAX_CONFIG_BYTES`, read no further)
+    and line length (:data:`MAX_CONFIG_LINE`); then a key given twice, an unknown key and a value of
+    the wrong type are refused naming the field (``success.stay``) and the file.
+    """
     if (filename is None) == (data is None):
         raise InvalidParameterError("filename", "give exactly one of filename and data.")
     if filename is not None:
-        path = Path(filename)
-        if not path.is_file():
-            raise InvalidParameterError("config", f"config file {filename} does not exist or is not a file.")
-        try:
-            data = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InvalidParameterError("config", f"config file {filename} cannot be read: {exc}") from None
-    source = filename or "<string>"
+        data = _read_config_text(filename)
+    elif not isinstance(data, str):
+        raise InvalidParameterError("data", f"data must be YAML text (a str), got {type(data).__name__}.")
+    source = str(filename) if filename is not None else "<string>"
+    _check_yaml_text(data, source)
     target = _twin(schema) if _is_frozen(schema) else schema
     try:
-        loaded = yaml_load_typed(schema=target, data=data or "{}", allow_schema_with_no_yaml=True)
+        top = yaml_load(data=data) if data.strip() else {}
+    except Exception as exc:  # composed above, so rarely: a bad tag or scalar
+        raise InvalidParameterError("config", f"config {source}: {_one_line(exc)}") from None
+    if top is None:
+        top = {}
+    _check_yaml_fields(schema, top, source)
+    try:
+        loaded = yaml_load_typed(schema=target, data=data if data.strip() else "{}",
+                                 allow_schema_with_no_yaml=True)
     except InvalidParameterError:
         raise
     except Exception as exc:  # yaml_load_typed raises RuntimeError/yaml errors with the key named
         message = str(exc).replace(target.__name__, schema.__name__).splitlines()[0]
         raise InvalidParameterError("config", f"config {source}: {message}") from None
     # yaml_load_typed set the fields after the config was made: remake it, which checks them.
-    config = _freeze(schema, loaded) if target is not schema else dataclasses.replace(loaded)
-    top = yaml_load(data=data) if data and data.strip() else {}  # parsed above: it is YAML
-    return config, tuple(top) if isinstance(top, dict) else ()
+    try:
+        config = _freeze(schema, loaded) if target is not schema else dataclasses.replace(loaded)
+    except InvalidParameterError as exc:
+        if source in str(exc):
+            raise
+        raise InvalidParameterError(exc.parameter, f"config {source}: {exc}") from None
+    return config, tuple(top)
 
 
 # --- the configs -----------------------------------------------------------------------------------
@@ -332,9 +525,11 @@ class SuccessRegion(Config):
         )
 
 
-def check_simulator(simulator, dt: float, *, batched: bool = False) -> SimulatorConfig:
+def check_simulator(simulator, dt: float, *, batched: bool = False, duration: Optional[float] = None) -> SimulatorConfig:
     """Checks a Drake ``SimulatorConfig`` for runs ticking every ``dt`` s (see the module docstring)
     and returns a copy of it; ``batched``: for the batched engine (fixed-step explicit schemes only).
+    With ``duration``, a fixed step that would take more steps per run than the tick limit
+    (``MOSAIC_DRAKE_MAX_TICKS``) is refused: such a run would not finish (1e-8 s is 10⁸ steps a second).
 
     Raises:
         InvalidParameterError: naming ``simulator`` or the bad field of it.
@@ -370,6 +565,14 @@ def check_simulator(simulator, dt: float, *, batched: bool = False) -> Simulator
                 "simulator.max_step_size",
                 f"simulator.max_step_size must divide the tick dt = {dt} into whole steps (fixed steps), "
                 f"got {step}.")
+        if duration is not None:
+            steps_per_run = duration / step
+            most = limit("max_ticks")
+            if steps_per_run > most:
+                raise InvalidParameterError(
+                    "simulator.max_step_size",
+                    f"simulator.max_step_size {step:g} s makes {steps_per_run:.3g} fixed steps in a run of "
+                    f"{duration:g} s; at most {most} steps per run are allowed (MOSAIC_DRAKE_MAX_TICKS).")
     else:
         check_positive("simulator.accuracy", simulator.accuracy)
     return copy.deepcopy(simulator)  # not the caller's object
@@ -454,8 +657,9 @@ class SwingUpConfig(Config):
             self.torque_limit = check_range("torque_limit", self.torque_limit, 1e-9, 1e9)
         if self.noise_std is not None:
             self.noise_std = check_range("noise_std", self.noise_std, 1e-12, 1e6)
-        self.simulator = check_simulator(self.simulator, self.dt)
+        self.simulator = check_simulator(self.simulator, self.dt, duration=self.duration)
         self.success = _region(self.success)
+        check_ticks("success.stay", self.success.stay, self.dt)
         self.min_symbol_duration = check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
 
     def plant_spec(self) -> PlantSpec:
@@ -571,7 +775,8 @@ class SweepConfig(Config):
         self.R_values = values
         self.trials = check_int(
             "trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // (2 * len(values))))
-        self.teacher_candidates = check_int("teacher_candidates", self.teacher_candidates, minimum=1)
+        self.teacher_candidates = check_int("teacher_candidates", self.teacher_candidates, minimum=1,
+                                            maximum=MAX_TEACHER_CANDIDATES)
         self.seed = check_seed("seed", self.seed)
         check_seed("seed + trials", self.seed + self.trials - 1)
         self.workers = check_int("workers", self.workers, minimum=0, maximum=max_workers())
@@ -587,7 +792,8 @@ class SweepConfig(Config):
             self.teacher_R = check_cost("teacher_R", self.teacher_R)
         self.sigma_obs = check_range("sigma_obs", self.sigma_obs, *SIGMA_RANGE)
         self.epsilon_obs = check_range("epsilon_obs", self.epsilon_obs, *EPSILON_RANGE, unit=" s")
-        self.simulator = check_simulator(self.simulator, PAPER_DT, batched=self.engine == "batched")
+        self.simulator = check_simulator(self.simulator, PAPER_DT, batched=self.engine == "batched",
+                                         duration=self.duration)
 
     def plant_spec(self) -> PlantSpec:
         """The plant's ``PlantSpec``, after :meth:`check` (the experiments call this on entry)."""

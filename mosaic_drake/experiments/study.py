@@ -19,11 +19,13 @@ and a rerun runs only the missing readings.
 """
 
 import contextlib
+import functools
 import hashlib
 import itertools
 import json
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Optional
@@ -31,15 +33,15 @@ from typing import Callable, Optional
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..core.errors import (MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_int, check_seed,
-                           limit)
+from ..core.errors import (MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_int,
+                           check_positive, check_seed, check_ticks, limit)
 from ..io.files import atomic_write, output_lock
 from ..io.teacher import Teacher
 from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
 from ..core.symbolic import symbolic_schedule
-from .config import PAPER_R_VALUES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
+from .config import MAX_TEACHER_CANDIDATES, PAPER_R_VALUES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
 from .pool import check_scheduler_address, cluster, run_tasks
 from .sweep import summarize
@@ -127,7 +129,9 @@ class StudySettings:
             raise InvalidParameterError(
                 "seed", f"seed + trials - 1 must be <= {MAX_SEED} (trial j uses noise seed seed + j), got "
                 f"{self.seed} + {self.trials} - 1 = {last}; lower seed or trials.")
-        check_int("candidates", self.candidates, minimum=1)
+        check_int("candidates", self.candidates, minimum=1, maximum=MAX_TEACHER_CANDIDATES)
+        check_positive("duration", self.duration)
+        check_ticks("duration", self.duration, 0.01)
 
 
 def _trial(modules, x0, seed, reading: Reading, prior=None, schedules=None) -> BatchTrial:
@@ -257,9 +261,82 @@ def _params(reading: Reading) -> dict:
     return asdict(reading)
 
 
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """The version of the code that computes a reading: the package's version and a digest of its
+    source files, so a reading stored by other code is run again, never mixed with this code's."""
+    import mosaic_drake
+
+    root = Path(mosaic_drake.__file__).parent
+    digest = hashlib.sha256()
+    for source in sorted(root.rglob("*.py")):
+        digest.update(source.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(source.read_bytes() + b"\0")
+    return f"{mosaic_drake.__version__}+{digest.hexdigest()[:12]}"
+
+
 def reading_key(reading: Reading, settings: StudySettings) -> str:
-    text = json.dumps({"reading": asdict(reading), "settings": asdict(settings)}, sort_keys=True)
+    """The name of a reading's stored file: a digest of the reading, the settings and :func:`code_version`."""
+    text = json.dumps({"reading": asdict(reading), "settings": asdict(settings), "code": code_version()},
+                      sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+#: The largest stored reading read back [bytes]; one is a few kB.
+MAX_STORED_BYTES = 16 * 2**20
+
+
+class StoredReadingWarning(UserWarning):
+    """A stored reading could not be used (it does not parse, or it is another reading's or another
+    code version's); it is run again."""
+
+
+def _digest(result: dict) -> str:
+    return hashlib.sha256(json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False)
+                          .encode()).hexdigest()
+
+
+def _stored_text(reading: Reading, settings: StudySettings, result: dict) -> str:
+    """What a finished reading is stored as: the result with its key, code version and digest."""
+    return json.dumps({"key": reading_key(reading, settings), "code": code_version(),
+                       "reading": asdict(reading), "settings": asdict(settings),
+                       "digest": _digest(result), "result": result}, indent=1, allow_nan=False)
+
+
+def _load_stored(path: Path, reading: Reading, settings: StudySettings) -> tuple[Optional[dict], str]:
+    """(the stored result of ``reading`` at ``path``, "") when the file is that reading's, whole and
+    written by this code; else (None, why not)."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_STORED_BYTES + 1)
+    except OSError as exc:
+        return None, f"cannot be read ({exc.strerror or exc})"
+    if len(raw) > MAX_STORED_BYTES:
+        return None, f"is larger than {MAX_STORED_BYTES} bytes"
+    if not raw.strip():
+        return None, "is empty"
+    try:
+        stored = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        return None, "is not text"
+    except (ValueError, RecursionError):
+        return None, "does not parse as JSON (truncated?)"
+    if not isinstance(stored, dict) or not {"key", "code", "digest", "result"} <= set(stored):
+        return None, "is not a stored reading of this version's format"
+    if stored["code"] != code_version():
+        return None, f"was computed by other code ({stored['code']!r})"
+    if stored["key"] != path.stem or stored.get("reading") != asdict(reading) \
+            or stored.get("settings") != asdict(settings):
+        return None, f"holds another reading (key {str(stored['key'])[:16]!r}, not {path.stem!r})"
+    result = stored["result"]
+    try:
+        whole = _digest(result) == stored["digest"]
+    except (TypeError, ValueError):
+        whole = False
+    if not whole or not isinstance(result, dict) or result.get("params") != asdict(reading) \
+            or not isinstance(result.get("score"), int) or not isinstance(result.get("claims"), list):
+        return None, "does not match its digest (changed or damaged)"
+    return result, ""
 
 
 def _task(args):
@@ -275,8 +352,16 @@ def run_study(
     workers: int = 0,
     scheduler: Optional[str] = None,
     progress: Optional[Callable[[int, int], None]] = None,
+    notice: Optional[Callable[[str], None]] = None,
 ) -> dict:
     """Runs (or reuses) every reading, storing each as it finishes; returns the study as a dict.
+
+    A reading is stored under ``OUT/readings/`` by :func:`reading_key` (a digest of the reading, the
+    settings and :func:`code_version`), with that key, the code version and a digest of the result in
+    the file. A stored file is reused only when it parses and all of these match; any other (truncated,
+    empty, binary, another reading's, another version's) is set aside as ``<name>.rejected`` and the
+    reading is run again, said so through ``notice(message)`` (default: a
+    :class:`StoredReadingWarning`). The study then equals a clean run's.
 
     ``out_dir`` is locked while it runs (:func:`~mosaic_drake.io.files.output_lock`). ``scheduler``: a
     Dask scheduler's address, checked and connected to before any work (see
@@ -296,15 +381,28 @@ def run_study(
         done, todo = {}, []
         for reading in readings:
             path = store / f"{reading_key(reading, settings)}.json"
-            if path.is_file():
-                done[reading] = json.loads(path.read_text())
-            else:
-                todo.append(reading)
+            if os.path.lexists(path):
+                result, why = _load_stored(path, reading, settings) if path.is_file() else (None, "is not a file")
+                if result is not None:
+                    done[reading] = result
+                    continue
+                aside = path.with_name(path.name + ".rejected")
+                with contextlib.suppress(OSError):
+                    if not os.path.isdir(aside):
+                        os.replace(path, aside)
+                message = (f"stored reading {path} {why}; it is run again"
+                           + (f" (the file is kept as {aside.name})" if os.path.lexists(aside) else "") + ".")
+                if notice is not None:
+                    notice(message)
+                else:
+                    warnings.warn(message, StoredReadingWarning, stacklevel=2)
+            todo.append(reading)
 
         def finished(task, value):
             reading, result = value
-            atomic_write(store / f"{reading_key(reading, settings)}.json", json.dumps(result, indent=1))
-            done[reading] = result
+            text = _stored_text(reading, settings, result)
+            atomic_write(store / f"{reading_key(reading, settings)}.json", text)
+            done[reading] = json.loads(text)["result"]  # as a rerun reads it back
             if progress is not None:
                 progress(len(done), len(readings))
 

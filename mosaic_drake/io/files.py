@@ -95,7 +95,9 @@ def atomic_write(path, data) -> Path:
         raise InvalidParameterError("path", f"{path} is {_kind(path)}; an output goes onto a regular file or a new path.")
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # The temporary name is the file's cut short: a name of 255 bytes (the limit) must not fail on it.
+    short = os.fsencode(path.name)[:100].decode(errors="ignore")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{short}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(payload)

@@ -37,6 +37,7 @@ A teacher may be sampled on any grid: :func:`resample_to_tick` puts it on the le
 
 from __future__ import annotations
 
+import array
 import csv
 import io
 import json
@@ -127,7 +128,7 @@ def _validate(name, t, x, u, lam, log_lam=None) -> None:
         fail("'log_lam' holds log-responsibilities above 0.")
     if np.any(np.diff(t) <= 0):
         k = int(np.argmax(np.diff(t) <= 0))
-        fail(f"'t' must strictly increase, but t[{k + 1}] = {t[k + 1]} follows t[{k}] = {t[k]}.")
+        fail(f"'t' must strictly increase, but t[{k + 1}] = {float(t[k + 1])!r} follows t[{k}] = {float(t[k])!r}.")
 
 
 class TeacherResolutionWarning(UserWarning):
@@ -153,7 +154,7 @@ def load_teacher(path, plant="acrobot") -> Teacher:
     path = Path(path)
     spec = _as_plant(plant)
     if not path.is_file():
-        raise TeacherFileError(f"Teacher {path}: no such file.")
+        raise TeacherFileError(f"Teacher {path}: {_not_a_file(path)}")
     most = limit("max_teacher_bytes")
     size = path.stat().st_size
     if size > most:
@@ -183,7 +184,7 @@ def load_teacher(path, plant="acrobot") -> Teacher:
                 if raw.dtype.kind not in "US" or raw.shape != ():
                     raise TeacherFileError(f"Teacher {path}: 'config' must be a JSON string.")
                 text = raw.item().decode() if raw.dtype.kind == "S" else str(raw)
-                config = json.loads(text)
+                config = _parse_config_json(path, text)
                 if not isinstance(config, dict):
                     raise TeacherFileError(f"Teacher {path}: 'config' must be a JSON object.")
     except TeacherFileError:
@@ -211,12 +212,74 @@ def load_teacher(path, plant="acrobot") -> Teacher:
     )
 
 
+#: The arrays a teacher archive may hold (see the module docstring); any other member is refused.
+MEMBERS = ("t", "x", "u", "lam", "log_lam", "config")
+
+#: The deepest nesting a teacher's ``config`` JSON may have (a swing-up config has 3 levels).
+MAX_CONFIG_DEPTH = 32
+
+
+def _not_a_file(path: Path) -> str:
+    """Why ``path`` (not a regular file) cannot be read as a teacher, in words."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "no such file."
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})."
+    import stat
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return f"is {name}, not a regular file; a teacher is read from a regular file."
+    return "is not a regular file."
+
+
+def _parse_config_json(path: Path, text: str) -> dict:
+    """The teacher's ``config`` member: a JSON object, its nesting checked before it is parsed (a
+    recursive parser would exhaust the stack on ``[[[[…``)."""
+    import re
+
+    depth = deepest = 0
+    for match in re.finditer(r'"(?:[^"\\]|\\.)*"|[\[\]{}]', text):
+        token = match.group()
+        if token in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > MAX_CONFIG_DEPTH:
+                    raise TeacherFileError(
+                        f"Teacher {path}: 'config' is nested more than {MAX_CONFIG_DEPTH} levels deep.")
+        elif token in "]}":
+            depth -= 1
+    config = json.loads(text)
+    if not isinstance(config, dict):
+        raise TeacherFileError(f"Teacher {path}: 'config' must be a JSON object.")
+    return config
+
+
 def _check_archive(path: Path, most: int) -> None:
-    """Before anything is inflated: every member an .npy array whose header declares a numeric shape
-    that, with every other member's, fits in ``most`` bytes (and no member's own size says more)."""
+    """Before anything is inflated: the members are :data:`MEMBERS`, each once (a misspelt or unknown
+    one is refused by name, so that nothing is silently dropped, and a second ``x`` is not silently
+    preferred), and each an .npy array whose header declares a numeric shape that, with every other
+    member's, fits in ``most`` bytes (and no member's own size says more)."""
     try:
         with zipfile.ZipFile(path) as archive:
             members = archive.infolist()
+            names = [m.filename for m in members]
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise TeacherFileError(f"Teacher {path}: member(s) {twice} appear more than once in the archive.")
+            known = {f"{name}.npy" for name in MEMBERS}
+            for name in names:
+                if name not in known:
+                    base = name[:-4] if name.endswith(".npy") else name
+                    close = [m for m in MEMBERS if m.lower() == base.lower().replace("-", "_")]
+                    hint = f" (did you mean {close[0]!r}?)" if close else ""
+                    raise TeacherFileError(
+                        f"Teacher {path}: unknown member {name!r}{hint}; a teacher archive holds the arrays "
+                        f"{', '.join(MEMBERS)} (t and x required).")
             if sum(m.file_size for m in members) > most:
                 raise TeacherFileError(
                     f"Teacher {path}: its arrays would take {sum(m.file_size for m in members)} bytes "
@@ -240,13 +303,20 @@ def _check_archive(path: Path, most: int) -> None:
         raise TeacherFileError(f"Teacher {path}: not an .npz archive of .npy arrays ({exc}).") from exc
 
 
-def save_teacher(path, teacher: Teacher) -> Path:
-    """Writes ``teacher`` to ``path`` (.npz), atomically (a temporary file, then a rename)."""
+def teacher_path(path) -> Path:
+    """The file :func:`save_teacher` writes for ``path``: ``path`` itself when it ends in ``.npz`` (in any
+    case: ``A.NPZ`` is written as ``A.NPZ``), else ``path`` with ``.npz`` appended. Check an output
+    against others by this path, not the one given."""
     if path is None or str(path).strip() == "":
         raise InvalidParameterError("path", "path must name a file, got an empty path.")
     path = Path(path)
-    if path.suffix != ".npz":
-        path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    return path if path.suffix.lower() == ".npz" else Path(f"{path}.npz")
+
+
+def save_teacher(path, teacher: Teacher) -> Path:
+    """Writes ``teacher`` to :func:`teacher_path` of ``path`` (.npz), atomically (a temporary file, then
+    a rename)."""
+    path = teacher_path(path)
     arrays = {"t": teacher.t, "x": teacher.x}
     if teacher.u is not None:
         arrays["u"] = teacher.u
@@ -287,6 +357,37 @@ def as_teacher(teacher, plant=None) -> Teacher:
 MAX_CSV_BYTES = 200 * 2**20  # besides MOSAIC_DRAKE_MAX_TEACHER_BYTES
 
 
+#: The longest line of a teacher CSV [bytes]: a row of numbers is far shorter. Lines are read with
+#: this bound, so a file of one huge line costs no more than it.
+MAX_CSV_LINE = 64 * 2**10
+
+
+def _csv_lines(f, fail):
+    """(line number, cells) of each line of binary file ``f`` that is not blank or a ``#`` comment;
+    every line is read bounded by :data:`MAX_CSV_LINE` and decoded as UTF-8 (a BOM is skipped)."""
+    number = 0
+    while True:
+        raw = f.readline(MAX_CSV_LINE + 1)
+        if not raw:
+            return
+        number += 1
+        if len(raw) > MAX_CSV_LINE:
+            fail(f"line {number} is longer than {MAX_CSV_LINE} bytes; a teacher CSV holds one sample of "
+                 "numbers per line.")
+        if number == 1 and raw.startswith(b"\xef\xbb\xbf"):
+            raw = raw[3:]
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            fail(f"not UTF-8 text (line {number}: {exc.reason}).")
+        try:
+            row = next(csv.reader([text]), [])
+        except csv.Error as exc:
+            fail(f"not a CSV file (line {number}: {exc}).")
+        if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#"):
+            yield number, row
+
+
 def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Teacher:
     def fail(problem):
         raise TeacherFileError(f"Teacher {path}: {problem}")
@@ -295,22 +396,16 @@ def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Te
     if size > max_bytes:
         fail(f"is {size} bytes; the limit for a teacher CSV is {max_bytes} (MAX_CSV_BYTES).")
     most = limit("max_teacher_samples")
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            lines = []
-            for number, row in enumerate(csv.reader(f), start=1):
-                if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#"):
-                    lines.append((number, row))
-                    if len(lines) > most + 1:  # the header and the samples
-                        fail(f"has more than {most} samples; the limit is {most} "
-                             "(MOSAIC_DRAKE_MAX_TEACHER_SAMPLES).")
-    except UnicodeDecodeError as exc:
-        fail(f"not UTF-8 text ({exc}).")
-    except csv.Error as exc:
-        fail(f"not a CSV file ({exc}).")
-    if not lines:
+    with open(path, "rb") as f:
+        return _parse_csv(path, spec, f, fail, most)
+
+
+def _parse_csv(path: Path, spec: PlantSpec, f, fail, most: int) -> Teacher:
+    lines = _csv_lines(f, fail)
+    first = next(lines, None)
+    if first is None:
         fail("is empty; a teacher CSV needs a header row (t, " + ", ".join(spec.state_names) + ").")
-    header_line, header = lines[0]
+    header_line, header = first
     header = [name.strip() for name in header]
     required = ["t", *spec.state_names]
     expected = ", ".join(required)
@@ -333,28 +428,34 @@ def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Te
     present_u = [name for name in u_names if name in header]
     if present_u and len(present_u) != len(u_names):
         fail(f"has {present_u} but not all of {u_names}.")
-    rows = lines[1:]
-    if len(rows) < 2:
-        fail(f"holds {len(rows)} sample row(s); a teacher needs at least 2.")
-    values = np.empty((len(rows), len(header)))
-    for r, (number, row) in enumerate(rows):
+    # The rows are parsed as they are read, into 8 bytes a number: the text is never held whole.
+    flat, numbers = array.array("d"), array.array("q")
+    for number, row in lines:
+        if len(numbers) >= most:
+            fail(f"has more than {most} samples; the limit is {most} (MOSAIC_DRAKE_MAX_TEACHER_SAMPLES).")
         if len(row) != len(header):
             fail(f"line {number} has {len(row)} cells; the header has {len(header)}.")
         for c, cell in enumerate(row):
             try:
+                if "_" in cell:  # float() reads '0.0_1' as 0.01: a digit separator is no CSV number
+                    raise ValueError(cell)
                 value = float(cell)
             except ValueError:
                 fail(f"line {number}, column {header[c]!r}: {cell.strip()!r} is not a number.")
             if not math.isfinite(value):
                 fail(f"line {number}, column {header[c]!r} holds {cell.strip()} (NaN or inf).")
-            values[r, c] = value
+            flat.append(value)
+        numbers.append(number)
+    if len(numbers) < 2:
+        fail(f"holds {len(numbers)} sample row(s); a teacher needs at least 2.")
+    values = np.frombuffer(flat, dtype=float).reshape(len(numbers), len(header)).copy()
     column = {name: values[:, header.index(name)] for name in header}
     t = column["t"]
     steps = np.diff(t)
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0))
-        fail(f"'t' must strictly increase, but t = {t[k + 1]!r} on line {rows[k + 1][0]} follows "
-             f"t = {t[k]!r} on line {rows[k][0]}.")
+        fail(f"'t' must strictly increase, but t = {float(t[k + 1])!r} on line {numbers[k + 1]} follows "
+             f"t = {float(t[k])!r} on line {numbers[k]}.")
     x = np.column_stack([column[name] for name in spec.state_names])
     u = column["u"] if spec.num_inputs == 1 and "u" in column else None
     lam = np.column_stack([column[name] for name in lam_names]) if lam_names else None
@@ -398,7 +499,9 @@ def resample_to_tick(teacher: Teacher, dt: float, *, warn_ratio: float = 2.0, ma
     How coarse a teacher may be is judged by its median sample spacing h against the tick: h/dt above
     ``max_ratio`` (10) is refused, since linear interpolation then invents the motion between samples;
     above ``warn_ratio`` (2) it is resampled with a :class:`TeacherResolutionWarning`; both name the
-    ratio. A finer teacher is subsampled silently.
+    ratio. A finer teacher is subsampled silently. So is each gap between two samples: one wider than
+    ``max_ratio`` ticks is refused (naming where it is: interpolation across it would invent the motion),
+    one wider than ``warn_ratio`` ticks warned about.
 
     Raises:
         TeacherFileError: too coarse, or shorter than one tick.
@@ -419,6 +522,19 @@ def resample_to_tick(teacher: Teacher, dt: float, *, warn_ratio: float = 2.0, ma
         warnings.warn(f"Teacher {teacher.source}: {described}; it is interpolated linearly onto the tick "
                       f"(sampling within {warn_ratio:g}× the tick is silent).", TeacherResolutionWarning,
                       stacklevel=2)
+    steps = np.diff(teacher.t)
+    widest = int(np.argmax(steps))
+    gap = float(steps[widest])
+    if gap > max_ratio * dt * (1 + 1e-9):
+        raise TeacherFileError(
+            f"Teacher {teacher.source}: has a gap of {gap:.4g} s ({gap / dt:.3g} ticks of {dt:g} s) between "
+            f"t = {float(teacher.t[widest]):.6g} s and t = {float(teacher.t[widest + 1]):.6g} s (samples "
+            f"{widest} and {widest + 1}); interpolating across it would invent the motion, so a gap may be "
+            f"at most {max_ratio:g} ticks: split the recording at the gap, or fill it.")
+    if gap > warn_ratio * dt * (1 + 1e-9) and ratio <= warn_ratio * (1 + 1e-9):
+        warnings.warn(f"Teacher {teacher.source}: has a gap of {gap:.4g} s ({gap / dt:.3g} ticks) after "
+                      f"t = {float(teacher.t[widest]):.6g} s; it is interpolated linearly across it.",
+                      TeacherResolutionWarning, stacklevel=2)
     ticks = int(np.floor(teacher.duration / dt + 1e-9)) + 1
     if ticks < 2:
         raise TeacherFileError(
