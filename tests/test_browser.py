@@ -189,3 +189,29 @@ def test_a_multibody_acrobot_recording_draws_the_plant_and_its_bars(chromium, tm
         rows = np.nonzero(mask.any(axis=1))[0]
         heights.append(rows.max() - rows.min() + 1)
     np.testing.assert_allclose(np.array(heights) / heights[-1], np.array(lam) / lam[-1], atol=0.08)
+
+
+def test_the_recording_shows_the_time_and_the_bars_scale(chromium, tmp_path):
+    """The time readout is drawn (dark text at the top right) and reads the end of the animation once it
+    has played; grey scale ticks stand left of the first bar."""
+    import re
+
+    from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
+    from mosaic_drake.viz.meshcat import legend_html, write_recording
+    from mosaic_drake.viz.recording import HtmlRecording
+
+    recording = HtmlRecording()
+    SwingUpRunner(SwingUpConfig(duration=1.0), recording=recording).run()
+    page = write_recording(recording, tmp_path / "timed.html", legend=legend_html(4))
+    dom = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                          f"--user-data-dir={tmp_path / 'dom'}", "--enable-unsafe-swiftshader",
+                          "--use-angle=swiftshader", "--virtual-time-budget=4000", "--dump-dom",
+                          f"file://{page}"], capture_output=True, text=True, timeout=120)
+    shown = re.search(r'id="mosaic-time"[^>]*>t = ([0-9.]+) s<', dom.stdout)
+    assert shown, dom.stdout[-500:]
+    assert float(shown.group(1)) == pytest.approx(1.0, abs=0.05)  # the 1 s run's end
+    rgb = _shot(chromium, tmp_path, page)
+    readout = rgb[:60, 860:]
+    assert np.sum(readout.mean(axis=-1) < 100) > 30, "no readout text at the top right"
+    axis = rgb[CANVAS, 780:805]
+    assert np.sum(_grey(axis) & (axis.mean(axis=-1) < 140)) > 100, "no scale left of the bars"

@@ -197,3 +197,28 @@ def test_the_ghost_offset_must_be_a_distance():
         with pytest.raises(InvalidParameterError, match="offset"):
             AddTeacherGhost(builder, plant=PLANTS["acrobot"], teacher_state=state, meshcat=HtmlRecording(),
                             offset=offset)
+
+
+def test_a_recorded_run_shows_its_time_and_the_bars_a_scale():
+    """The page of a run has a time readout kept at the animation's time, and the λ bars stand beside a
+    scale: an axis with ticks at λ = 0, 0.5 and 1 (1.5 m per unit of λ) and lines behind the bars."""
+    from mosaic_drake.viz.meshcat import SCALE_TICKS
+
+    recording = HtmlRecording()
+    SwingUpRunner(SwingUpConfig(duration=1.0), recording=recording).run()
+    page = recording.StaticHtml()
+    assert page.count('id="mosaic-time"') == 1 and "viewer.animator.time" in page
+    objects = by_path(our_commands(recording), "set_object")
+    poses = by_path(our_commands(recording), "set_transform")
+    scale = "/drake/mosaic/responsibility/scale"
+    assert SCALE_TICKS == (0.0, 0.5, 1.0) and f"{scale}/axis" in objects
+    base = poses["/drake/mosaic/responsibility/base_1"]["matrix"][14] + 0.01  # the bars' λ = 0
+    heights = [poses[f"{scale}/tick_{name}"]["matrix"][14] - base for name in ("0", "0_5", "1")]
+    np.testing.assert_allclose(heights, [0.0, 0.75, 1.5], atol=1e-12)
+    assert all(poses[f"{scale}/line_{name}"]["matrix"][13] > 0 for name in ("0", "0_5", "1"))  # behind
+
+
+def test_a_page_without_an_animation_has_no_readout():
+    recording = HtmlRecording()
+    recording.SetObject("/a", Box(1, 1, 1))
+    assert 'id="mosaic-time"' not in recording.StaticHtml()

@@ -42,6 +42,9 @@ DEFAULT_PREFIX = "mosaic"
 _BAR_WIDTH = 0.25  # m
 _BAR_HEIGHT = 1.5  # m at λ = 1
 _BARS_ORIGIN = (2.4, 0.0, -1.9)  # m, the left bar's base, beside the acrobot
+#: The λ values the bars' scale marks: a tick on the axis left of the bars and a line behind them.
+SCALE_TICKS = (0.0, 0.5, 1.0)
+_SCALE_COLOR = Rgba(0.35, 0.35, 0.35, 1.0)
 
 
 def _check_target(meshcat) -> Target:
@@ -78,7 +81,9 @@ class ResponsibilityBars(LeafSystem):
     A periodic publish (every ``period`` s; also at initialization and when forced) scales bar i
     (module i's colour, left to right, at ``path/module_i``, ``origin`` the left bar's base [m]) to height
     λ_i·1.5 m at the context's time (a key frame of an :class:`HtmlRecording`, or of a live Meshcat's
-    recording while it records). In a recording the bars are unshaded, so they show exactly the
+    recording while it records). A grey scale stands beside them, at ``path/scale``: a vertical axis
+    left of the first bar with a tick at each of :data:`SCALE_TICKS` (λ = 0, 0.5, 1) and a thin line
+    at each behind the bars. In a recording the bars are unshaded, so they show exactly the
     legend's colours. A λ that is not finite stops the simulation with
     :class:`~mosaic_drake.core.errors.SimulationFailedError`.
     """
@@ -101,6 +106,25 @@ class ResponsibilityBars(LeafSystem):
             base = Box(_BAR_WIDTH, 0.05, 0.02)
             meshcat.SetObject(f"{path}/base_{i + 1}", base, Rgba(0.2, 0.2, 0.2, 1.0))
             meshcat.SetTransform(f"{path}/base_{i + 1}", RigidTransform(self._x(i) + [0, 0, -0.01]))
+        self._draw_scale(meshcat, flat)
+
+    def _draw_scale(self, meshcat, flat) -> None:
+        """The axis, its ticks and the lines behind the bars (y > 0 is behind, seen from the camera)."""
+        scale = f"{self._path}/scale"
+        left = self._origin[0] - _BAR_WIDTH / 2 - 0.12
+        right = self._x(self._n - 1)[0] + _BAR_WIDTH / 2
+        z0 = self._origin[2]
+        meshcat.SetObject(f"{scale}/axis", Box(0.02, 0.02, _BAR_HEIGHT), _SCALE_COLOR, **flat)
+        meshcat.SetTransform(f"{scale}/axis", RigidTransform([left, self._origin[1], z0 + _BAR_HEIGHT / 2]))
+        for value in SCALE_TICKS:
+            z = z0 + value * _BAR_HEIGHT
+            name = f"{value:g}".replace(".", "_")
+            meshcat.SetObject(f"{scale}/tick_{name}", Box(0.1, 0.02, 0.02), _SCALE_COLOR, **flat)
+            meshcat.SetTransform(f"{scale}/tick_{name}", RigidTransform([left - 0.04, self._origin[1], z]))
+            width = right - left
+            meshcat.SetObject(f"{scale}/line_{name}", Box(width, 0.01, 0.008), _SCALE_COLOR, **flat)
+            meshcat.SetTransform(f"{scale}/line_{name}",
+                                 RigidTransform([(left + right) / 2, self._origin[1] + 0.1, z]))
 
     def _bar(self, i: int) -> str:
         return f"{self._path}/module_{i + 1}"
@@ -379,7 +403,7 @@ def AddTeacherGhost(
 
 _LEGEND = """<div style="position:fixed;top:8px;left:8px;z-index:10;background:rgba(255,255,255,.85);
 font:13px sans-serif;padding:6px 10px;border-radius:4px">
-<b>{title}</b><br>responsibility λ (bars, right):<br>{rows}</div>"""
+<b>{title}</b><br>responsibility λ (bars, right; grey ticks at λ = 0, 0.5, 1):<br>{rows}</div>"""
 
 
 _COLOR_NAMES = ["orange", "blue", "green", "purple", "yellow", "cyan"]
@@ -395,7 +419,8 @@ def legend_text(num_modules: int, names=("hanging", "link 2 up", "link 1 up", "u
     modules' names (a plant's ``module_names``; the default is the acrobot's)."""
     rows = [f"module {i} {_COLOR_NAMES[(i - 1) % len(_COLOR_NAMES)]}{_named(i, names)}"
             for i in range(1, num_modules + 1)]
-    return f"λ bars, right of the {plant}, left to right: " + ", ".join(rows)
+    return (f"λ bars, right of the {plant}, left to right: " + ", ".join(rows)
+            + "; the grey ticks beside them mark λ = 0, 0.5 and 1")
 
 
 def legend_html(num_modules: int, title: str = "MOSAIC swing-up",

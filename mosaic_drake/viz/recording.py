@@ -91,7 +91,9 @@ class HtmlRecording:
 
     It answers the ``Meshcat`` calls the views make; a call with ``time_in_recording`` becomes a key
     frame of the animation (at ``fps`` frames per second; the page plays it once and holds the end).
-    Nothing is served: the page needs no connection.
+    Nothing is served: the page needs no connection. A page with an animation shows its time in a
+    readout at the top right, under the viewer's controls (``<div id="mosaic-time">``: "t = 1.24 s"), the time the viewer's own
+    Animations panel shows, so it follows a replay or a scrub there too.
     """
 
     _ANIMATED = {"scale": (".scale", "vector")}
@@ -197,6 +199,9 @@ class HtmlRecording:
         if self._tracks:
             commands.append(self._animation())
         calls = "\n".join(f"viewer.handle_command({_js(c)});" for c in commands)
+        if self._tracks:
+            calls += "\n" + _TIME_SCRIPT
+            head = head.replace("<body>", "<body>\n" + _TIME_READOUT, 1)
         page = head + "// The recorded scene (mosaic_drake's HtmlRecording): no connection.\n" + calls + "\n" + tail
         tag = '<script type="text/javascript" src="meshcat.js"></script>'
         if tag not in page:
@@ -224,6 +229,19 @@ class HtmlRecording:
                 for name, (kind, keys) in tracks.items()]}})
         return {"type": "set_animation", "animations": animations,
                 "options": {"play": True, "loopMode": 2201, "repetitions": 1, "clampWhenFinished": True}}
+
+
+#: The time readout of a page with an animation, and the script that keeps it at the animation's time.
+_TIME_READOUT = ('<div id="mosaic-time" style="position:fixed;top:28px;right:8px;z-index:10;'
+                 'background:rgba(255,255,255,.85);font:15px monospace;padding:4px 8px;border-radius:4px">'
+                 't = 0.00 s</div>')
+_TIME_SCRIPT = """// The time readout: the animation's time, as the viewer's Animations panel shows it.
+(function () {
+  var readout = document.getElementById("mosaic-time");
+  function show() { readout.textContent = "t = " + Number(viewer.animator.time || 0).toFixed(2) + " s"; }
+  show();
+  setInterval(show, 40);
+})();"""
 
 
 def _under(path: str, root: str) -> bool:
