@@ -1045,3 +1045,237 @@ def test_help_shows_every_default(tmp_path, command, monkeypatch):
     missing = [flag for flag, (takes_value, text) in options.items()
                if takes_value and flag not in NO_DEFAULT and "default" not in text.lower()]
     assert not missing, f"{command} --help shows no default for {missing}"
+
+
+# --- 10. second pass: configs, teachers, outputs, messages, studies -----------------------------
+# Each class of the second pass of hardening, one or more representative cases, in this process.
+
+from mosaic_drake.core.errors import InvalidParameterError, check_positive  # noqa: E402
+from mosaic_drake.experiments.config import MAX_CONFIG_BYTES  # noqa: E402
+from mosaic_drake.io.teacher import MAX_CSV_LINE, teacher_path  # noqa: E402
+from mosaic_drake.plants import plant_spec  # noqa: E402
+from mosaic_drake.systems.wiring import check_modules_fit  # noqa: E402
+
+SECOND_PASS_CONFIGS = [
+    # (case id, command, file name, YAML, words the one line must hold: the field and the file)
+    ("duplicate-key", "swingup", "dup.yaml", "R: 0.001\nduration: 1\nR: 0.002\n", ["R", "twice", "dup.yaml"]),
+    ("duplicate-nested-key", "swingup", "dupn.yaml", "success:\n  angle: 0.3\n  angle: 0.2\n",
+     ["success.angle", "dupn.yaml"]),
+    ("unknown-nested-key", "swingup", "stai.yaml", "success: {stai: 3}\n", ["stai", "success", "stai.yaml"]),
+    ("wrong-type-initial-state", "swingup", "ty.yaml", "initial_state: hello\n", ["initial_state", "ty.yaml"]),
+    ("wrong-type-R-values", "sweep", "rv.yaml", "R_values: 3\n", ["R_values", "rv.yaml"]),
+    ("wrong-type-step", "swingup", "st.yaml", "simulator: {max_step_size: fast}\n",
+     ["simulator.max_step_size", "st.yaml"]),
+    ("wrong-type-simulator", "swingup", "sim.yaml", "simulator: 3\n", ["simulator", "sim.yaml"]),
+    ("not-a-mapping", "swingup", "list.yaml", "- 1\n- 2\n", ["list.yaml", "mapping"]),
+    ("steps-over-the-tick-limit", "swingup", "tiny.yaml", "simulator: {max_step_size: 1.0e-8}\n",
+     ["simulator.max_step_size", "steps"]),
+    ("stay-over-the-tick-limit", "swingup", "stay.yaml", "success: {stay: 1.0e+9}\n", ["success.stay"]),
+    ("teacher-candidates-unbounded", "sweep", "tc.yaml", "teacher_candidates: 100000000\n",
+     ["teacher_candidates"]),
+    ("billion-laughs", "swingup", "lol.yaml",
+     "".join(f"{chr(97 + k)}: &{chr(97 + k)} [" + ",".join([f"*{chr(96 + k)}" if k else "1"] * 9) + "]\n"
+             for k in range(7)), ["lol.yaml", "aliases"]),
+    ("long-line", "swingup", "line.yaml", "R: 0.002\n# " + "x" * 20_000 + "\n", ["line.yaml", "line 2"]),
+    ("binary", "swingup", "bin.yaml", None, ["bin.yaml", "UTF-8"]),
+]
+
+
+@pytest.mark.parametrize("command, name, text, words", [c[1:] for c in SECOND_PASS_CONFIGS],
+                         ids=[c[0] for c in SECOND_PASS_CONFIGS])
+def test_configs_refuse_by_field_and_file(work, command, name, text, words):
+    """A config's duplicate key, unknown key, wrong type, and a setting that would not finish: one line
+    naming the field and the file, nothing run."""
+    if text is None:
+        (work / name).write_bytes(b"\xff\xfe\x00R: 1\n")
+    else:
+        (work / name).write_text(text)
+    before = snapshot(work)
+    r = cli([command, "--config", name, *(["--no-progress"] if command == "sweep" else [])], work)
+    assert_refused(r, *words)
+    assert_unchanged(before, snapshot(work))
+
+
+def test_a_huge_config_is_refused_having_read_no_more_than_the_limit(work):
+    """A 16 MiB YAML: refused after reading at most the limit (1 MiB) of it, and allocating less than
+    the file's size (the bytes-read and allocation meters are shown to measure first)."""
+    path = work / "huge.yaml"
+    size = 16 * 2**20
+    with open(path, "wb") as f:
+        f.write(b"R: 0.002\nrest: [" + b"1," * (size // 2) + b"1]\n")
+    start = bytes_read()
+    path.read_bytes()
+    assert bytes_read() - start >= size  # the meter sees this process read
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        start = bytes_read()
+        r = cli(["swingup", "--config", "huge.yaml"], work)
+        read = bytes_read() - start
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert_refused(r, "huge.yaml", str(MAX_CONFIG_BYTES))
+    assert read <= MAX_CONFIG_BYTES + 2**20, f"read {read} bytes of a {size}-byte config"
+    assert peak < size / 2, f"refusing it allocated {peak} bytes"
+
+
+def test_an_environment_limit_of_inf_is_refused_in_one_line(work, monkeypatch):
+    monkeypatch.setenv("MOSAIC_DRAKE_MAX_TICKS", "inf")
+    assert_refused(cli(["swingup", "--duration", "1"], work), "MOSAIC_DRAKE_MAX_TICKS")
+
+
+def _teacher_arrays(work):
+    with np.load(work / "t.npz") as a:
+        return {k: a[k] for k in a.files}
+
+
+def _archive(path, members):
+    """An .npz of ``members`` [(name, array)], names as given (twice, if given twice)."""
+    import warnings as _warnings
+    with zipfile.ZipFile(path, "w") as z, _warnings.catch_warnings():
+        _warnings.simplefilter("ignore")  # zipfile warns of a duplicate name: that is the case
+        for name, array in members:
+            z.writestr(f"{name}.npy", _npz_member(array))
+
+
+def _second_pass_teacher(kind, work) -> Path:
+    arrays = _teacher_arrays(work)
+    p = work / ("h.csv" if kind.startswith("csv") else "h.npz")
+    if kind == "two-x":
+        _archive(p, [("t", arrays["t"]), ("x", arrays["x"]), ("x", np.zeros_like(arrays["x"]))])
+    elif kind == "misspelt-lam":
+        _archive(p, [(("Lam" if k == "lam" else k), v) for k, v in arrays.items()])
+    elif kind == "unknown-member":
+        _archive(p, [*arrays.items(), ("extra", np.zeros(3))])
+    elif kind == "gap-100-s":
+        t = arrays["t"].copy()
+        t[150:] += 100.0
+        _archive(p, [("t", t), ("x", arrays["x"])])
+    elif kind == "config-nested-1e5":
+        _archive(p, [("t", arrays["t"]), ("x", arrays["x"]), ("config", np.array("[" * 10**5 + "]" * 10**5))])
+    elif kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "csv-digit-separator":
+        p.write_text("t,theta1,theta2,theta1dot,theta2dot\n0,0,0,0,0\n0.0_1,0,0,0,0\n0.02,0,0,0,0\n")
+    elif kind == "csv-one-long-line":
+        with open(p, "wb") as f:
+            f.write(b"t,theta1,theta2,theta1dot,theta2dot\n" + b"0," * (4 * 2**20) + b"0\n")
+    return p
+
+
+SECOND_PASS_TEACHERS = {
+    "two-x": ["x.npy", "more than once"],
+    "misspelt-lam": ["Lam", "lam"],
+    "unknown-member": ["extra"],
+    "gap-100-s": ["gap", "100"],
+    "config-nested-1e5": ["config", "nested"],
+    "fifo": ["FIFO"],
+    "csv-digit-separator": ["0.0_1", "line 3"],
+    "csv-one-long-line": ["line 2", "longer"],
+}
+
+
+@pytest.mark.parametrize("kind", list(SECOND_PASS_TEACHERS))
+def test_teachers_that_would_be_read_wrong_are_refused_by_name(work, kind):
+    """A second x, a misspelt or unknown member, a 100 s gap, a config nested 10⁵ deep, a FIFO, a
+    digit separator, a 8 MiB line: one line naming the file and the problem, never a silent choice."""
+    path = _second_pass_teacher(kind, work)
+    before = snapshot(work)
+    start = bytes_read()
+    r = cli(["observe", path.name, "--json"], work)
+    read = bytes_read() - start
+    assert_refused(r, path.name, *SECOND_PASS_TEACHERS[kind])
+    assert_unchanged(before, snapshot(work))
+    if kind == "csv-one-long-line":
+        assert read <= MAX_CSV_LINE + 2**20, f"read {read} bytes of a {path.stat().st_size}-byte line"
+
+
+def test_a_long_csv_line_is_refused_in_bounded_memory(work):
+    path = _second_pass_teacher("csv-one-long-line", work)
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        result = api(lambda: load_teacher(path), work)
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert_api_refused(result, "line 2", kinds=("TeacherFileError",))
+    assert peak < path.stat().st_size / 8, f"refusing a {path.stat().st_size}-byte line allocated {peak} bytes"
+
+
+def test_an_output_is_checked_as_the_file_it_becomes(work):
+    """--save A.NPZ --plot A.NPZ.npz: two files (A.NPZ the teacher, A.NPZ.npz the PNG), not a teacher
+    overwritten by a picture; the API writes what teacher_path says."""
+    r = cli(["swingup", "--duration", "1", "--save", "A.NPZ", "--plot", "A.NPZ.npz", "--json"], work)
+    assert r.returncode == 0, r
+    assert load_teacher(work / "A.NPZ").t.size == 100
+    assert (work / "A.NPZ.npz").read_bytes()[:4] == b"\x89PNG"
+    teacher = Teacher(t=np.arange(3.0), x=np.zeros((3, 4)))
+    for given, written in (("b.NPZ", "b.NPZ"), ("c", "c.npz"), ("d.npy", "d.npy.npz"), ("e.npz", "e.npz")):
+        assert teacher_path(work / given) == work / written
+        assert save_teacher(work / given, teacher) == work / written and (work / written).is_file()
+
+
+def test_a_255_byte_file_name_is_written(work):
+    name = "p" * 251 + ".png"
+    assert len(name.encode()) == 255
+    r = cli(["swingup", "--duration", "1", "--plot", name, "--json"], work)
+    assert r.returncode == 0, r
+    assert (work / name).read_bytes()[:4] == b"\x89PNG"
+    assert not [p for p in os.listdir(work) if p.endswith(".tmp")]
+
+
+def test_messages_show_numbers_not_numpy_reprs(work):
+    with pytest.raises(InvalidParameterError) as caught:
+        check_positive("duration", np.float64(-2.99))
+    assert "-2.99" in str(caught.value) and "np." not in str(caught.value)
+    (work / "dec.csv").write_text("t,theta1,theta2,theta1dot,theta2dot\n0,0,0,0,0\n2.99,0,0,0,0\n1.5,0,0,0,0\n")
+    r = cli(["observe", "dec.csv"], work)
+    assert_refused(r, "dec.csv", "2.99", "1.5")
+    assert "np." not in r.stderr
+
+
+def test_modules_of_another_plant_do_not_fit():
+    """The cart-pole's modules have the acrobot's sizes (4 states, 1 input) but wrap another angle:
+    refused naming modules and the plant; the pendulum's by their size; the acrobot's own fit."""
+    acrobot = plant_spec("acrobot")
+    cartpole, pendulum = plant_spec("cartpole"), plant_spec("pendulum")
+    for other, word in ((cartpole.modules(cartpole.default_R), "angles"),
+                        (pendulum.modules(pendulum.default_R), "states")):
+        with pytest.raises(InvalidParameterError) as caught:
+            check_modules_fit(tuple(other), acrobot)
+        assert caught.value.parameter == "modules"
+        assert "acrobot" in str(caught.value) and word in str(caught.value)
+    own = tuple(acrobot.modules(0.002))
+    assert check_modules_fit(own, acrobot) == own
+
+
+def test_a_truncated_stored_reading_is_run_again_through_the_cli(work, monkeypatch):
+    """The study's store (see tests/test_study.py for every kind of damage): a truncated reading file is
+    run again, said so, and study.json is the clean run's."""
+    from mosaic_drake.experiments import study as study_module
+
+    from .test_study import _stand_in_reading
+
+    monkeypatch.setattr(study_module, "run_reading", _stand_in_reading)
+    argv = ["study", "--trials", "2", "--workers", "1", "--no-progress", "--out", "s"]
+    assert cli(argv, work).returncode == 0
+    truth = (work / "s" / "study.json").read_bytes()
+    victim = sorted((work / "s" / "readings").glob("*.json"))[3]
+    victim.write_bytes(victim.read_bytes()[:50])
+    r = cli(argv, work)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r
+    assert victim.name in r.stderr
+    assert (work / "s" / "study.json").read_bytes() == truth
+
+
+def test_a_read_only_home_prints_no_matplotlib_warning(tmp_path):
+    """Matplotlib warns (three lines) when it cannot make its config folder; the command prints only its
+    own lines. A process of its own: Matplotlib picks its folder when it is first imported."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MPLCONFIGDIR", "XDG_CONFIG_HOME", "XDG_CACHE_HOME")}
+    env["HOME"] = "/proc"  # a folder nobody can create anything in, root included
+    r = run(["swingup", "--duration", "1", "--plot", "p.png", "--json"], tmp_path, env=env, timeout=WORK_TIMEOUT)
+    assert r.returncode == 0, r
+    assert "matplotlib" not in r.stderr.lower(), r
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"

@@ -10,7 +10,9 @@ process or on a Dask worker reaches the caller as the same error.
 This module is the first the package imports. When the process is the ``mosaic-drake`` command
 (``mosaic-drake ...`` or ``python -m mosaic_drake ...``), it first makes Ctrl-C and SIGTERM during the
 start-up imports end the command with one line (``mosaic-drake: interrupted``) and status 130 (143)
-instead of a traceback; the command's ``main`` replaces that handling with its own as it starts.
+instead of a traceback; the command's ``main`` replaces that handling with its own as it starts. It also
+drops Matplotlib's start-up notice about a config folder it cannot make (a read-only HOME), which the
+command's user cannot act on and Matplotlib recovers from.
 """
 
 from __future__ import annotations
@@ -46,8 +48,25 @@ def _guard_the_start() -> None:
         pass
 
 
+class _NoConfigFolderNotice:
+    """Drops Matplotlib's notice that it cannot make its config folder (a read-only HOME): three lines
+    about MPLCONFIGDIR on every command, though it then works in a temporary folder all the same."""
+
+    def filter(self, record) -> bool:
+        text = str(record.msg)
+        return not (text.startswith("mkdir -p failed for path") or text.endswith("is not a writable directory")
+                    or "MPLCONFIGDIR" in text)
+
+
+def _quiet_matplotlib_start() -> None:
+    import logging
+
+    logging.getLogger("matplotlib").addFilter(_NoConfigFolderNotice())
+
+
 if _is_the_command():
     _guard_the_start()  # before the heavy imports (numpy here, then pydrake)
+    _quiet_matplotlib_start()  # before Matplotlib is imported, which picks its folders then
 
 import math  # noqa: E402
 from collections.abc import Sequence  # noqa: E402

@@ -589,6 +589,11 @@ def _start(name: str, spec: PlantSpec, state) -> Optional[list[float]]:
     return [float(v) for v in x0]
 
 
+def check_region(success) -> SuccessRegion:
+    """A checked copy of ``success`` (a :class:`SuccessRegion`); refused naming ``success`` otherwise."""
+    return _region(success)
+
+
 def _region(success) -> SuccessRegion:
     if not isinstance(success, SuccessRegion):
         raise InvalidParameterError(

@@ -41,3 +41,30 @@ def check_name(name) -> str:
     if not isinstance(name, str) or not name.strip() or "/" in name:
         raise InvalidParameterError("name", f"name must be a non-empty system name without '/', got {name!r}.")
     return name
+
+
+def check_modules_fit(modules, spec, name: str = "modules"):
+    """``modules`` (checked Module records) fit the plant ``spec`` (a PlantSpec): its state size, its
+    input size and its angles (the state entries wrapped in every difference x − x_i, which a module
+    keeps from the plant it was built for: the cart-pole's modules wrap θ alone, the acrobot's θ1 and
+    θ2). Returns the modules.
+
+    Raises:
+        InvalidParameterError: naming ``name``, the plant and what does not fit.
+    """
+    first = modules[0]
+    problems = []
+    if first.num_states != spec.num_states:
+        problems.append(f"{first.num_states} states, the {spec.name} has {spec.num_states}")
+    if first.num_inputs != spec.num_inputs:
+        problems.append(f"{first.num_inputs} inputs, the {spec.name} has {spec.num_inputs}")
+    if not problems:
+        wrapped = sorted({tuple(m.angle_indices) for m in modules})
+        if wrapped != [tuple(spec.angle_indices)]:
+            problems.append(f"angles at state entries {', '.join(map(str, wrapped))}, the {spec.name}'s are "
+                            f"{tuple(spec.angle_indices)}")
+    if problems:
+        raise InvalidParameterError(
+            name, f"{name} do not fit the {spec.name}: they have {'; '.join(problems)} (were they built for "
+            f"another plant? build them with plant_spec({spec.name!r}).modules(R) or build_modules).")
+    return modules

@@ -46,14 +46,32 @@ def dot_digest(dot: str) -> str:
     return hashlib.sha256(dot.encode()).hexdigest()
 
 
-def render_svg(dot: str) -> bytes:
-    """Renders DOT text with Graphviz's ``dot`` and stamps the DOT's SHA-256 into the SVG."""
+def graphviz_dot() -> str:
+    """The path of Graphviz's ``dot``; refused (one sentence) when it is not on PATH. Call it before
+    writing any of a set of pictures, so that none is written when they cannot all be."""
     exe = shutil.which("dot")
     if exe is None:
         raise MosaicError(
             "Rendering diagrams needs Graphviz's `dot` on PATH (Debian: apt-get install graphviz)."
         )
-    svg = subprocess.run([exe, "-Tsvg"], input=dot.encode(), capture_output=True, check=True).stdout
+    return exe
+
+
+def render_svg(dot: str) -> bytes:
+    """Renders DOT text with Graphviz's ``dot`` and stamps the DOT's SHA-256 into the SVG.
+
+    Raises:
+        MosaicError: no ``dot`` on PATH, or ``dot`` failed (its first line of error output named).
+    """
+    exe = graphviz_dot()
+    try:
+        done = subprocess.run([exe, "-Tsvg"], input=dot.encode(), capture_output=True)
+    except OSError as exc:
+        raise MosaicError(f"Graphviz's dot ({exe}) could not be run: {exc.strerror or exc}.") from None
+    if done.returncode != 0 or not done.stdout:
+        why = (done.stderr.decode(errors="replace").strip().splitlines() or [f"exit status {done.returncode}"])[0]
+        raise MosaicError(f"Graphviz's dot ({exe}) failed to render a diagram: {why}")
+    svg = done.stdout
     stamp = f"<!-- mosaic_drake dot-sha256: {dot_digest(dot)} -->\n".encode()
     head, sep, rest = svg.partition(b"<svg")
     return head + stamp + sep + rest
