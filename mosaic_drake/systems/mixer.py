@@ -1,6 +1,7 @@
 """The responsibility mixer (Eqs. 4, 7, 18): the Drake system that mixes the modules every tick.
 
-The math is :mod:`mosaic_drake.core.responsibility`'s; this system applies it once per tick inside a
+The ``float`` system's tick is :func:`mosaic_drake.core.tick.scalar_tick` (the softmax of
+:mod:`mosaic_drake.core.responsibility`, specialized to the sizes); this system applies it once per tick inside a
 diagram, reading every module's residual and torque from one stacked port. It is a
 ``TemplateSystem``: ``ResponsibilityMixer`` is the ``float`` instance, ``ResponsibilityMixer_[T]`` the
 one for ``T`` in (float, AutoDiffXd, Expression), so ``ToAutoDiffXd()``, ``ToSymbolic()`` and
@@ -29,6 +30,7 @@ from ..core.errors import (
     check_range,
 )
 from ..core.responsibility import check_log_prior, log_responsibility
+from ..core.tick import scalar_tick
 
 #: The entries of the mixer's numeric parameter, in order (``torque_limit`` = inf: no limit).
 PARAMETERS = ("sigma", "epsilon", "torque_limit")
@@ -113,6 +115,8 @@ def ResponsibilityMixer_(T):
             if not self.use_prior:
                 self.DeclareVectorOutputPort("log_responsibility", self.n, self._calc_log_responsibility,
                                              prerequisites_of_calc={self.xd_ticket(), self.all_parameters_ticket()})
+            if T == float:
+                self._tick = scalar_tick(self.n, self.nx, self.nu, with_prior=self.use_prior)
             update = self._update if T == float else self._update_any_scalar
             self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, update)
 
@@ -163,39 +167,26 @@ def ResponsibilityMixer_(T):
             raise SimulationFailedError(f"ResponsibilityMixer at t = {context.get_time():.2f} s: {problem}")
 
         def _update(self, context, discrete_state):
-            # Runs once per tick of every simulation: plain Python floats, faster than numpy calls on
-            # arrays of a handful of entries (benchmarks/bench_swingup.py measures the whole run).
-            n, nx, nu = self.n, self.nx, self.nu
+            # Runs once per tick of every simulation: core.tick's straight-line function of plain floats.
             sigma, epsilon, limit = context.get_numeric_parameter(0).get_value().tolist()
             v = self._predictions.Eval(context).tolist()
-            w = nx + nu
-            e = [sum([r * r for r in v[i * w:i * w + nx]]) for i in range(n)]
-            if epsilon != 0.0:  # Eq. 7, exactly discretized over the tick (core.responsibility)
-                a = math.exp(-self.dt / epsilon)
-                previous = context.get_discrete_state(self._err_state).value().tolist()
-                e = [a * E + (1.0 - a) * x for E, x in zip(previous, e)]
+            if epsilon != 0.0:  # Eq. 7, exactly discretized over the tick
+                a, E = math.exp(-self.dt / epsilon), context.get_discrete_state(self._err_state).value().tolist()
+            else:
+                a, E = 0.0, None
             c = 1.0 / (2.0 * sigma**2)
             if self._prior is None:
-                best = min(e)
-                logits = [(best - x) * c for x in e]
+                u, lam, e, finite = self._tick(v, E, a, c, limit)
             else:
-                try:
-                    log_prior = check_log_prior(self._prior.Eval(context)).tolist()
-                except InvalidParameterError as exc:
-                    self._fail(context, str(exc))
-                # Shift E by its minimum over the allowed modules first, as in _logits.
-                best_e = min(x for x, lp in zip(e, log_prior) if lp != -math.inf)
-                logits = [lp - (x - best_e) * c for lp, x in zip(log_prior, e)]
-                best = max(logits)
-                logits = [z - best for z in logits]
-            weights = [math.exp(z) for z in logits]
-            total = sum(weights)
-            lam = [w / total for w in weights]
-            u = [sum([lam[i] * v[i * w + nx + k] for i in range(n)]) for k in range(nu)]
-            if not math.isfinite(total + sum(e) + sum(u)):
+                log_prior = self._prior.Eval(context).tolist()
+                if not all(x == x and x != math.inf for x in log_prior) or max(log_prior) == -math.inf:
+                    try:
+                        check_log_prior(log_prior)
+                    except InvalidParameterError as exc:
+                        self._fail(context, str(exc))
+                u, lam, e, finite = self._tick(v, E, a, c, limit, log_prior)
+            if not finite:
                 self._fail(context, f"the prediction errors or torque are not finite: {e + u!r}.")
-            if limit != math.inf:
-                u = [min(max(v, -limit), limit) for v in u]
             discrete_state.set_value(self._u_state, u)
             discrete_state.set_value(self._lam_state, lam)
             discrete_state.set_value(self._err_state, e)
