@@ -133,7 +133,11 @@ def test_every_plant_with_a_derivative_runs_batched():
 # --- Dask ---------------------------------------------------------------------------------------
 
 def _start(args, log):
-    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    # Its own process group, and it dies with the test process even if pytest is killed (PR_SET_PDEATHSIG:
+    # tests/test_no_survivors.py).
+    from .test_lost_work import _start as start_dying_with_us
+
+    return start_dying_with_us(args, stdout=log, stderr=subprocess.STDOUT)
 
 
 @pytest.fixture
@@ -149,9 +153,9 @@ def dask_cluster(tmp_path):
         time.sleep(0.2)
     assert file.exists(), (tmp_path / "cluster.log").read_text()
     for _ in range(2):
-        procs.append(_start([dask, "worker", "--scheduler-file", str(file), "--nthreads", "1",
-                             "--nworkers", "1", "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"],
-                            log))
+        # --no-nanny: one process per worker, which PR_SET_PDEATHSIG covers (a nanny's worker would not die).
+        procs.append(_start([dask, "worker", "--scheduler-file", str(file), "--nthreads", "1", "--no-nanny",
+                             "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0"], log))
     import json
 
     from distributed import Client
@@ -178,7 +182,7 @@ def test_a_sweep_on_a_dask_cluster_equals_the_local_sweep_even_when_a_worker_die
 
     def kill_one_worker(outcomes):
         if not killed:
-            os.killpg(procs[1].pid, signal.SIGKILL)  # the worker and its nanny: gone for good
+            os.killpg(procs[1].pid, signal.SIGKILL)  # the worker (no nanny): gone for good
             killed.append(True)
 
     remote = run_sweep(config, progress=False, scheduler=address, on_trials=kill_one_worker)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import ctypes
 import dataclasses
+import functools
 import http.server
 import json
 import multiprocessing
@@ -47,16 +48,37 @@ HANG = 600.0  # seconds: only catches a hang
 
 # --- processes that die with the test -----------------------------------------------------------
 
-def _own_group_dying_with_us():
-    """preexec_fn: a process group of its own, killed when its parent dies, Ctrl-C as a terminal gives."""
+def _own_group_dying_with(parent: int) -> None:
+    """preexec_fn: a process group of its own, killed when its parent dies, Ctrl-C as a terminal gives.
+
+    PR_SET_PDEATHSIG survives the exec; if the parent died before it took effect, the child ends here.
+    """
     os.setpgrp()
     ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:
+        os._exit(1)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _start(args, *, cwd=ROOT, env=None, stdout=subprocess.PIPE, stderr=subprocess.PIPE):
+def _test_process_dies_with_pytest() -> None:
+    """Under pytest-xdist the test process is an execnet worker, which ends only 5-15 s after its pytest
+    is killed (a SIGINT to itself, then os._exit): the processes it started would live that long, and a
+    fixture's teardown would run. PR_SET_PDEATHSIG on it (its parent is pytest, which started it from the
+    main thread) makes its death, and so theirs, immediate."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def _start(args, *, cwd=ROOT, env=None, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True):
+    """Start a process that dies with the test process, and the test process with pytest (see
+    tests/test_no_survivors.py).
+
+    A process it starts in turn must die with it too: Dask workers run with --no-nanny (the nanny's
+    worker and its resource tracker would not).
+    """
+    _test_process_dies_with_pytest()
     return subprocess.Popen([str(a) for a in args], cwd=cwd, env=env, stdout=stdout, stderr=stderr,
-                            text=True, preexec_fn=_own_group_dying_with_us)
+                            text=text, preexec_fn=functools.partial(_own_group_dying_with, os.getpid()))
 
 
 def _command(*args):
