@@ -4,6 +4,7 @@ Short mode works like papermill: a cell with the short values is injected right 
 cell tagged ``parameters``; the notebooks themselves hold no logic of their own.
 """
 
+import html
 from pathlib import Path
 
 import nbformat
@@ -20,6 +21,8 @@ SHORT = {
     "05_learning": "episodes = 2\nduration = 5.0",
     "06_symbolic_imitation": "trials = 3\nR_values = [0.005]\nstarts = [math.pi / 12]\nteacher_names = [\"paper\", \"slower2.5\"]",
 }
+
+RECORDS = {"01_swingup", "03_imitation"}  # the notebooks that record a run
 
 
 def test_every_notebook_has_a_short_mode():
@@ -46,3 +49,8 @@ def test_notebook_runs(name, tmp_path):
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.execution_count for c in code), "every code cell ran"
     assert not any(o.get("output_type") == "error" for c in code for o in c.outputs)
+    if name in RECORDS:  # the recording is shown in the notebook, not only written beside it
+        written = tmp_path / "mosaic-output" / f"{name}.html"
+        shown = [o["data"]["text/html"] for c in code for o in c.outputs if "text/html" in o.get("data", {})]
+        assert written.is_file() and len(shown) == 1, shown
+        assert shown[0].startswith("<iframe srcdoc=") and html.unescape(shown[0]).count(written.read_text()) == 1
