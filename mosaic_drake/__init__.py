@@ -63,4 +63,27 @@ from .viz.recording import HtmlRecording, SceneGraphRecorder
 
 __version__ = "0.2.0"
 
-__all__ = [name for name in dir() if not name.startswith("_")]
+#: The public names, by layer: no subpackage and no deprecated alias (``AddForwardModels`` and
+#: ``AddModuleControllers`` stay importable from here, outside ``__all__``).
+__all__ = [
+    # Drake systems and their builders
+    "MakeMosaicController", "AddMosaicController", "MosaicController", "MakeMosaicObserver",
+    "AddMosaicObserver", "MosaicObserver", "MakeMosaicModule", "AddMosaicModule", "MosaicModule",
+    "ResponsibilityMixer", "AddTorqueNoise", "MakeUnsampledMosaicController", "CheckedLinearize",
+    "pinned_log_prior",
+    # plants
+    "PLANTS", "PlantSpec", "plant_spec", "register_plant", "AddAcrobot", "AcrobotParameters", "PAPER_ACROBOT",
+    "ACROBOT_ANGLE_INDICES", "ACROBOT_EQUILIBRIA", "acrobot_context", "acrobot_modules",
+    "acrobot_reward_model", "set_acrobot_parameters",
+    # modules, responsibility and symbols
+    "Module", "build_modules", "check_modules", "synthesize_controller", "wrap_angles",
+    "ControllerSynthesisError", "responsibility", "SymbolRun", "dominant_modules", "symbol_runs",
+    "symbol_sequence",
+    # experiments and their configs
+    "SwingUpConfig", "SuccessRegion", "ObserveConfig", "SweepConfig", "LearnConfig", "load_config",
+    "MakeSwingUpDiagram", "SwingUpRunner", "SwingUpResult", "simulate_swingup", "MakeObserverDiagram",
+    "Observation", "observe", "imitate", "learner_config", "run_sweep", "run_learning",
+    # teachers, views and errors
+    "Teacher", "load_teacher", "save_teacher", "AddMosaicVisualizer", "AddTeacherGhost", "HtmlRecording",
+    "SceneGraphRecorder", "write_recording", "MosaicError", "InvalidParameterError", "SimulationFailedError",
+]

@@ -1,6 +1,7 @@
 """The house: layers without import circles, scenarios as YAML, a new plant as one file."""
 
 import ast
+import importlib
 import json
 import subprocess
 import sys
@@ -229,3 +230,17 @@ def test_a_users_own_plant_registers_by_name():
             register_plant(replace(mine))
     finally:
         PLANTS.pop("my_pendulum")
+
+
+def test_the_star_import_binds_no_standard_library_name_and_every_layer_has_a_face():
+    namespace = {}
+    exec("from mosaic_drake import *", namespace)
+    names = {n for n in namespace if not n.startswith("__")}
+    assert not names & set(sys.stdlib_module_names), names & set(sys.stdlib_module_names)
+    assert "AddForwardModels" not in names and not any(isinstance(namespace[n], type(sys)) for n in names)
+    for layer in ("core", "plants", "systems", "io", "viz", "experiments"):
+        init = PACKAGE / layer / "__init__.py"
+        module = importlib.import_module(f"mosaic_drake.{layer}")
+        assert init.is_file() and module.__doc__ and len(module.__doc__.split()) >= 10, layer
+        for name in getattr(module, "__all__", ()):
+            assert (PACKAGE / layer / f"{name}.py").is_file() or hasattr(module, name), (layer, name)
