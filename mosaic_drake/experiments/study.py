@@ -21,6 +21,7 @@ and a rerun runs only the missing readings.
 import contextlib
 import functools
 import hashlib
+import importlib.metadata
 import itertools
 import json
 import math
@@ -265,14 +266,16 @@ def _params(reading: Reading) -> dict:
 def code_version() -> str:
     """The version of the code that computes a reading: the package's version and a digest of its
     source files, so a reading stored by other code is run again, never mixed with this code's."""
-    import mosaic_drake
-
-    root = Path(mosaic_drake.__file__).parent
+    root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     for source in sorted(root.rglob("*.py")):
         digest.update(source.relative_to(root).as_posix().encode() + b"\0")
         digest.update(source.read_bytes() + b"\0")
-    return f"{mosaic_drake.__version__}+{digest.hexdigest()[:12]}"
+    try:
+        version = importlib.metadata.version("mosaic_drake")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        version = "unknown"
+    return f"{version}+{digest.hexdigest()[:12]}"
 
 
 def reading_key(reading: Reading, settings: StudySettings) -> str:
