@@ -12,7 +12,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from ..io.files import atomic_write
 from ..io.teacher import Teacher
 from ..plants import plant_spec
-from ..viz.diagrams import normalized_dot, render_svg
+from ..viz.diagrams import graphviz_dot, normalized_dot, render_svg
 from .config import ObserveConfig, SwingUpConfig
 from .observe import MakeObserverDiagram
 from .swingup import MakeSwingUpDiagram
@@ -31,13 +31,14 @@ def package_diagrams() -> dict:
 
 
 def write_diagrams(out_dir="diagrams") -> list[Path]:
-    """Writes NAME.dot and NAME.svg for each package diagram into ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+    """Writes NAME.dot and NAME.svg for each package diagram into ``out_dir``: all of them or none
+    (every picture is rendered before the first file is written, so a missing or failing Graphviz
+    leaves ``out_dir`` as it was)."""
+    graphviz_dot()  # before any work
+    files = {}
     for name, diagram in package_diagrams().items():
         dot = normalized_dot(diagram)
-        atomic_write(out / f"{name}.dot", dot)
-        atomic_write(out / f"{name}.svg", render_svg(dot))
-        written += [out / f"{name}.dot", out / f"{name}.svg"]
-    return written
+        files[f"{name}.dot"], files[f"{name}.svg"] = dot, render_svg(dot)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return [atomic_write(out / name, data) for name, data in files.items()]
