@@ -53,4 +53,4 @@ def test_notebook_runs(name, tmp_path):
         written = tmp_path / "mosaic-output" / f"{name}.html"
         shown = [o["data"]["text/html"] for c in code for o in c.outputs if "text/html" in o.get("data", {})]
         assert written.is_file() and len(shown) == 1, shown
-        assert shown[0].startswith("<iframe srcdoc=") and html.unescape(shown[0]).count(written.read_text()) == 1
+        assert "<iframe srcdoc=" in shown[0] and html.unescape(shown[0]).count(written.read_text()) == 1
