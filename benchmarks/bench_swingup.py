@@ -1,9 +1,18 @@
-"""Speed of one 30 s swing-up through Drake's Simulator (issue: core, "Speed").
+"""Speed of one 30 s swing-up through Drake's Simulator.
 
-Prints the wall time of the MOSAIC swing-up (4 modules, noise on, the default integrator), its
-real-time factor, and the ratio to a diagram of the same plant closed by one C++ LQR ``AffineSystem``
-(module 4's gain) with the same integrator and step. Best of ``--repeats`` runs; building the diagram
-is timed separately. Usage: ``python benchmarks/bench_swingup.py [--repeats 5] [--integrator NAME]``.
+Prints, best of ``--repeats`` runs each, in one process:
+
+* the MOSAIC swing-up (4 modules, noise on, the default integrator), its real-time factor and its cost
+  per tick; with ``--prior time``, the learner imitating a teacher (the default swing-up, observed)
+  with λ_obs(t) as its prior;
+* the framework's floor for this design: the same diagram (plant, noise, the 4 ``module_i`` systems,
+  the stacks, the hold, the logger) with the Python mixer replaced by a C++ discrete ``LinearSystem``
+  that does no MOSAIC math (it holds module 4's torque), so no Python runs during a step. No mixer,
+  however it is written, makes this diagram faster than that;
+* one C++ LQR ``AffineSystem`` (module 4's gain) closing the same plant, same integrator and step.
+
+Building the diagram is timed separately.
+Usage: ``python benchmarks/bench_swingup.py [--repeats 5] [--integrator NAME] [--prior none|time]``.
 """
 
 import argparse
@@ -12,10 +21,14 @@ import time
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import AffineSystem
+from pydrake.systems.primitives import AffineSystem, LinearSystem, Multiplexer, VectorLogSink, ZeroOrderHold
 
-from mosaic_drake import AddAcrobot, SwingUpConfig, SwingUpRunner, acrobot_modules, set_acrobot_parameters
+from mosaic_drake import AddAcrobot, ObserveConfig, SwingUpConfig, Teacher, SwingUpRunner, acrobot_modules, set_acrobot_parameters
 from mosaic_drake.experiments.config import default_simulator
+from mosaic_drake.experiments.imitate import imitation_prior, learner_config
+from mosaic_drake.experiments.observe import observe
+from mosaic_drake.systems.module import AddMosaicModule
+from mosaic_drake.systems.noise import AddTorqueNoise
 
 
 def best_of(repeats, fn):
@@ -47,18 +60,79 @@ def lqr_baseline(config: SwingUpConfig) -> Simulator:
     return simulator, plant
 
 
+def framework_floor(config: SwingUpConfig, x0) -> callable:
+    """The swing-up's diagram with a C++ stand-in for the mixer (see the module docstring); returns a
+    function that runs it once."""
+    modules = acrobot_modules(config.R)
+    n, nx, nu, dt = len(modules), 4, 1, config.dt
+    builder = DiagramBuilder()
+    plant = AddAcrobot(builder)
+    noise = AddTorqueNoise(builder, torque_input=plant.get_input_port(), dt=dt)
+    hold = builder.AddSystem(ZeroOrderHold(dt, nx))
+    inputs = builder.AddSystem(Multiplexer([nx, nx, nu]))
+    outputs = builder.AddSystem(Multiplexer([nx + nu] * n))
+    for i, module in enumerate(modules):
+        part = AddMosaicModule(builder, module, dt=dt)
+        builder.Connect(inputs.get_output_port(), part.inputs)
+        builder.Connect(part.prediction, outputs.get_input_port(i))
+    held = 1 + 2 * n  # [u; λ; E], as the mixer holds them; x[k+1] = B·v keeps module 4's u
+    B = np.zeros((held, n * (nx + nu)))
+    B[0, (n - 1) * (nx + nu) + nx] = 1.0
+    stand_in = builder.AddSystem(LinearSystem(np.zeros((held, held)), B, np.eye(held),
+                                              np.zeros((held, n * (nx + nu))), dt))
+    torque = builder.AddSystem(LinearSystem(np.zeros((0, 0)), np.zeros((0, held)), np.zeros((1, 0)),
+                                            np.eye(1, held)))
+    builder.Connect(outputs.get_output_port(), stand_in.get_input_port())
+    builder.Connect(stand_in.get_output_port(), torque.get_input_port())
+    builder.Connect(plant.get_output_port(), hold.get_input_port())
+    builder.Connect(plant.get_output_port(), inputs.get_input_port(0))
+    builder.Connect(hold.get_output_port(), inputs.get_input_port(1))
+    builder.Connect(torque.get_output_port(), inputs.get_input_port(2))
+    builder.Connect(torque.get_output_port(), noise.command_input)
+    logged = builder.AddSystem(Multiplexer([nx, held]))
+    builder.Connect(plant.get_output_port(), logged.get_input_port(0))
+    builder.Connect(stand_in.get_output_port(), logged.get_input_port(1))
+    log = builder.AddSystem(VectorLogSink(nx + held, dt))
+    builder.Connect(logged.get_output_port(), log.get_input_port())
+    simulator = Simulator(builder.Build())
+    ApplySimulatorConfig(SimulatorConfig(integration_scheme=config.integrator, max_step_size=dt,
+                                         use_error_control=False), simulator)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+
+    def run():
+        context = simulator.get_mutable_context()
+        context.SetTime(0.0)
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        set_acrobot_parameters(plant, plant_context)
+        plant_context.SetContinuousState(x0)
+        log.FindMutableLog(context).Clear()
+        simulator.Initialize()
+        simulator.AdvanceTo(config.duration)
+
+    return run
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--integrator", default=SwingUpConfig().integrator)
+    parser.add_argument("--prior", choices=("none", "time"), default="none")
     args = parser.parse_args()
     config = SwingUpConfig(simulator=default_simulator(scheme=args.integrator))
+    prior = None
+    if args.prior == "time":  # the learner, imitating the default swing-up as its teacher
+        run = SwingUpRunner(config).run()
+        config = learner_config(simulator=config.simulator)
+        observation = observe(Teacher(t=run.t, x=run.x), config=ObserveConfig(R=config.R, dt=config.dt))
+        prior = imitation_prior(observation, "time", dt=config.dt, sigma=config.sigma,
+                                min_symbol_duration=config.min_symbol_duration)
 
     start = time.perf_counter()
-    runner = SwingUpRunner(config)
+    runner = SwingUpRunner(config, prior=prior)
     build = time.perf_counter() - start
     mosaic = best_of(args.repeats, runner.run)
     result = runner.run()
+    floor = best_of(args.repeats, framework_floor(config, config.initial()))
 
     simulator, plant = lqr_baseline(config)
 
@@ -73,12 +147,15 @@ def main():
 
     baseline = best_of(args.repeats, run_baseline)
     leaves = len(runner.diagram.GetSystems())
-    print(f"integrator {config.integrator}, dt {config.dt} s, {config.duration:g} s simulated, "
+    print(f"prior {args.prior}, integrator {config.integrator}, dt {config.dt} s, {config.duration:g} s simulated, "
           f"{leaves} leaf systems, best of {args.repeats}")
     print(f"diagram build:            {build * 1e3:8.1f} ms")
     print(f"MOSAIC swing-up:          {mosaic * 1e3:8.1f} ms  = {config.duration / mosaic:6.0f}x real time"
           f"  ({mosaic / (config.duration / config.dt) * 1e6:.1f} us per tick)")
+    print(f"C++ stand-in for mixer:   {floor * 1e3:8.1f} ms  = {config.duration / floor:6.0f}x real time"
+          "  (the same diagram, no Python per step: this design's floor)")
     print(f"one C++ LQR AffineSystem: {baseline * 1e3:8.1f} ms  = {config.duration / baseline:6.0f}x real time")
+    print(f"ratio MOSAIC / floor:     {mosaic / floor:8.2f}")
     print(f"ratio MOSAIC / LQR:       {mosaic / baseline:8.1f}")
     print(f"(run: success {result.success}, symbols {result.symbols})")
 
