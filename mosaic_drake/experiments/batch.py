@@ -13,7 +13,7 @@ from typing import Optional, Sequence
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-from ..core.errors import DT_RANGE, check_positive, check_range, check_ticks
+from ..core.errors import DT_RANGE, InvalidParameterError, check_positive, check_range, check_ticks
 from ..core.symbols import symbols_from_dominant
 from ..plants import plant_spec
 from ..systems.batched import FAILURES, BatchedMosaic, BatchTrial
@@ -54,6 +54,7 @@ def run_batch(
     min_symbol_duration: float = 0.1,
     states: bool = False,
     loop_break: str = "midpoint",
+    progress=None,
 ) -> list[BatchResult]:
     """Simulates ``trials`` in one :class:`~mosaic_drake.systems.batched.BatchedMosaic` and returns
     one :class:`BatchResult` per trial, in order.
@@ -67,12 +68,17 @@ def run_batch(
         symbols: also report each trial's symbol sequence. states: also keep each trial's states per
             tick (``BatchResult.states``, ticks × nx). loop_break: see
             :class:`~mosaic_drake.systems.batched.BatchedMosaic`.
+        progress: called with the fraction of the batch's ticks done, about a hundred times a run
+            (e.g. :func:`~mosaic_drake.experiments.pool.report_progress`); it changes no number.
     """
     spec = plant_spec(plant)
     dt = check_range("dt", dt, *DT_RANGE, unit=" s")
     ticks = check_ticks("duration", check_positive("duration", duration), dt)
+    if progress is not None and not callable(progress):
+        raise InvalidParameterError("progress", f"progress must be callable, got {type(progress).__name__}.")
     system = BatchedMosaic(trials, prior_tables, plant=spec, success=success, dt=dt, ticks=ticks,
-                           record_dominant=symbols, record_states=states, loop_break=loop_break)
+                           record_dominant=symbols, record_states=states, loop_break=loop_break,
+                           progress=None if progress is None else (lambda k, total: progress(k / total)))
     sim = Simulator(system)
     ApplySimulatorConfig(default_simulator(dt) if simulator is None else simulator, sim)
     sim.get_mutable_integrator().set_fixed_step_mode(True)

@@ -20,6 +20,11 @@ the task ran:
   ``InvalidParameterError``) is a refusal, not lost work: it is not retried, the other tasks are
   cancelled and it is raised in the caller as the same error.
 
+A task may say how far it has got with :func:`report_progress` (a fraction of its work): here or in a
+local worker process, ``run_tasks``'s ``on_progress`` hears it in the caller's thread (from a worker
+over a pipe the pool's workers inherit), so a progress bar moves within a long task. On a Dask cluster
+the reports are dropped and progress moves by whole tasks.
+
 :func:`cluster` connects to a Dask scheduler or refuses it in one sentence, within a stated time: the
 address must read ``tcp://HOST:PORT`` (or ``tls://``, ``ws://``, ``wss://``; a bare ``HOST:PORT`` is
 ``tcp://``), must answer as a Dask scheduler within :func:`cluster_timeout` seconds (default 30,
@@ -41,9 +46,9 @@ import signal
 import sys
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Callable, Sequence
+from typing import Callable, Optional, Sequence
 
 from ..core.errors import InvalidParameterError, MosaicError
 
@@ -102,7 +107,33 @@ def _pool_context():
     return multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
 
 
-def _worker_start(parent: int) -> None:
+#: Where :func:`report_progress` reports: a function of the fraction, or None (nobody listens).
+_REPORTER = None
+#: In a local worker: the pipe its progress goes to (inherited from the pool), or None.
+_PROGRESS_QUEUE = None
+
+
+def report_progress(fraction: float) -> None:
+    """Tells whoever runs the current task (:func:`run_tasks`'s ``on_progress``) that ``fraction`` of it
+    is done; nothing when nobody listens (e.g. on a Dask worker). Cheap: call it a hundred times a task."""
+    if _REPORTER is not None:
+        _REPORTER(float(fraction))
+
+
+def _call_reporting(function, task, index: int):
+    """:func:`_call` in a local worker, its progress reports sent to the parent as (index, fraction)."""
+    global _REPORTER
+    channel = _PROGRESS_QUEUE
+    _REPORTER = None if channel is None else (lambda fraction: channel.put((index, fraction)))
+    try:
+        return _call(function, task)
+    finally:
+        _REPORTER = None
+
+
+def _worker_start(parent: int, progress=None) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = progress
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if sys.platform.startswith("linux"):
@@ -113,9 +144,11 @@ def _worker_start(parent: int) -> None:
 
 
 @contextlib.contextmanager
-def worker_pool(workers: int):
+def worker_pool(workers: int, progress=None):
+    """``workers`` local worker processes; ``progress``: a queue of the pool's context they inherit
+    (where :func:`report_progress` sends their tasks' progress)."""
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(),
-                               initializer=_worker_start, initargs=(os.getpid(),))
+                               initializer=_worker_start, initargs=(os.getpid(), progress))
     try:
         yield pool
     except BaseException:
@@ -186,6 +219,7 @@ def run_tasks(
     client=None,
     on_done: Callable,
     on_lost: Callable,
+    on_progress: Optional[Callable] = None,
 ) -> None:
     """Runs ``function(task)`` for every task: here (``workers == 1``), in ``workers`` local worker
     processes, or on the Dask cluster of ``client`` (see :func:`cluster`).
@@ -193,6 +227,8 @@ def run_tasks(
     ``on_done(task, result)`` is called, in this thread, as each task finishes; ``on_lost(task,
     reason)`` for each task whose work was lost on every try (see the module docstring); each task
     gets exactly one of the two, unless a refusal or an exception of a callback ends the run first.
+    ``on_progress(task, fraction)``, in this thread too, as a running task reports how far it has got
+    (:func:`report_progress`; a retried task starts again from 0); not on a Dask cluster.
 
     Raises:
         MosaicError: a task raised it (the same error); the other tasks are cancelled.
@@ -206,11 +242,17 @@ def run_tasks(
     budget = retries()
     attempts = [0] * len(tasks)
     todo = list(range(len(tasks)))
+    global _REPORTER
     while todo:
         lost = []
         if workers <= 1:
             for i in todo:
-                kind, value = _call(function, tasks[i])
+                if on_progress is not None:
+                    _REPORTER = lambda fraction, task=tasks[i]: on_progress(task, fraction)
+                try:
+                    kind, value = _call(function, tasks[i])
+                finally:
+                    _REPORTER = None
                 if kind == "ok":
                     on_done(tasks[i], value)
                 elif kind == "refused":
@@ -218,9 +260,16 @@ def run_tasks(
                 else:
                     lost.append((i, value))
         else:
-            with worker_pool(min(workers, len(todo))) as pool:
-                futures = {pool.submit(_call, function, tasks[i]): i for i in todo}
-                for future in as_completed(futures):
+            channel = _pool_context().SimpleQueue() if on_progress is not None else None
+
+            def drain():
+                while channel is not None and not channel.empty():
+                    index, fraction = channel.get()
+                    on_progress(tasks[index], fraction)
+
+            with worker_pool(min(workers, len(todo)), channel) as pool:
+                futures = {pool.submit(_call_reporting, function, tasks[i], i): i for i in todo}
+                for future in _as_completed(futures, drain):
                     i = futures[future]
                     try:
                         kind, value = future.result()
@@ -239,6 +288,16 @@ def run_tasks(
                 on_lost(tasks[i], f"{reason} (tried {attempts[i]} times)" if attempts[i] > 1 else reason)
             else:
                 todo.append(i)
+
+
+def _as_completed(futures, drain, poll: float = 0.1):
+    """The futures as they complete, like ``as_completed``; ``drain()`` runs every ``poll`` s while
+    they run, and before each is handed out (its progress reports first)."""
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=poll, return_when=FIRST_COMPLETED)
+        drain()
+        yield from done
 
 
 def _run_on_dask(client, tasks, function, on_done, on_lost) -> None:

@@ -49,7 +49,7 @@ from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from ..core.symbolic import SymbolicBelief, symbolic_schedule
 from .observe import observe, prior_from_samples
-from .pool import check_scheduler_address, cluster, run_tasks
+from .pool import check_scheduler_address, cluster, report_progress, run_tasks
 from .swingup import SwingUpRunner
 
 @dataclass
@@ -218,12 +218,13 @@ def _run_task(task) -> list[TrialOutcome]:
     except Exception as exc:  # the cell cannot even be built: every trial fails with the reason
         message = f"{type(exc).__name__}: {exc}"
         return [TrialOutcome(R=R, imitation=imitation, seed=s, error=message) for s in seeds]
-    for seed in seeds:
+    for k, seed in enumerate(seeds):
         try:
             outcomes.append(TrialOutcome(R=R, imitation=imitation, seed=seed, **trial(runner, seed)))
         except Exception as exc:
             outcomes.append(TrialOutcome(
                 R=R, imitation=imitation, seed=seed, error=f"{type(exc).__name__}: {exc}"))
+        report_progress((k + 1) / len(seeds))
     return outcomes
 
 
@@ -285,7 +286,7 @@ def _run_batch_task(task) -> list[TrialOutcome]:
               for R, imitation, seed in cells]
     results = run_batch(trials, [tables[R] for R in config.R_values], plant=config.plant,
                         success=learner.success, dt=learner.dt, duration=config.duration,
-                        simulator=learner.simulator)
+                        simulator=learner.simulator, progress=report_progress)
     return [TrialOutcome(R=R, imitation=imitation, seed=seed, success=r.success, stays=r.stays,
                          time_to_goal=r.time_to_goal, settle_time=r.settle_time, peak_torque=r.peak_torque,
                          error=r.error)
@@ -438,19 +439,30 @@ def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -
     outcomes: list[TrialOutcome] = list(done)
     not_run: list[dict] = []
     bar = _progress(config.trials * len(config.R_values) * 2, progress, initial=len(done))
+    # The bar moves by trials: a running batch reports the fraction of its ticks done, counted as that
+    # fraction of its trials (whole ones), and the rest when it finishes.
+    shown: dict = {}  # id(task) -> trials of it on the bar
+
+    def moved(task, fraction):
+        count = min(len(cells_of(task)) - 1, int(fraction * len(cells_of(task))))
+        if count > shown.get(id(task), 0):
+            bar.update(count - shown.get(id(task), 0))
+            shown[id(task)] = count
 
     def finished(task, result):
         outcomes.extend(result)
         if on_trials is not None:
             on_trials(result)
-        bar.update(len(result))
+        bar.update(len(result) - shown.pop(id(task), 0))
 
     def lost(task, reason):
         not_run.extend({"R": R, "imitation": imitation, "seed": seed, "reason": reason}
                        for R, imitation, seed in cells_of(task))
+        bar.update(-shown.pop(id(task), 0))  # none of its trials ran
 
     try:
-        run_tasks(tasks, function, workers=workers, client=client, on_done=finished, on_lost=lost)
+        run_tasks(tasks, function, workers=workers, client=client, on_done=finished, on_lost=lost,
+                  on_progress=moved if progress else None)
     finally:
         bar.close()
     order = {R: k for k, R in enumerate(config.R_values)}

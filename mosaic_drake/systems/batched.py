@@ -454,12 +454,18 @@ class BatchedMosaic(LeafSystem):
             just ended, predicted at its midpoint with u_{k−1}: a single run's) or ``"exact"`` (the
             plant's own derivative at x_k under the torque that acted, predicted at x_k).
         state_limit: a state entry beyond this counts as diverged.
+        progress: called as ``progress(k, ticks)`` after tick k's update, about ``reports`` times a
+            run (every ``ceil(ticks / reports)`` ticks), to say how far the batch has got; it sees no
+            state and changes none. None: no calls.
     """
 
     def __init__(self, trials: Sequence[BatchTrial], prior_tables: Sequence[np.ndarray], *, plant,
                  success, dt: float, ticks: int, record_dominant: bool = False, record_states: bool = False,
-                 loop_break: str = "midpoint", state_limit: float = 1e6):
+                 loop_break: str = "midpoint", state_limit: float = 1e6, progress=None, reports: int = 100):
         super().__init__()
+        if progress is not None and not callable(progress):
+            raise InvalidParameterError("progress", f"progress must be callable, got {type(progress).__name__}.")
+        self._progress = progress
         if plant.derivative is None:
             raise InvalidParameterError("plant", f"the {plant.name} declares no vectorized derivative.")
         self.dt = check_range("dt", dt, *DT_RANGE, unit=" s")
@@ -468,6 +474,7 @@ class BatchedMosaic(LeafSystem):
             raise InvalidParameterError("modules", f"the modules have {self.spec.nx} states, the "
                                         f"{plant.name} {plant.num_states}.")
         self.ticks = int(ticks)
+        self._every = max(1, math.ceil(self.ticks / max(1, int(reports))))
         if loop_break not in LOOP_BREAKS:
             raise InvalidParameterError(
                 "loop_break", f"loop_break must be one of {', '.join(LOOP_BREAKS)}, got {loop_break!r}.")
@@ -500,6 +507,8 @@ class BatchedMosaic(LeafSystem):
         x_new, reset = self.core.tick(k, x, self._statistics(context), S_new)
         if reset:  # a trial just failed: it carries on, frozen, from its last finite state
             state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(x_new.ravel())
+        if self._progress is not None and (k + 1) % self._every == 0:
+            self._progress(k + 1, self.ticks)
 
     def SetInitialState(self, context) -> None:
         """x_0 of every trial, x_{−1} = x_0 − dt·f(x_0, 0), u_{−1} = 0, empty statistics."""
