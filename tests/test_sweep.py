@@ -81,3 +81,48 @@ def test_wilson_interval(k, n, low, high):
 def test_bad_sweep_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         run_sweep(SweepConfig(**{field: value}), progress=False)
+
+
+def test_trials_files_keep_the_settle_time_and_read_back_old_ones(tmp_path):
+    """A row keeps both times; a partial file written before the settle-time column reads back its rows
+    with no settle time, and is completed in the new columns."""
+    from mosaic_drake.experiments.sweep import TrialOutcome, TrialsFile
+
+    row = TrialOutcome(R=0.01, imitation=False, seed=0, success=True, stays=True, time_to_goal=2.62,
+                       settle_time=10.75, peak_torque=1453.8)
+    path = tmp_path / "trials.csv"
+    with pytest.raises(KeyboardInterrupt):
+        with TrialsFile(path, key="k") as rows:
+            rows.write([row])
+            raise KeyboardInterrupt
+    with TrialsFile(path, key="k") as again:
+        assert again.done == [row]
+    old = tmp_path / "old" / "trials.csv"
+    old.parent.mkdir()
+    (old.parent / "trials.csv.partial").write_text(
+        "R,imitation,seed,success,stays,time_to_goal,peak_torque,error,symbols\n"
+        "0.01,False,3,True,True,4.81,656.4,,\n")
+    (old.parent / "trials.csv.partial.json").write_text(json.dumps({"key": "k"}))
+    with TrialsFile(old, key="k") as rows:
+        assert rows.done == [TrialOutcome(R=0.01, imitation=False, seed=3, success=True, stays=True,
+                                          time_to_goal=4.81, peak_torque=656.4)]
+    with open(old) as f:
+        assert next(csv.reader(f))[-1] == "settle_time"
+
+
+def test_cells_count_and_name_implausible_peak_torques():
+    from mosaic_drake.experiments.sweep import SweepResult, TrialOutcome, summarize
+    from mosaic_drake.plants import plant_spec
+
+    limit = plant_spec("pendulum").implausible_input
+    outcomes = [TrialOutcome(R=0.01, imitation=True, seed=s, success=True, time_to_goal=1.0, peak_torque=p)
+                for s, p in enumerate([5.0, 2 * limit, float("inf"), 0.5 * limit])]
+    cell = summarize(0.01, True, outcomes, implausible_input=limit)
+    assert cell.implausible == 2
+    plain = summarize(0.01, False, outcomes[:1], implausible_input=limit)
+    result = SweepResult(config=SweepConfig(plant="pendulum", R_values=[0.01]), teacher_seed=0,
+                         teacher_symbols="1-2", teacher_time_to_goal=1.0, recognized_symbols={},
+                         cells=[plain, cell], trials=outcomes, elapsed=0.0)
+    (warning,) = result.warnings
+    assert "with imitation: 2 of 4 trials" in warning and "N·m" in warning
+    assert result.to_dict()["warnings"] == [warning]
