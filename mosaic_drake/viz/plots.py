@@ -218,11 +218,11 @@ def figure_fig8(cells) -> Figure:
         ax.set_xlabel("torque cost R")
         ax.grid(True, which="both", alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend()
+            ax.legend(fontsize=7, loc="best", framealpha=0.8)
     ax_rate.set_ylabel("success rate")
     ax_rate.set_ylim(-0.05, 1.05)
     ax_rate.set_title("(a) success rate (Wilson 95 %)")
     ax_time.set_ylabel("mean time [s]")
-    ax_time.set_title("(b) time to goal of the successes (first entry; dashed: settled)")
+    ax_time.set_title("(b) mean time to goal: first entry, settled (dashed)")
     fig.tight_layout()
     return fig
