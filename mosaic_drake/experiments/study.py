@@ -47,17 +47,78 @@ from .observe import observe
 from .pool import check_scheduler_address, cluster, run_tasks
 from .sweep import summarize
 
-#: The claims of Sec. 3.2.2 and 3.3.2, by id.
+#: The claims of Sec. 3.2.2 and 3.3.2, by id: what each checks (the paper's sentence is in
+#: :data:`PAPER_SENTENCES`). The ``-loose`` ones are the earlier, looser readings of three of them, kept
+#: beside the strict ones; they do not count in a reading's score.
 CLAIMS = {
     "fails-alone-0.01": "no success without imitation at R = 0.01",
     "fails-alone-0.005": "no success without imitation at R = 0.005",
     "imitation-rescues": "with imitation, R = 0.005 and 0.01 succeed (rate ≥ 0.5 at both)",
-    "imitation-raises-rate": "at every R the rate with imitation is not significantly below the rate alone",
+    "imitation-raises-rate": "at every other R where the rate alone is below 1, imitation raises it "
+                             "significantly (one-sided two-proportion z > 1.645; at least one such R)",
     "imitation-faster": "mean time to goal shorter with imitation at every R but 0.0001 (the paper's exception)",
-    "fig7-no-rotation": "Fig. 7's learner (R = 0.002 from π/12) imitating the R = 0.002 π/6 teacher does not "
-                        "turn link 2 a full turn; alone it does (majorities)",
-    "fig6-pumping": "at R = 0.0009, 0.001, 0.002 from π/6, 1-2 pumping before the first 3 (majority at each R)",
+    "fig7-no-rotation": "the teacher does not turn link 2 a full turn; most of Fig. 7's imitating learners "
+                        "(R = 0.002 from π/12) reach the goal without a full turn; most alone reach it after one",
+    "fig6-pumping": "at R = 0.0009, 0.001, 0.002 from π/6, most runs alternate the postures of modules 1 "
+                    "and 2 before the first 3: only 1s and 2s before it, starting 1-2, at least two 2s",
 }
+
+#: The looser readings, reported beside the strict claims and not scored.
+LOOSE_CLAIMS = {
+    "imitation-raises-rate-loose": "at every R the rate with imitation is not significantly below the rate alone",
+    "fig7-no-rotation-loose": "most imitating Fig. 7 learners do not turn link 2 a full turn; most alone do",
+    "fig6-pumping-loose": "at R = 0.0009, 0.001, 0.002, most runs have a 2 anywhere before the first 3",
+}
+
+#: The paper's own sentences behind the three claims it states most loosely (Sec. 3.2.2, 3.3.1, 3.3.2).
+PAPER_SENTENCES = {
+    "fig6-pumping": "a posture in which the upper body and foot are raised (θ1 = 0, θ2 = 0) and a posture in "
+                    "which only the foot is lifted (θ1 = 0, θ2 = π) are alternated several times with R = "
+                    "0.0009, 0.001, and then a posture in which only the upper body is lifted (θ1 = π, θ2 = π) "
+                    "is implemented; the transition is 1-2-1-2-1-3-4-… (and 1-2-1-2-1-2-1-3-4-1-3-4 at R = 0.002)",
+    "imitation-raises-rate": "The success rate rises for any other parameter, meaning that imitation can "
+                             "provide more robust swing-up.",
+    "fig7-no-rotation": "When started from an initial value of θ1 = π/12 without using imitation, link 2 "
+                        "slowly decreased its speed while rotating and came to rest at the inversion point "
+                        "after link 1 swung up. When observing and imitating the movement pattern …, link 2 "
+                        "came to rest at the inversion point without rotating after link 1 swung up.",
+}
+
+
+def pumps_before_swinging_up(symbols: str) -> bool:
+    """Fig. 6's pumping as the paper describes it: a 3 comes, and before the first 3 there are only 1s
+    and 2s, starting 1-2, with at least two 2s (the two postures "alternated several times").
+    ``1-2-1-2-1-3-4`` pumps; ``1-4-2-4-3`` (module 4, upright, acting at the bottom) does not."""
+    tokens = symbols.split("-") if symbols else []
+    if "3" not in tokens:
+        return False
+    before = tokens[:tokens.index("3")]
+    return before[:2] == ["1", "2"] and set(before) <= {"1", "2"} and before.count("2") >= 2
+
+
+def has_a_2_before_the_first_3(symbols: str) -> bool:
+    """The looser reading of Fig. 6's pumping: any 2 before the first 3 (or anywhere without a 3)."""
+    tokens = symbols.split("-") if symbols else []
+    return "2" in tokens[:tokens.index("3") if "3" in tokens else len(tokens)]
+
+
+def rate_rises(imitating: dict, alone: dict) -> Optional[bool]:
+    """Whether imitation's rate is significantly above the rate alone (one-sided z > 1.645, 95 %); None
+    where the rate alone is already 1, so it cannot rise (the claim is not tested there)."""
+    if alone["successes"] == alone["trials"]:
+        return None
+    return _z(imitating, alone) > 1.645
+
+
+def stops_without_turning(turned: list, reached: list, teacher_turned: bool) -> bool:
+    """Fig. 7: the teacher does not turn link 2 a full turn, most imitating learners reach the goal
+    without one; ``turned``/``reached`` are per-trial flags {False: alone, True: imitating}. Most
+    learners alone must reach the goal after a full turn. (The paper's "after link 1 swung up" orders
+    the turn and the swing; the batched engine records no time of the turn, so that is not checked.)"""
+    imitating = np.mean([r and not t for t, r in zip(turned[True], reached[True])])
+    alone = np.mean([r and t for t, r in zip(turned[False], reached[False])])
+    return (not teacher_turned) and imitating > 0.5 and alone > 0.5
+
 
 FIG6_R = (0.0009, 0.001, 0.002)
 TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
@@ -220,8 +281,8 @@ def run_reading(reading: Reading, settings: StudySettings) -> dict:
             for R in PAPER_R_VALUES for imitation in (False, True)}
     claims = []
 
-    def claim(id_, holds, **numbers):
-        claims.append({"id": id_, "holds": bool(holds), **numbers})
+    def claim(id_, holds, scored=True, **numbers):
+        claims.append({"id": id_, "holds": bool(holds), "scored": scored, **numbers})
 
     for R in (0.01, 0.005):
         alone = fig8[(R, False)]
@@ -230,9 +291,13 @@ def run_reading(reading: Reading, settings: StudySettings) -> dict:
     claim("imitation-rescues", all(r["rate"] >= 0.5 for r in rescued),
           rates=[r["rate"] for r in rescued], ci=[r["ci"] for r in rescued])
     z = {R: _z(fig8[(R, True)], fig8[(R, False)]) for R in PAPER_R_VALUES}
-    claim("imitation-raises-rate", all(v > -1.96 for v in z.values()),
-          z={f"{R:g}": round(v, 3) for R, v in z.items()},
-          rates={f"{R:g}": [fig8[(R, False)]["rate"], fig8[(R, True)]["rate"]] for R in PAPER_R_VALUES})
+    others = [R for R in PAPER_R_VALUES if R not in (0.005, 0.01)]
+    rises = {f"{R:g}": rate_rises(fig8[(R, True)], fig8[(R, False)]) for R in others}
+    claim("imitation-raises-rate", all(v is not False for v in rises.values()) and any(rises.values()),
+          per_R=rises, z={f"{R:g}": round(z[R], 3) for R in others}, trials_per_cell=settings.trials,
+          rates={f"{R:g}": [fig8[(R, False)]["rate"], fig8[(R, True)]["rate"]] for R in others})
+    claim("imitation-raises-rate-loose", all(v > -1.96 for v in z.values()), scored=False,
+          z={f"{R:g}": round(v, 3) for R, v in z.items()})
     faster = {}
     for R in PAPER_R_VALUES:
         alone, imitating = fig8[(R, False)]["mean_time"], fig8[(R, True)]["mean_time"]
@@ -242,18 +307,25 @@ def run_reading(reading: Reading, settings: StudySettings) -> dict:
                       for R in PAPER_R_VALUES})
     # Fig. 7: R = 0.002 from π/12, alone or imitating the R = 0.002 π/6 teacher: a full turn of link 2
     # is an excursion of θ2 of 2π or more.
-    turns = {imitation: [r.excursion[1] >= 2 * math.pi for r in by_cell[("fig7" if imitation else "fig8",
-                                                                          0.002, imitation)]]
-             for imitation in (False, True)}
-    alone_turn, imitating_turn = np.mean(turns[False]), np.mean(turns[True])
-    claim("fig7-no-rotation", alone_turn > 0.5 and imitating_turn < 0.5,
-          full_turn_alone=float(alone_turn), full_turn_imitating=float(imitating_turn))
-    pumping = {}
+    fig7 = {imitation: by_cell[("fig7" if imitation else "fig8", 0.002, imitation)] for imitation in (False, True)}
+    turned = {k: [r.excursion[1] >= 2 * math.pi for r in v] for k, v in fig7.items()}
+    reached = {k: [bool(r.success) for r in v] for k, v in fig7.items()}
+    teacher_turned = bool(np.ptp(fig7_teacher.x[:, 1]) >= 2 * math.pi)
+    claim("fig7-no-rotation", stops_without_turning(turned, reached, teacher_turned),
+          teacher_turns=teacher_turned, trials_per_cell=settings.trials,
+          reached_without_turn_imitating=float(np.mean([r and not t for t, r in zip(turned[True], reached[True])])),
+          reached_after_turn_alone=float(np.mean([r and t for t, r in zip(turned[False], reached[False])])))
+    claim("fig7-no-rotation-loose", np.mean(turned[False]) > 0.5 and np.mean(turned[True]) < 0.5, scored=False,
+          full_turn_alone=float(np.mean(turned[False])), full_turn_imitating=float(np.mean(turned[True])))
+    pumping, loose = {}, {}
     for R in FIG6_R:
         sequences = [r.symbols or "" for r in by_cell[("fig6", R, False)]]
-        pumping[f"{R:g}"] = float(np.mean([s.split("-3")[0].find("2") >= 0 for s in sequences]))
-    claim("fig6-pumping", all(v > 0.5 for v in pumping.values()), pumping_fraction=pumping)
-    return {"params": _params(reading), "claims": claims, "score": sum(c["holds"] for c in claims),
+        pumping[f"{R:g}"] = float(np.mean([pumps_before_swinging_up(q) for q in sequences]))
+        loose[f"{R:g}"] = float(np.mean([has_a_2_before_the_first_3(q) for q in sequences]))
+    claim("fig6-pumping", all(v > 0.5 for v in pumping.values()), pumping_fraction=pumping,
+          trials_per_cell=settings.trials)
+    claim("fig6-pumping-loose", all(v > 0.5 for v in loose.values()), scored=False, pumping_fraction=loose)
+    return {"params": _params(reading), "claims": claims, "score": sum(c["holds"] for c in claims if c["scored"]),
             "teacher": teacher_info, "fig7_teacher": fig7_info, "fig8": {f"{R:g}/{'with' if imitation else 'without'}": v
                                               for (R, imitation), v in fig8.items()}}
 
@@ -441,10 +513,17 @@ def report_markdown(study: dict) -> str:
         rows.append(f"| {name} | " + " | ".join(marks[i] for i in ids) + f" | {r['score']}/{len(ids)} |")
     never = [i for i in ids if not any(c["holds"] for r in study["readings"] for c in r["claims"] if c["id"] == i)]
     best = study["best"]["params"]
-    lines = ["# Reproduction study", "", f"{study['settings']['trials']} trials per cell; claims:", ""]
-    lines += [f"- `{i}`: {text}" for i, text in CLAIMS.items()]
+    lines = ["# Reproduction study", "", f"{study['settings']['trials']} trials per cell (every verdict rests on "
+             "that many trials per cell it names); claims:", ""]
+    lines += [f"- `{i}`: {text}" + (f"\n  The paper: \"{PAPER_SENTENCES[i]}\"" if i in PAPER_SENTENCES else "")
+              for i, text in CLAIMS.items()]
     lines += ["", head + "\n".join(rows), "", f"Best reading: {best} (score {study['best']['score']}).", ""]
     lines.append("No reading reproduces: " + (", ".join(f"`{i}`" for i in never) if never else "(none)") + ".")
+    loose = [(i, sum(c["holds"] for r in study["readings"] for c in r["claims"] if c["id"] == i))
+             for i in LOOSE_CLAIMS]
+    if any(any(c["id"] == i for c in r["claims"]) for r in study["readings"] for i in LOOSE_CLAIMS):
+        lines += ["", "The looser readings, not scored (readings where each holds):", ""]
+        lines += [f"- `{i}` ({LOOSE_CLAIMS[i]}): {n} of {len(study['readings'])}" for i, n in loose]
     return "\n".join(lines) + "\n"
 
 
