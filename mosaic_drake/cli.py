@@ -643,6 +643,8 @@ _INTERRUPT: dict = {}
 
 #: Things to put back when ``main`` returns (e.g. a logger's level).
 _RESTORE: list = []
+#: The status of the signal that stopped the command (130: SIGINT, 143: SIGTERM), once one has.
+_FIRED: list = []
 
 
 class _Terminated(BaseException):
@@ -650,9 +652,12 @@ class _Terminated(BaseException):
 
 
 def _on_signal(signum, frame):
-    """The first Ctrl-C or SIGTERM stops the command; any after it, while it stops, is ignored."""
+    """The first Ctrl-C or SIGTERM stops the command; any after it, while it stops, is ignored. It is
+    recorded, so whatever exception surfaces after it (one raised inside a library's own conversion
+    code, say) ends the command as interrupted, with its status and one line."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    _FIRED.append(130 if signum == signal.SIGINT else 143)
     if signum == signal.SIGINT:
         raise KeyboardInterrupt
     raise _Terminated()
@@ -688,7 +693,8 @@ def _cmd_study(args) -> int:
     with output_lock(out, "--out"):  # held until the results are written
         try:
             study = run_study(readings, settings, out, workers=args.workers or 0, scheduler=args.scheduler,
-                              progress=progress)
+                              progress=progress,
+                              notice=lambda text: print(f"mosaic-drake: {text}", file=sys.stderr, flush=True))
         except IncompleteRunError as exc:
             return _incomplete(exc, out / "readings", exc.total - exc.missing)
         atomic_write(out / "study.json", json.dumps(study, indent=1))
@@ -737,6 +743,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 def _main(argv: Optional[Sequence[str]]) -> int:
     _INTERRUPT.clear()
+    _FIRED.clear()
     try:
         for stream in (sys.stdout, sys.stderr):  # a terminal that is not UTF-8 gets θ and · replaced
             if stream is not None and hasattr(stream, "reconfigure"):
@@ -765,11 +772,19 @@ def _main(argv: Optional[Sequence[str]]) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     except MosaicError as exc:
+        if _FIRED:
+            return _interrupted(_FIRED[0])
         print(f"mosaic-drake: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # e.g. a disk that filled up while writing
+        if _FIRED:
+            return _interrupted(_FIRED[0])
         print(f"mosaic-drake: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    except Exception:
+        if _FIRED:  # the signal's exception was turned into another on its way up
+            return _interrupted(_FIRED[0])
+        raise
 
 
 if __name__ == "__main__":

@@ -1279,3 +1279,39 @@ def test_a_read_only_home_prints_no_matplotlib_warning(tmp_path):
     assert r.returncode == 0, r
     assert "matplotlib" not in r.stderr.lower(), r
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+
+
+# --- after the lead applies /tmp/helper21-*.patch: the cases those patches fix ----------------------
+
+def test_an_observer_or_diagram_of_another_plants_modules_is_refused(work):
+    """observe and MakeSwingUpDiagram check the modules fit the config's plant (the cart-pole's have the
+    acrobot's sizes: they were accepted and returned symbols)."""
+    from mosaic_drake.experiments.swingup import MakeSwingUpDiagram
+
+    cartpole = plant_spec("cartpole")
+    others = cartpole.modules(cartpole.default_R)
+    for case in (lambda: observe(str(work / "t.npz"), modules=others),
+                 lambda: MakeSwingUpDiagram(SwingUpConfig(duration=1), others)):
+        assert_api_refused(api(case, work), "modules")
+
+
+def test_run_batch_without_a_success_region_is_refused_by_name(work):
+    assert_api_refused(api(lambda: run_batch([_trial()], duration=0.5, success=None), work), "success")
+
+
+def test_a_stay_longer_than_the_run_is_never_shown():
+    """A 1 s run inside the region at every tick does not 'stay' for 3 s (the batched engine agrees)."""
+    from mosaic_drake.experiments.swingup import SwingUpRunner
+
+    goal = plant_spec("acrobot").goal
+    config = SwingUpConfig(duration=1, noise=False, initial_state=list(goal))
+    result = SwingUpRunner(config).run()
+    assert result.success and not result.stays
+
+
+def test_diagrams_without_graphviz_write_nothing(work, monkeypatch):
+    monkeypatch.setenv("PATH", str(work / "d"))  # no dot there
+    before = snapshot(work)
+    r = cli(["diagrams", "--out", "pictures"], work)
+    assert_refused(r, "Graphviz")
+    assert_unchanged(before, snapshot(work))

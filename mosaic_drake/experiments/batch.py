@@ -17,7 +17,7 @@ from ..core.errors import DT_RANGE, InvalidParameterError, check_positive, check
 from ..core.symbols import symbols_from_dominant
 from ..plants import plant_spec
 from ..systems.batched import FAILURES, BatchedMosaic, BatchTrial
-from .config import SuccessRegion, default_simulator
+from .config import SuccessRegion, check_region, default_simulator
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,7 @@ def run_batch(
             (e.g. :func:`~mosaic_drake.experiments.pool.report_progress`); it changes no number.
     """
     spec = plant_spec(plant)
+    success = check_region(success)  # None or another type: refused naming success
     dt = check_range("dt", dt, *DT_RANGE, unit=" s")
     ticks = check_ticks("duration", check_positive("duration", duration), dt)
     if progress is not None and not callable(progress):

@@ -24,6 +24,7 @@ from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
 from ..io.teacher import Teacher, TeacherFileError, as_teacher, resample_to_tick
 from ..systems.controller import AddMosaicObserver, MosaicObserver
+from ..systems.wiring import check_modules_fit
 from .config import ObserveConfig
 
 
@@ -146,7 +147,7 @@ def observe(
         raise InvalidParameterError("config", f"config must be an ObserveConfig, got {type(config).__name__}.")
     spec = config.plant_spec()
     teacher = resample_to_tick(check_teacher_span(as_teacher(teacher, spec), config.dt), config.dt)
-    modules = check_modules(spec.modules(config.R) if modules is None else modules)
+    modules = check_modules_fit(check_modules(spec.modules(config.R) if modules is None else modules), spec)
     if modules[0].num_states != teacher.x.shape[1]:
         raise TeacherFileError(
             f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample, but the modules "

@@ -40,6 +40,7 @@ from ..systems.controller import AddMosaicController, MosaicController
 from ..systems.learner import ModuleLearner
 from ..systems.noise import AddTorqueNoise, TorqueNoise
 from ..systems.symbolic_prior import SymbolicPrior
+from ..systems.wiring import check_modules_fit
 from ..viz.meshcat import AddMosaicVisualizer, AddTeacherGhost
 from ..viz.recording import HtmlRecording
 from .config import EXPLICIT_INTEGRATORS, SwingUpConfig, is_fixed_step
@@ -221,11 +222,7 @@ def MakeSwingUpDiagram(
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
     config = copy.deepcopy(config)  # configs are mutable: the diagram keeps the one it was built from
     spec = config.plant_spec()  # checks the config first (a YAML-loaded or changed one, too)
-    modules = check_modules(spec.modules(config.R) if modules is None else modules)
-    if modules[0].num_states != spec.num_states:
-        raise InvalidParameterError(
-            "modules", f"modules must have {spec.num_states} states for the {spec.name}, "
-            f"got {modules[0].num_states}.")
+    modules = check_modules_fit(check_modules(spec.modules(config.R) if modules is None else modules), spec)
     if prior is not None:
         _check_prior(prior, len(modules))
     for name, target in (("meshcat", meshcat), ("recording", recording)):
@@ -435,7 +432,9 @@ class SwingUpRunner:
         if stopped is not None:  # a run that ended early never showed that it stays
             settle_time = None
         stay_ticks = max(1, int(round(config.success.stay / config.dt)))
-        stays = stopped is None and bool(inside[-stay_ticks:].all())
+        # A stay longer than the run is never shown (as the batched engine judges it): a window of the
+        # last stay_ticks ticks needs that many ticks.
+        stays = stopped is None and stay_ticks <= len(inside) and bool(inside[-stay_ticks:].all())
         lam = data["lam"][1:ticks + 1]
         u = data["u"][1:ticks + 1, 0]
         u_applied = data["u_applied"][1:ticks + 1, 0]
