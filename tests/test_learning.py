@@ -293,7 +293,8 @@ def test_pendulum_cli_json_has_the_swingup_keys():
                                "--json", "--duration", "5"], capture_output=True, text=True, cwd=cwd)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert set(out) == {"success", "stays", "time_to_goal", "symbols", "peak_torque", "final_state", "config"}
+    assert set(out) == {"success", "stays", "time_to_goal", "settle_time", "symbols", "peak_torque", "final_state",
+                        "config"}
     assert out["config"]["plant"] == "pendulum" and len(out["final_state"]) == 2
 
 

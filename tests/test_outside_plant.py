@@ -134,7 +134,7 @@ def test_a_bad_spec_is_refused_naming_the_field():
 
 # --- the command line ----------------------------------------------------------------------------
 
-KEYS = {"success", "stays", "time_to_goal", "symbols", "peak_torque", "final_state", "config"}
+KEYS = {"success", "stays", "time_to_goal", "settle_time", "symbols", "peak_torque", "final_state", "config"}
 
 
 def test_swingup_cli_takes_the_outside_plant_from_the_repo_root():
