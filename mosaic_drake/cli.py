@@ -44,7 +44,6 @@ from .io.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
 from .plants import PLANTS, PlantSpec, plant_choices, plant_spec
 from .viz.meshcat import legend_html, legend_text, write_recording
 from .viz.recording import HtmlRecording
-from .viz.plots import figure_imitation, figure_observation, figure_swingup, save_figure
 
 
 class _Parser(argparse.ArgumentParser):
@@ -223,6 +222,14 @@ def _open_meshcat(args, spec: PlantSpec):
         while meshcat.GetNumActiveConnections() == 0:
             time.sleep(0.2)
     return meshcat
+
+
+def _plots():
+    """The figures' module, imported when a figure is drawn: Matplotlib is most of the start-up time of
+    a command that draws none."""
+    from .viz import plots
+
+    return plots
 
 
 def _say(args, text: str) -> None:
@@ -422,7 +429,7 @@ def _cmd_swingup(args) -> int:
         written = (save_teacher_csv(save, teacher, config.plant) if save.lower().endswith(".csv")
                    else save_teacher(save, teacher))
         _say(args, f"Saved the run as a teacher: {written}")
-    _write_views(args, plot, html, recording, lambda: figure_swingup(result), "MOSAIC swing-up",
+    _write_views(args, plot, html, recording, lambda: _plots().figure_swingup(result), "MOSAIC swing-up",
                  config.plant_spec())
     return 0
 
@@ -457,7 +464,7 @@ def _warn(run) -> None:
 
 def _write_views(args, plot, html, recording, make_figure, title, spec: PlantSpec) -> None:
     if plot:
-        _say(args, f"Wrote the plot: {save_figure(make_figure(), plot)}")
+        _say(args, f"Wrote the plot: {_plots().save_figure(make_figure(), plot)}")
     if html:
         legend = legend_html(spec.num_modules, title, spec.module_names)
         _say(args, f"Wrote the Meshcat recording: {write_recording(recording, html, legend=legend)}")
@@ -470,7 +477,8 @@ def _cmd_observe(args) -> int:
     _check_outputs({"--plot": _explicit("--plot", args.plot)}, {"FILE": args.teacher, "--config": args.config})
     observation = observe(teacher, config=config)
     if args.plot:
-        _say(args, f"Wrote the plot: {save_figure(figure_observation(teacher, observation), args.plot)}")
+        plots = _plots()
+        _say(args, f"Wrote the plot: {plots.save_figure(plots.figure_observation(teacher, observation), args.plot)}")
     if args.json:
         print(json.dumps(observation.summary()))
         return 0
@@ -505,7 +513,7 @@ def _cmd_imitate(args) -> int:
         print(f"Teacher's symbols:    {result.teacher_symbols}")
         print(f"Recognized symbols:   {result.recognized_symbols}")
         print(f"Learner's symbols:    {run.symbols}")
-    _write_views(args, plot, html, recording, lambda: figure_imitation(result),
+    _write_views(args, plot, html, recording, lambda: _plots().figure_imitation(result),
                  "Imitation (left: the teacher)", config.plant_spec())
     return 0
 
@@ -699,7 +707,7 @@ def _cmd_study(args) -> int:
             return _incomplete(exc, out / "readings", exc.total - exc.missing)
         atomic_write(out / "study.json", json.dumps(study, indent=1))
         atomic_write(out / "report.md", report_markdown(study))
-        save_figure(figure_study(study), out / "study.png")
+        _plots().save_figure(figure_study(study), out / "study.png")
     if args.json:
         print(json.dumps({"readings": study["readings"], "best": study["best"]}))
         return 0

@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ..core.errors import (MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_int,
                            check_positive, check_seed, check_ticks, limit)
@@ -527,11 +526,13 @@ def report_markdown(study: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figure_study(study: dict) -> Figure:
+def figure_study(study: dict) -> "Figure":
     """Which claims hold under which reading: a readings × claims grid."""
     ids = list(CLAIMS)
     grid_ = np.array([[next(c["holds"] for c in r["claims"] if c["id"] == i) for i in ids]
                       for r in study["readings"]], dtype=float)
+    from matplotlib.figure import Figure  # Matplotlib only when a figure is drawn
+
     fig = Figure(figsize=(9, 0.35 * len(study["readings"]) + 2))
     ax = fig.subplots()
     ax.imshow(grid_, cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")

@@ -44,7 +44,6 @@ from ..core.errors import MAX_SEED, IncompleteRunError, InvalidParameterError, M
 from ..systems.batched import BatchTrial
 from ..io.files import atomic_write, output_lock
 from ..io.teacher import Teacher
-from ..viz.plots import figure_fig8, figure_png
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from ..core.symbolic import SymbolicBelief, symbolic_schedule
@@ -510,6 +509,8 @@ def write_sweep(result: SweepResult, out_dir) -> dict:
     paths = {"csv": out_dir / "sweep.csv", "json": out_dir / "sweep.json", "png": out_dir / "sweep.png"}
     atomic_write(paths["csv"], cells_csv(result.cells))
     atomic_write(paths["json"], json.dumps(result.to_dict(), indent=2))
+    from ..viz.plots import figure_fig8, figure_png  # Matplotlib only when a figure is drawn
+
     atomic_write(paths["png"], figure_png(figure_fig8(result.cells)))
     return paths
 
