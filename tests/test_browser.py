@@ -5,12 +5,18 @@ import os
 import shutil
 import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
 from PIL import Image
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+#: The browser tests run one after another on one xdist worker, so no two headless Chromiums run at once
+#: (one run with two workers lost 180 s to two hangs in a row).
+pytestmark = pytest.mark.xdist_group("browser")
 
 
 @pytest.fixture(scope="module")
@@ -22,12 +28,14 @@ def chromium():
     return CHROMIUM
 
 
-def screenshot(chromium, page, png, tmp_path, attempts=3):
+def screenshot(chromium, page, png, tmp_path, attempts=4, patience=20.0):
     """Loads ``page`` headless, saves a screenshot, returns Chromium's log (console messages).
 
-    A headless Chromium process now and then fails to exit (one full CI-like run took 180 s more than
-    usual, the old timeout); such a hang is the browser's, not the page's, so it is retried once with
-    a fresh profile after 90 s (up to three tries), unless it had already written the screenshot.
+    A headless Chromium process now and then hangs, before or after writing its screenshot (about one
+    launch in ten here, quiet or busy; a good load takes 3-9 s on a quiet machine). Once the
+    screenshot is written and has stopped growing, the page is done: Chromium gets a few seconds to exit
+    and is then ended with its child processes. One that writes nothing in ``patience`` seconds is
+    ended and tried again with a fresh profile (up to ``attempts`` tries).
     """
     for attempt in range(attempts):
         # Its own process group, so that a hang is ended with all of Chromium's child processes.
@@ -39,20 +47,43 @@ def screenshot(chromium, page, png, tmp_path, attempts=3):
              "--enable-logging=stderr", "--v=0", f"--screenshot={png}", f"file://{page}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )
+        start, written, size = time.monotonic(), None, -1
+        while True:
+            try:
+                _, stderr = proc.communicate(timeout=0.5)  # a retry after a timeout loses no output
+                break
+            except subprocess.TimeoutExpired:
+                pass
+            now = time.monotonic()
+            current = png.stat().st_size if png.exists() else 0
+            if current > 0 and current == size:
+                written = written or now
+            size = current
+            if (written and now - written > 3.0) or (not written and now - start > patience):
+                os.killpg(proc.pid, signal.SIGKILL)
+                _, stderr = proc.communicate()
+                break
+        if png.exists() and png.stat().st_size > 0:
+            return stderr
+        png.unlink(missing_ok=True)
+    pytest.fail(f"headless Chromium wrote no screenshot of {page.name} in {patience:g} s, {attempts} times")
+
+
+def dump_dom(chromium, page, tmp_path, attempts=4, patience=20.0) -> str:
+    """The page's DOM after it has played (``--dump-dom``), a hung Chromium ended and tried again."""
+    for attempt in range(attempts):
+        proc = subprocess.Popen(
+            [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+             f"--user-data-dir={tmp_path / f'dom{attempt}'}", "--enable-unsafe-swiftshader",
+             "--use-angle=swiftshader", "--virtual-time-budget=4000", "--dump-dom", f"file://{page}"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
-            _, stderr = proc.communicate(timeout=90)
+            out, _ = proc.communicate(timeout=patience)
+            return out
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
-            _, stderr = proc.communicate()
-            if png.exists() and png.stat().st_size > 0:
-                # It drew and wrote the screenshot, then failed to exit (seen on a busy machine): the
-                # page is done; the log up to the kill holds its console messages.
-                return stderr
-            png.unlink(missing_ok=True)
-            continue
-        assert png.exists(), stderr[-2000:]
-        return stderr
-    pytest.fail(f"headless Chromium did not finish loading {page.name} in 90 s, {attempts} times")
+            proc.communicate()
+    pytest.fail(f"headless Chromium did not dump {page.name} in {patience:g} s, {attempts} times")
 
 
 def js_errors(log: str) -> list[str]:
@@ -203,12 +234,9 @@ def test_the_recording_shows_the_time_and_the_bars_scale(chromium, tmp_path):
     recording = HtmlRecording()
     SwingUpRunner(SwingUpConfig(duration=1.0), recording=recording).run()
     page = write_recording(recording, tmp_path / "timed.html", legend=legend_html(4))
-    dom = subprocess.run([chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-                          f"--user-data-dir={tmp_path / 'dom'}", "--enable-unsafe-swiftshader",
-                          "--use-angle=swiftshader", "--virtual-time-budget=4000", "--dump-dom",
-                          f"file://{page}"], capture_output=True, text=True, timeout=120)
-    shown = re.search(r'id="mosaic-time"[^>]*>t = ([0-9.]+) s<', dom.stdout)
-    assert shown, dom.stdout[-500:]
+    dom = dump_dom(chromium, page, tmp_path)
+    shown = re.search(r'id="mosaic-time"[^>]*>t = ([0-9.]+) s<', dom)
+    assert shown, dom[-500:]
     assert float(shown.group(1)) == pytest.approx(1.0, abs=0.05)  # the 1 s run's end
     rgb = _shot(chromium, tmp_path, page)
     readout = rgb[:60, 860:]
