@@ -1,4 +1,4 @@
-"""Speed of the Fig. 8 sweep (issue: observe/imitate/sweep, "Speed").
+"""Speed of the Fig. 8 sweep.
 
 Runs the sweep with 1 worker and with ``--workers`` (default 2) and prints the wall time, the cost per
 trial (30 s simulated each) and the scaling. The default grid is the paper's (7 R × 2 conditions ×

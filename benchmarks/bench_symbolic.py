@@ -1,4 +1,4 @@
-"""The timing benchmark of imitation by symbols (issue 12, item 3): no imitation, the time-indexed
+"""The timing benchmark of imitation by symbols: no imitation, the time-indexed
 prior (the paper's) and the symbolic prior, against teachers whose clock differs from the learner's.
 
 The teachers (:func:`teachers`), all from the paper's teacher (R = 0.001 from θ1 = π/6, seed 0, 30 s
@@ -24,7 +24,7 @@ observation), then runs 30 s from (θ1, 0, 0, 0) with noise N(0, dt) per tick, �
 
 * ``none``: no prior (it does not depend on the teacher: run once per start and R);
 * ``time``: log λ_obs(t) fed back at the same t (after the record ends, its last row is held);
-* ``symbolic``: the belief over the recognized sequence (DESIGN.md, "Imitation by symbols"), its
+* ``symbolic``: the belief over the recognized sequence (README, "Imitation by symbols"), its
   schedule from :func:`~mosaic_drake.core.symbolic.symbolic_schedule` of the same log λ_obs.
 
 All trials run on the batched engine (:func:`~mosaic_drake.experiments.batch.run_batch`), one batch per

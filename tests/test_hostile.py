@@ -1,7 +1,7 @@
-"""A catalogue of hostile inputs (issue 13): the CLI, the Python API, files, outputs, resources,
+"""A catalogue of hostile inputs: the CLI, the Python API, files, outputs, resources,
 numeric extremes, silent nonsense, encodings, the network and --help.
 
-Every case asserts the clean behaviour of the input policy (README, DESIGN.md "Inputs, outputs and
+Every case asserts the clean behaviour of the input policy (README, "Inputs, outputs and
 resources"): a CLI refusal exits 2 with ONE line on stderr naming the parameter and no traceback; an
 API refusal raises InvalidParameterError (or TeacherFileError) naming it; nothing the user had is
 changed (bytes, mtime, file type). Where the right answer is a sensible result, that is asserted.
@@ -513,7 +513,11 @@ def _refused_before_inflating(meter: InflateMeter) -> None:
     assert meter.inflated <= 2**20, f"inflated {meter.inflated} bytes of a >1 GB bomb before refusing it"
 
 
-@pytest.mark.parametrize("kind", FILE_KINDS)
+#: The CLI's 10⁷-row case parses 2·10⁶ rows, as the API's case below does: the slow tier runs it.
+CLI_FILE_KINDS = [pytest.param(k, marks=pytest.mark.slow) if k == "csv-10M-rows" else k for k in FILE_KINDS]
+
+
+@pytest.mark.parametrize("kind", CLI_FILE_KINDS)
 def test_cli_refuses_hostile_teacher(work, big_files, kind, monkeypatch):
     path = hostile_file(kind, work, big_files)
     if kind == "csv-10M-rows":

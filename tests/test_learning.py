@@ -1,4 +1,4 @@
-"""Learning the modules (issue: MOSAIC that learns its modules, on any plant)."""
+"""Learning the modules, on any plant."""
 
 import json
 import subprocess

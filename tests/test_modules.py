@@ -51,7 +51,7 @@ def test_each_gain_solves_the_riccati_equation_of_its_q_lqr(paper_modules):
 
 
 def test_sign_trick_flips_the_joints_appendix_2_names(paper_modules):
-    # DESIGN.md: θ1 and θ2 for Q1, θ1 for Q2, θ2 for Q3, none for Q4.
+    # Appendix 2 (Eqs. A.11–A.14): θ1 and θ2 for Q1, θ1 for Q2, θ2 for Q3, none for Q4.
     assert [m.flipped_joints for m in paper_modules] == [(1, 2), (1,), (2,), ()]
     for m in paper_modules:
         assert np.min(np.linalg.eigvalsh(m.Q_lqr)) >= -1e-12

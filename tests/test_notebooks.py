@@ -37,6 +37,7 @@ def test_outputs_are_cleared_in_git(name):
             assert cell.outputs == [] and cell.execution_count is None, f"{name}: clear the outputs"
 
 
+@pytest.mark.slow  # each runs its experiments for real, in a kernel of its own
 @pytest.mark.parametrize("name", sorted(SHORT))
 def test_notebook_runs(name, tmp_path):
     nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)

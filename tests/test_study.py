@@ -107,6 +107,7 @@ def _rows(path: Path) -> int:
         return 0
 
 
+@pytest.mark.slow  # a 40-trial sweep on two workers, twice (tests/test_signals.py signals every phase)
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_sweep_stops_at_once_on_a_signal_and_leaves_no_worker(sig, status, tmp_path):
     marker = f"out-{sig}-{os.getpid()}"

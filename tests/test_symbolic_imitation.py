@@ -1,4 +1,4 @@
-"""Issue 12's must-holds for imitation by symbols, on the per-trial engine (``imitate``, the reference),
+"""Imitation by symbols' claims (README, "Imitation by symbols"), on the per-trial engine (``imitate``, the reference),
 and one check that the batched engine agrees with it in statistics.
 
 The teacher is the paper's (R = 0.001 from θ1 = π/6, seed 0); "2.5× slower" is that teacher with its

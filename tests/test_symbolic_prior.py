@@ -1,4 +1,4 @@
-"""The symbolic prior (DESIGN.md, "Imitation by symbols"): a hand-computed three-tick example against
+"""The symbolic prior (README, "Imitation by symbols"): a hand-computed three-tick example against
 the numpy rule and the Drake system, the ordering within a tick, the 1e-300 floor, the clock fallback,
 the schedule, and bad parameters."""
 

@@ -58,7 +58,7 @@ def log_responsibility(errors, sigma: float, log_prior=None) -> np.ndarray:
     """log λ of Eq. 4 (Eq. 1/8 without a prior) for errors (..., n): log λ̂ − E/2σ², log-normalized.
 
     Unlike log(λ), it never turns an underflowed λ_i into −inf: this is what observation hands to
-    imitation as the prior (DESIGN.md, "the prior lives in the log domain").
+    imitation as the prior (the prior lives in the log domain: see the module docstring).
     """
     E = np.asarray(errors, dtype=float)
     logits = -E / (2.0 * check_positive("sigma", sigma) ** 2)

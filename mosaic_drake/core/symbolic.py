@@ -1,4 +1,4 @@
-"""The symbolic prior (DESIGN.md, "Imitation by symbols"): imitation that follows the recognized
+"""The symbolic prior (README, "Imitation by symbols"): imitation that follows the recognized
 sequence s_1..s_m, not the teacher's clock. Plain numpy; the Drake system is
 :class:`~mosaic_drake.systems.symbolic_prior.SymbolicPrior`.
 
@@ -6,7 +6,7 @@ Setup, from the learner's own observation of the teacher:
 
 * :func:`symbolic_schedule`: the symbols s_j (1-based modules) and their durations D_j: the argmax of
   log λ_obs per tick, split into runs, every run shorter than ``min_duration`` (0.1 s) merged into the
-  PREVIOUS run, repeats collapsed. This is DESIGN.md's rule for the symbolic prior, and it differs on
+  PREVIOUS run, repeats collapsed. This is the package's rule for the symbolic prior, and it differs on
   purpose from :func:`~mosaic_drake.core.symbols.symbol_runs` (which merges a short run into the longer
   of its neighbours, shortest first): here a flicker is time the previous symbol kept going.
 * :func:`advance_probabilities`: a_j = min(dt/D_j, 0.5), a_m = 0 (the last position absorbs).
@@ -21,7 +21,7 @@ Then a log-belief ℓ over positions j = 1..m, one-hot at j = 1, and per tick k 
    ℓ is shifted one position forward (ℓ(j) ← ℓ(j−1), ℓ(1) ← −inf, the last position absorbs what is
    shifted into it) and the count restarts at 0 on the new argmax.
 
-Choices where DESIGN.md is silent: a short FIRST run has no previous run and is merged into the next;
+Choices the rule leaves open: a short FIRST run has no previous run and is merged into the next;
 the tick count starts at 0 on position 1 and tick k's update counts as one tick on its argmax; the
 fallback never fires on the last position (it absorbs; a shift would move nothing out of it); ties in
 an argmax go to the lowest position (module) number.
@@ -47,7 +47,7 @@ def symbolic_schedule(log_lam_obs, dt: float, min_duration: float = 0.1) -> tupl
     """The symbols s_1..s_m (1-based module numbers, int array) and durations D_j [s] (float array)
     of an observation's log λ_obs, shape (ticks, modules), one row per tick of ``dt``.
 
-    Rule (DESIGN.md): argmax per tick (ties to the lowest module), runs, each run shorter than
+    Rule: argmax per tick (ties to the lowest module), runs, each run shorter than
     ``min_duration`` merged into the previous run, repeats collapsed; so A(0.5 s)-B(0.05 s)-A(0.5 s) is
     A(1.05 s). The first run has no previous one and is kept however short: it is the module of the
     teacher's start, where a learner at rest begins too (merging it into the next run dropped module 1
@@ -113,7 +113,7 @@ def _logsumexp(values: np.ndarray) -> float:
 
 
 class SymbolicBelief:
-    """DESIGN.md's symbolic prior for one learner: the schedule, and the four steps of a tick.
+    """The symbolic prior for one learner: the schedule, and the four steps of a tick.
 
     Args:
         symbols: s_1..s_m, 1-based modules in 1..``num_modules``.

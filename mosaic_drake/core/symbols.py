@@ -29,7 +29,7 @@ def dominant_modules(lam) -> np.ndarray:
 def symbol_runs(lam, dt: float, min_duration: float = 0.1) -> list[SymbolRun]:
     """The runs of the dominant module, with runs shorter than ``min_duration`` merged away.
 
-    Rule (DESIGN.md): take the dominant module per tick (ties to the lowest number); split into runs;
+    Rule: take the dominant module per tick (ties to the lowest number); split into runs;
     then, while some run lasts less than ``min_duration`` and more than one run remains, merge the
     shortest such run (the earliest on a tie) into the longer of its neighbours (the earlier on a tie),
     joining neighbours that now name the same module. So a brief flicker never becomes a symbol, and

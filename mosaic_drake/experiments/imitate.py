@@ -87,7 +87,7 @@ def imitate(
     if not config.success.inside(teacher.x, spec).any():
         raise TeacherFileError(
             f"Teacher {teacher.source}: never reaches the swing-up region; a teacher must be a "
-            "successful run (DESIGN.md).")
+            "successful run.")
     if observe_config is None:
         observe_config = ObserveConfig(plant=config.plant, R=config.R, dt=config.dt)
     observation = observe(teacher, config=observe_config)

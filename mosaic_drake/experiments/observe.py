@@ -37,7 +37,7 @@ class Observation:
         lam: λ_obs, shape (N, n). errors: the averaged errors E_obs behind it, shape (N, n).
         log_lam: log λ_obs = log-softmax(−E_obs/2σ_obs²), shape (N, n): finite even where λ_obs
             underflows to exactly 0 (two errors apart by more than ~6,000 at σ_obs = 2), so as the prior
-            it never becomes a hard mask (DESIGN.md).
+            it never becomes a hard mask.
         dominant: the 1-based dominant module per tick, shape (N,).
         symbols: the recognized symbol sequence.
         agreement: where the teacher has its own λ, the fraction of ticks whose argmax matches it.

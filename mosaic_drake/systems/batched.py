@@ -9,7 +9,7 @@ region for good, peak |u|, the tick and reason it
 failed, optionally its dominant module per tick). Integrated by Drake's ``Simulator`` with the same
 fixed-step Runge–Kutta scheme as a single run, as the Simulator's root system.
 
-The semantics are a single run's (DESIGN.md): at tick k the models predict the backward difference
+The semantics are a single run's (:mod:`mosaic_drake.systems.controller`): at tick k the models predict the backward difference
 (x_k − x_{k−1})/dt at the midpoint with the previous commanded torque; E follows Eq. 7's brief average;
 λ = softmax(log λ̂ − E/2σ²) with the prior in the log domain (row k of the trial's table at tick k,
 the last row held after its end); u = Σ λ_i·u_i, clipped to the trial's torque limit; the applied

@@ -17,7 +17,7 @@ chain of three primitives computes both. In ``"observe"`` mode (replaying someon
 the controller reads x_{k−1}, so u_i is what module i would have applied over the tick, and the forward
 model predicts with that, its OWN controller's torque.
 
-wrap(x − x_i), with the angles in (−π, π] as DESIGN.md fixes, comes from a ``WrapToSystem``. That
+wrap(x − x_i), with the angles in (−π, π] (the package's convention, :func:`~mosaic_drake.core.modules.wrap_angles`), comes from a ``WrapToSystem``. That
 system wraps into half-open intervals [low, high), so each chain wraps the *negated* state:
 w = wrap into [−x_i − π, −x_i + π) of −x, and then wrap(x − x_i) = −w − x_i lies in (−π, π]; the sign is
 folded into the following ``AffineSystem``. (The boundary matters: the paper's start θ2 = 0 lies exactly

@@ -1,4 +1,4 @@
-"""The symbolic prior as a Drake system: imitation that follows the recognized sequence (DESIGN.md,
+"""The symbolic prior as a Drake system: imitation that follows the recognized sequence (README,
 "Imitation by symbols"). The math is :mod:`mosaic_drake.core.symbolic`'s; this system runs it once per
 tick beside a :class:`~mosaic_drake.systems.mixer.ResponsibilityMixer`, feeding the mixer's
 ``log_prior`` port from the mixer's own ``prediction_errors``.
