@@ -488,17 +488,17 @@ def _meter_reads(path: Path) -> None:
 
 
 def _refused_before_reading_it_all(path: Path, read: int) -> None:
-    """The 10⁷-row CSV is refused at the sample limit (2·10⁶ rows by default): well before its end."""
+    """The 10⁷-row CSV is refused at the sample limit (2·10⁶ rows by default): well before its end, its
+    lines counted a chunk at a time up to the limit."""
     size = path.stat().st_size
     assert read < size / 2, f"read {read} bytes of the {size}-byte CSV before refusing it"
 
 
 @contextlib.contextmanager
 def _without_cyclic_gc(kind: str):
-    """For the 10⁷-row CSV: the package parses 2·10⁶ rows (4·10⁶ new lists and tuples, none in a
-    cycle) before it refuses, and each of those allocations counts towards a pass of the cyclic
-    collector over this test process's whole heap; that doubles the case's time and changes nothing
-    it asserts (the memory they hold is freed by reference counting all the same)."""
+    """For the 10⁷-row CSV: should the package parse its rows before refusing (it counts the lines
+    first, and refuses at the limit without parsing), each row's allocations would count towards a pass
+    of the cyclic collector over this test process's whole heap; pausing it changes nothing asserted."""
     paused = kind == "csv-10M-rows" and gc.isenabled()
     if paused:
         gc.disable()
@@ -513,11 +513,7 @@ def _refused_before_inflating(meter: InflateMeter) -> None:
     assert meter.inflated <= 2**20, f"inflated {meter.inflated} bytes of a >1 GB bomb before refusing it"
 
 
-#: The CLI's 10⁷-row case parses 2·10⁶ rows, as the API's case below does: the slow tier runs it.
-CLI_FILE_KINDS = [pytest.param(k, marks=pytest.mark.slow) if k == "csv-10M-rows" else k for k in FILE_KINDS]
-
-
-@pytest.mark.parametrize("kind", CLI_FILE_KINDS)
+@pytest.mark.parametrize("kind", FILE_KINDS)
 def test_cli_refuses_hostile_teacher(work, big_files, kind, monkeypatch):
     path = hostile_file(kind, work, big_files)
     if kind == "csv-10M-rows":

@@ -397,7 +397,32 @@ def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Te
         fail(f"is {size} bytes; the limit for a teacher CSV is {max_bytes} (MAX_CSV_BYTES).")
     most = limit("max_teacher_samples")
     with open(path, "rb") as f:
+        if _more_lines_than(f, most + 1):  # the header and more than `most` samples
+            fail(f"has more than {most} samples; the limit is {most} (MOSAIC_DRAKE_MAX_TEACHER_SAMPLES).")
+        f.seek(0)
         return _parse_csv(path, spec, f, fail, most)
+
+
+def _more_lines_than(f, most: int, chunk: int = MAX_CSV_LINE) -> bool:
+    """Whether binary file ``f`` has more than ``most`` lines that can hold a row, counted a chunk at a
+    time and no further than the count: a refusal of a huge CSV reads (and parses) no more than it must.
+
+    A line counts unless, stripped of blanks, commas and quotes, it is empty or starts with ``#``: every
+    line :func:`_csv_lines` yields counts, so this never finds more rows than the parser would. A line
+    longer than :data:`MAX_CSV_LINE` ends the count (the parser refuses it), so memory stays bounded."""
+    count, rest = 0, b""
+    while True:
+        block = f.read(chunk)
+        if not block:
+            lines = [rest]
+        else:
+            lines = (rest + block).split(b"\n")
+            rest = lines.pop()
+        count += sum(1 for line in lines if (text := line.strip(b' \t\r\n,"')) and not text.startswith(b"#"))
+        if count > most:
+            return True
+        if not block or len(rest) > MAX_CSV_LINE:  # a line too long to hold: the parser says so
+            return False
 
 
 def _parse_csv(path: Path, spec: PlantSpec, f, fail, most: int) -> Teacher:
