@@ -15,7 +15,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 #: The browser tests run one after another on one xdist worker, so no two headless Chromiums run at once
-#: (one run with two workers lost 180 s to two hangs in a row).
+#: (the default --dist loadfile keeps a file on one worker; the mark does it under --dist loadgroup).
 pytestmark = pytest.mark.xdist_group("browser")
 
 
@@ -147,6 +147,7 @@ def test_the_recording_loads_without_errors_and_draws_the_acrobot(chromium, tmp_
     assert np.any(np.abs(legend - colours[module]).max(axis=1) <= 1), "the legend has no such swatch"
 
 
+@pytest.mark.slow  # a long real-process run: a headless browser (the slow tier)
 def test_the_imitation_recording_draws_the_teacher_as_a_light_ghost(chromium, tmp_path):
     from mosaic_drake.experiments.imitate import imitate, learner_config
     from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
@@ -165,6 +166,7 @@ def test_the_imitation_recording_draws_the_teacher_as_a_light_ghost(chromium, tm
     assert dark(learner) > 300 and light(learner) < dark(learner), (light(learner), dark(learner))
 
 
+@pytest.mark.slow  # a long real-process run: a headless browser (the slow tier)
 def test_recorded_shapes_have_drakes_sizes(chromium, tmp_path):
     from pydrake.geometry import Box, Capsule, Cylinder, Ellipsoid, Rgba, Sphere
     from pydrake.math import RigidTransform
@@ -193,6 +195,7 @@ def test_recorded_shapes_have_drakes_sizes(chromium, tmp_path):
         assert abs((ys.max() - ys.min() + 1) / scale - height) < 0.05, (type(shape).__name__, "height")
 
 
+@pytest.mark.slow  # a long real-process run: a headless browser (the slow tier)
 def test_a_multibody_acrobot_recording_draws_the_plant_and_its_bars(chromium, tmp_path):
     """Drake's Acrobot.urdf as a MultibodyPlant, its own SceneGraph drawn, λ from any port: the links in
     the learner's greys, one bar per module in its colour, each as tall as its λ."""
@@ -222,6 +225,7 @@ def test_a_multibody_acrobot_recording_draws_the_plant_and_its_bars(chromium, tm
     np.testing.assert_allclose(np.array(heights) / heights[-1], np.array(lam) / lam[-1], atol=0.08)
 
 
+@pytest.mark.slow  # a long real-process run: a headless browser (the slow tier)
 def test_the_recording_shows_the_time_and_the_bars_scale(chromium, tmp_path):
     """The time readout is drawn (dark text at the top right) and reads the end of the animation once it
     has played; grey scale ticks stand left of the first bar."""

@@ -158,6 +158,7 @@ def test_the_cartpole_is_a_multibody_plant_whose_cart_position_is_not_an_angle()
     assert plant.GetSubsystemByName("plant").__class__.__name__.startswith("MultibodyPlant")
 
 
+@pytest.mark.slow  # a statistical claim over seeds
 def test_the_cartpole_swings_up_and_stays_for_most_seeds():
     runner = SwingUpRunner(SwingUpConfig(plant="cartpole"))
     results = [runner.run(seed=s) for s in range(5)]

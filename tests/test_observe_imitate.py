@@ -106,6 +106,7 @@ def test_the_log_prior_has_no_zero_from_underflow_where_lambda_obs_has(default_t
     np.testing.assert_allclose(np.exp(observation.log_lam), observation.lam, rtol=1e-9, atol=1e-300)
 
 
+@pytest.mark.slow  # a statistical claim over trials
 def test_fig8_at_R_0_0001_imitation_succeeds_at_least_as_often_as_alone(default_teacher):
     # The paper: imitation raises the success rate at every R (Fig. 8). With the prior carried as
     # log λ_obs, the stiff R = 0.0001 learners no longer replay a hard-masked module timetable.

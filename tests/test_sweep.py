@@ -14,6 +14,7 @@ def _cell(result, R, imitation):
     return cell
 
 
+@pytest.mark.slow  # a statistical claim over trials (the paper's Fig. 8 at R = 0.01)
 def test_at_R_0_01_only_imitation_swings_up():
     result = run_sweep(SweepConfig(R_values=[0.01], trials=8, workers=2), progress=False)
     plain, imitated = _cell(result, 0.01, False), _cell(result, 0.01, True)
@@ -23,7 +24,8 @@ def test_at_R_0_01_only_imitation_swings_up():
     assert plain.failures == 0 and imitated.failures == 0
 
 
-@pytest.mark.parametrize("engine", ["batched", "per-trial"])
+# The per-trial engine's two sweeps of real diagrams are the slow tier's; the batched engine's stay.
+@pytest.mark.parametrize("engine", ["batched", pytest.param("per-trial", marks=pytest.mark.slow)])
 def test_same_seed_same_numbers_with_one_and_two_workers(engine):
     config = dict(R_values=[0.002, 0.01], trials=3, seed=5, engine=engine)
     one = run_sweep(SweepConfig(workers=1, **config), progress=False)

@@ -15,6 +15,7 @@ def default_runs():
     return {seed: runner.run(seed=seed) for seed in range(5)}
 
 
+@pytest.mark.slow  # a statistical claim over seeds
 def test_default_swingup_succeeds_and_stays_for_most_seeds(default_runs):
     report = {s: (r.success, r.stays, r.time_to_goal, r.symbols) for s, r in default_runs.items()}
     print("seed: (success, stays, time_to_goal, symbols)", report)
