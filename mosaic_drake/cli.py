@@ -713,7 +713,7 @@ def _cmd_study(args) -> int:
         return 0
     best = study["best"]
     print(f"{len(readings)} readings, {trials} trials per cell; best reading {best['params']} "
-          f"scores {best['score']} of {len(best['claims'])}.")
+          f"scores {best['score']} of {sum(c.get('scored', True) for c in best['claims'])}.")
     print(f"Wrote {out / 'study.json'}, {out / 'report.md'}, {out / 'study.png'}")
     return 0
 
