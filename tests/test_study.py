@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from mosaic_drake.experiments.study import CLAIMS, LITERAL, StudySettings, grid, run_study
+from mosaic_drake.experiments.study import CLAIMS, LITERAL, LOOSE_CLAIMS, StudySettings, grid, run_study
 
 
 def _default_signals():
@@ -56,8 +56,9 @@ def test_a_study_writes_its_outputs_and_a_rerun_reuses_them(tmp_path):
     for reading in study["readings"]:
         assert set(reading["params"]) == {"torque_limit", "epsilon", "sigma", "loop_break", "integrator",
                                           "success", "teacher"}
-        assert [c["id"] for c in reading["claims"]] == list(CLAIMS)
-        assert reading["score"] == sum(c["holds"] for c in reading["claims"])
+        assert [c["id"] for c in reading["claims"] if c["scored"]] == list(CLAIMS)
+        assert sorted(c["id"] for c in reading["claims"] if not c["scored"]) == sorted(LOOSE_CLAIMS)
+        assert reading["score"] == sum(c["holds"] for c in reading["claims"] if c["scored"])
     assert study["best"]["score"] == max(r["score"] for r in study["readings"])
     assert study["readings"][0]["params"]["torque_limit"] is None  # null for no limit
     report = (tmp_path / "s" / "report.md").read_text()

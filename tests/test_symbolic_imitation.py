@@ -20,7 +20,8 @@ from mosaic_drake.experiments.pool import worker_pool
 from mosaic_drake.io.teacher import TeacherResolutionWarning
 from mosaic_drake.systems.batched import BatchTrial
 
-pytestmark = pytest.mark.slow  # the must-hold benchmark: 70 per-trial imitations
+# The must-hold benchmark: 70 per-trial imitations, built once (one xdist worker runs the file: --dist loadgroup).
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("symbolic-imitation")]
 
 THETA1 = math.pi / 12
 SEEDS = range(10)

@@ -234,10 +234,13 @@ def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tu
 
 
 def _rate(results, R: float, imitation: bool) -> dict:
-    """A cell's successes, rate, Wilson interval and mean time to goal (the sweep's summary)."""
+    """A cell's successes, rate, Wilson interval, mean first entry into the goal region (``mean_time``,
+    Fig. 8(b)'s reading and the one ``imitation-faster`` compares) and mean settle time (the sweep's
+    summary)."""
     cell = summarize(R, imitation, results)
     return {"successes": cell.successes, "trials": cell.trials, "rate": cell.success_rate,
-            "ci": [cell.ci_low, cell.ci_high], "mean_time": cell.mean_time}
+            "ci": [cell.ci_low, cell.ci_high], "mean_time": cell.mean_time,
+            "mean_settle_time": cell.mean_settle_time}
 
 
 def _z(a: dict, b: dict) -> float:
