@@ -48,7 +48,7 @@ SKIPPED = {
     "python3 -m venv .venv": ".ci/run makes a fresh virtual environment (.venv-ci) the same way",
     ".venv/bin/pip install -e '.[test]'": ".ci/run installs the test extra into its fresh environment",
     ".venv/bin/python -m pytest -q": "the test suite itself: .ci/run runs it (here it would recurse)",
-    ".venv/bin/python -m pytest -q -m slow": "the slow tier itself: .ci/run runs it (here it would recurse)",
+    ".venv/bin/python -m pytest -q -m slow --dist loadgroup": "the slow tier itself: .ci/run runs it (here it would recurse)",
     ".venv/bin/pip install -e '.[notebooks]'": "would change the environment running the tests; the test extra "
                                                "holds the notebooks extra (test_the_notebooks_extra_is_tested)",
 }
