@@ -77,6 +77,7 @@ from ..core.errors import (
 )
 from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
+from ..io.files import path_kind
 from .pool import max_workers
 
 #: The integration schemes a config takes: Drake's, but ``cenic`` (it needs a ``MultibodyPlant``
@@ -292,7 +293,7 @@ def _read_config_text(filename) -> str:
     if not path.exists():
         raise InvalidParameterError("config", f"config file {filename} does not exist.")
     if not path.is_file():
-        raise InvalidParameterError("config", f"config file {filename} is {_path_kind(path)}, not a regular file.")
+        raise InvalidParameterError("config", f"config file {filename} is {path_kind(path)}; a config is read from a regular file.")
     try:
         with open(path, "rb") as f:
             raw = f.read(MAX_CONFIG_BYTES + 1)  # never more than the limit, whatever the file claims
@@ -306,16 +307,6 @@ def _read_config_text(filename) -> str:
     except UnicodeDecodeError as exc:
         raise InvalidParameterError(
             "config", f"config file {filename} is not UTF-8 text (byte {exc.start}: {exc.reason}).") from None
-
-
-def _path_kind(path: Path) -> str:
-    import stat as _stat
-    mode = path.stat().st_mode
-    for test, name in ((_stat.S_ISDIR, "a folder"), (_stat.S_ISFIFO, "a FIFO"), (_stat.S_ISCHR, "a device"),
-                       (_stat.S_ISBLK, "a device"), (_stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return "not a regular file"
 
 
 def _check_yaml_text(text: str, source: str) -> None:

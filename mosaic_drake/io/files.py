@@ -29,10 +29,13 @@ _HELD: dict = {}  # real path of a locked folder -> [fd, depth]: this process's 
 _HELD_GUARD = threading.Lock()
 
 
-def _kind(path: Path) -> str:
+def path_kind(path) -> str:
+    """What an existing ``path`` that is not a regular file is, in words ("a folder", "a FIFO (named
+    pipe)", ...), for the messages that refuse it."""
     mode = os.stat(path).st_mode
     for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISSOCK, "a socket")):
         if test(mode):
             return name
     return "not a regular file"
@@ -48,7 +51,7 @@ def check_output_path(name: str, path) -> Path:
         raise InvalidParameterError(name, f"{name} must name a file, got an empty path.")
     target = Path(path)
     if target.exists() and not target.is_file():
-        raise InvalidParameterError(name, f"{name} {path} is {_kind(target)}; give a regular file or a new path.")
+        raise InvalidParameterError(name, f"{name} {path} is {path_kind(target)}; give a regular file or a new path.")
     folder = target.parent
     while not folder.exists():
         folder = folder.parent
@@ -92,7 +95,7 @@ def atomic_write(path, data) -> Path:
     """
     path = Path(path)
     if path.exists() and not path.is_file():
-        raise InvalidParameterError("path", f"{path} is {_kind(path)}; an output goes onto a regular file or a new path.")
+        raise InvalidParameterError("path", f"{path} is {path_kind(path)}; an output goes onto a regular file or a new path.")
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = data.encode() if isinstance(data, str) else data
     # The temporary name is the file's cut short: a name of 255 bytes (the limit) must not fail on it.

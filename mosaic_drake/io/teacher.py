@@ -54,7 +54,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import TEACHER_STATE_RANGE, InvalidParameterError, MosaicError, check_positive, limit
 from ..plants import PlantSpec, plant_spec
-from .files import atomic_write
+from .files import atomic_write, path_kind
 
 
 class TeacherFileError(MosaicError, ValueError):
@@ -222,18 +222,12 @@ MAX_CONFIG_DEPTH = 32
 def _not_a_file(path: Path) -> str:
     """Why ``path`` (not a regular file) cannot be read as a teacher, in words."""
     try:
-        mode = os.stat(path).st_mode
+        kind = path_kind(path)
     except FileNotFoundError:
         return "no such file."
     except OSError as exc:
         return f"cannot be read ({exc.strerror or exc})."
-    import stat
-    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return f"is {name}, not a regular file; a teacher is read from a regular file."
-    return "is not a regular file."
+    return f"is {kind}; a teacher is read from a regular file."
 
 
 def _parse_config_json(path: Path, text: str) -> dict:
