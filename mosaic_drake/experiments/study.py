@@ -114,9 +114,16 @@ def stops_without_turning(turned: list, reached: list, teacher_turned: bool) -> 
     without one; ``turned``/``reached`` are per-trial flags {False: alone, True: imitating}. Most
     learners alone must reach the goal after a full turn. (The paper's "after link 1 swung up" orders
     the turn and the swing; the batched engine records no time of the turn, so that is not checked.)"""
+    imitating, alone = fig7_fractions(turned, reached)
+    return (not teacher_turned) and imitating > 0.5 and alone > 0.5
+
+
+def fig7_fractions(turned: dict, reached: dict) -> tuple[float, float]:
+    """The fractions of imitating learners that reach the goal without a full turn of link 2, and of
+    learners alone that reach it after one (flags as in :func:`stops_without_turning`)."""
     imitating = np.mean([r and not t for t, r in zip(turned[True], reached[True])])
     alone = np.mean([r and t for t, r in zip(turned[False], reached[False])])
-    return (not teacher_turned) and imitating > 0.5 and alone > 0.5
+    return float(imitating), float(alone)
 
 
 FIG6_R = (0.0009, 0.001, 0.002)
@@ -313,10 +320,10 @@ def run_reading(reading: Reading, settings: StudySettings) -> dict:
     turned = {k: [r.excursion[1] >= 2 * math.pi for r in v] for k, v in fig7.items()}
     reached = {k: [bool(r.success) for r in v] for k, v in fig7.items()}
     teacher_turned = bool(np.ptp(fig7_teacher.x[:, 1]) >= 2 * math.pi)
+    imitating_fraction, alone_fraction = fig7_fractions(turned, reached)
     claim("fig7-no-rotation", stops_without_turning(turned, reached, teacher_turned),
           teacher_turns=teacher_turned, trials_per_cell=settings.trials,
-          reached_without_turn_imitating=float(np.mean([r and not t for t, r in zip(turned[True], reached[True])])),
-          reached_after_turn_alone=float(np.mean([r and t for t, r in zip(turned[False], reached[False])])))
+          reached_without_turn_imitating=imitating_fraction, reached_after_turn_alone=alone_fraction)
     claim("fig7-no-rotation-loose", np.mean(turned[False]) > 0.5 and np.mean(turned[True]) < 0.5, scored=False,
           full_turn_alone=float(np.mean(turned[False])), full_turn_imitating=float(np.mean(turned[True])))
     pumping, loose = {}, {}
