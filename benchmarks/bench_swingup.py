@@ -40,7 +40,30 @@ def best_of(repeats, fn):
     return min(times)
 
 
-def lqr_baseline(config: SwingUpConfig) -> Simulator:
+def fixed_step_run(builder: DiagramBuilder, plant, config: SwingUpConfig, x0, log=None):
+    """Builds ``builder``'s diagram into a Simulator with the swing-up's fixed-step integrator, and
+    returns a function that runs it once from ``x0`` (the plant's paper parameters set, ``log`` cleared)."""
+    simulator = Simulator(builder.Build())
+    ApplySimulatorConfig(SimulatorConfig(integration_scheme=config.integrator, max_step_size=config.dt,
+                                         use_error_control=False), simulator)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+
+    def run():
+        context = simulator.get_mutable_context()
+        context.SetTime(0.0)
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        set_acrobot_parameters(plant, plant_context)
+        plant_context.SetContinuousState(x0)
+        if log is not None:
+            log.FindMutableLog(context).Clear()
+        simulator.Initialize()
+        simulator.AdvanceTo(config.duration)
+
+    return run
+
+
+def lqr_baseline(config: SwingUpConfig):
+    """The plant closed by module 4's LQR as one C++ ``AffineSystem``; returns a function that runs it."""
     module = acrobot_modules(config.R)[3]
     builder = DiagramBuilder()
     plant = AddAcrobot(builder)
@@ -50,14 +73,7 @@ def lqr_baseline(config: SwingUpConfig) -> Simulator:
     )
     builder.Connect(plant.get_output_port(), lqr.get_input_port())
     builder.Connect(lqr.get_output_port(), plant.get_input_port())
-    simulator = Simulator(builder.Build())
-    ApplySimulatorConfig(
-        SimulatorConfig(integration_scheme=config.integrator, max_step_size=config.dt,
-                        use_error_control=False),
-        simulator,
-    )
-    simulator.get_mutable_integrator().set_fixed_step_mode(True)
-    return simulator, plant
+    return fixed_step_run(builder, plant, config, [np.pi - 0.1, 0.05, 0.0, 0.0])
 
 
 def framework_floor(config: SwingUpConfig, x0) -> callable:
@@ -94,22 +110,7 @@ def framework_floor(config: SwingUpConfig, x0) -> callable:
     builder.Connect(stand_in.get_output_port(), logged.get_input_port(1))
     log = builder.AddSystem(VectorLogSink(nx + held, dt))
     builder.Connect(logged.get_output_port(), log.get_input_port())
-    simulator = Simulator(builder.Build())
-    ApplySimulatorConfig(SimulatorConfig(integration_scheme=config.integrator, max_step_size=dt,
-                                         use_error_control=False), simulator)
-    simulator.get_mutable_integrator().set_fixed_step_mode(True)
-
-    def run():
-        context = simulator.get_mutable_context()
-        context.SetTime(0.0)
-        plant_context = plant.GetMyMutableContextFromRoot(context)
-        set_acrobot_parameters(plant, plant_context)
-        plant_context.SetContinuousState(x0)
-        log.FindMutableLog(context).Clear()
-        simulator.Initialize()
-        simulator.AdvanceTo(config.duration)
-
-    return run
+    return fixed_step_run(builder, plant, config, x0, log)
 
 
 def main():
@@ -134,18 +135,7 @@ def main():
     result = runner.run()
     floor = best_of(args.repeats, framework_floor(config, config.initial()))
 
-    simulator, plant = lqr_baseline(config)
-
-    def run_baseline():
-        context = simulator.get_mutable_context()
-        context.SetTime(0.0)
-        plant_context = plant.GetMyMutableContextFromRoot(context)
-        set_acrobot_parameters(plant, plant_context)
-        plant_context.SetContinuousState([np.pi - 0.1, 0.05, 0.0, 0.0])
-        simulator.Initialize()
-        simulator.AdvanceTo(config.duration)
-
-    baseline = best_of(args.repeats, run_baseline)
+    baseline = best_of(args.repeats, lqr_baseline(config))
     leaves = len(runner.diagram.GetSystems())
     print(f"prior {args.prior}, integrator {config.integrator}, dt {config.dt} s, {config.duration:g} s simulated, "
           f"{leaves} leaf systems, best of {args.repeats}")
