@@ -69,13 +69,14 @@ def screenshot(chromium, page, png, tmp_path, attempts=4, patience=20.0):
     pytest.fail(f"headless Chromium wrote no screenshot of {page.name} in {patience:g} s, {attempts} times")
 
 
-def dump_dom(chromium, page, tmp_path, attempts=4, patience=20.0) -> str:
-    """The page's DOM after it has played (``--dump-dom``), a hung Chromium ended and tried again."""
+def dump_dom(chromium, page, tmp_path, attempts=4, patience=20.0, budget_ms=4000) -> str:
+    """The page's DOM after ``budget_ms`` of virtual time (``--dump-dom``), a hung Chromium ended and
+    tried again."""
     for attempt in range(attempts):
         proc = subprocess.Popen(
             [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
              f"--user-data-dir={tmp_path / f'dom{attempt}'}", "--enable-unsafe-swiftshader",
-             "--use-angle=swiftshader", "--virtual-time-budget=4000", "--dump-dom", f"file://{page}"],
+             "--use-angle=swiftshader", f"--virtual-time-budget={budget_ms}", "--dump-dom", f"file://{page}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
             out, _ = proc.communicate(timeout=patience)
@@ -238,10 +239,20 @@ def test_the_recording_shows_the_time_and_the_bars_scale(chromium, tmp_path):
     recording = HtmlRecording()
     SwingUpRunner(SwingUpConfig(duration=1.0), recording=recording).run()
     page = write_recording(recording, tmp_path / "timed.html", legend=legend_html(4))
-    dom = dump_dom(chromium, page, tmp_path)
-    shown = re.search(r'id="mosaic-time"[^>]*>t = ([0-9.]+) s<', dom)
-    assert shown, dom[-500:]
-    assert float(shown.group(1)) == pytest.approx(1.0, abs=0.05)  # the 1 s run's end
+    # The animation's clock moves with the frames Chromium draws, and a loaded machine draws fewer in
+    # the same virtual time (a CI run read 0.72 s after a 4 s budget): the budget doubles until the
+    # readout has reached the end. Whatever the budget, it never reads past the 1 s run's end.
+    readings = []
+    for budget_ms in (4000, 8000, 16000, 32000):
+        dom = dump_dom(chromium, page, tmp_path / f"budget{budget_ms}", patience=20.0 + budget_ms / 500,
+                       budget_ms=budget_ms)
+        shown = re.search(r'id="mosaic-time"[^>]*>t = ([0-9.]+) s<', dom)
+        assert shown, dom[-500:]
+        readings.append(float(shown.group(1)))
+        assert 0.0 <= readings[-1] <= 1.0 + 0.04, readings  # the animation holds its end (one frame)
+        if readings[-1] >= 0.95:
+            break
+    assert readings[-1] == pytest.approx(1.0, abs=0.05), f"the readout never reached the end: {readings}"
     rgb = _shot(chromium, tmp_path, page)
     readout = rgb[:60, 860:]
     assert np.sum(readout.mean(axis=-1) < 100) > 30, "no readout text at the top right"
