@@ -9,6 +9,8 @@ one part replaced, best of ``--repeats`` runs, all in one process and alternated
   each (affine, Drake's ``WrapToSystem``, affine) and the Python ``ResponsibilityMixer``;
 * ``C++ stand-in mixer``: the same diagram with the mixer replaced by a C++ ``LinearSystem`` that does
   no MOSAIC math (``bench_swingup.py``'s floor);
+* ``Python stand-in (read + 1 write)``: the stand-in as a Python system: once per tick it reads the
+  modules' port and writes its one state, no MOSAIC math (the least any Python mixer does);
 * ``stand-in, one-leaf modules``: the stand-in, and each module one C++ ``MatrixGain`` (no wrap, so
   not MOSAIC's model: the lower bound of any design whose module is one C++ leaf);
 * ``stand-in, symbolic modules``: each module one ``SymbolicVectorSystem`` computing the module's
@@ -105,6 +107,22 @@ class PythonTick(LeafSystem):
         output.SetFromVector(u + lam + e)
 
 
+class PythonCopy(LeafSystem):
+    """The least a Python mixer does: once per tick it reads the modules' port and writes one state
+    (module 4's torque, as the stand-in), no MOSAIC math."""
+
+    def __init__(self, dt):
+        super().__init__()
+        self.v = self.DeclareVectorInputPort("v", N * (NX + NU))
+        self.held = self.DeclareDiscreteState(HELD)
+        self.DeclareStateOutputPort("held", self.held)
+        self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.update)
+
+    def update(self, context, state):
+        v = self.v.Eval(context).tolist()
+        state.set_value(self.held, [v[(N - 1) * (NX + NU) + NX]] + [1.0 / N] * N + [0.0] * N)
+
+
 def held_mixer(builder, tick_system, dt):
     """tick_system [v; held] -> next, held by a ZeroOrderHold; returns (its v input, the held output)."""
     tick = builder.AddSystem(tick_system)
@@ -148,6 +166,9 @@ def design(config, x0, module_kind: str, mixer_kind: str):
         builder.Connect(port_out, outputs.get_input_port(i))
     if mixer_kind == "stand-in":
         mixer_in, mixer_out = stand_in_mixer(builder, dt)
+    elif mixer_kind == "python-copy":
+        copy = builder.AddSystem(PythonCopy(dt))
+        mixer_in, mixer_out = copy.get_input_port(), copy.get_output_port()
     else:
         mixer_in, mixer_out = held_mixer(builder, symbolic_tick(dt) if mixer_kind == "symbolic" else PythonTick(), dt)
     split = builder.AddSystem(Demultiplexer([NU, N, N]))
@@ -195,6 +216,7 @@ def main():
     runs = {
         "package": SwingUpRunner(config).run,
         "C++ stand-in mixer": design(config, x0, "package", "stand-in"),
+        "Python stand-in (read + 1 write)": design(config, x0, "package", "python-copy"),
         "stand-in, one-leaf modules": design(config, x0, "one-leaf", "stand-in"),
         "stand-in, symbolic modules": design(config, x0, "symbolic", "stand-in"),
         "symbolic mixer": design(config, x0, "package", "symbolic"),
