@@ -1,9 +1,13 @@
-"""The responsibility signal (Eqs. 1–4, 7, 8) as plain numpy: the math the mixer systems apply.
+"""The responsibility signal (Eqs. 1–4, 7, 8) for one set of errors: the checked entry points to the
+equations of :mod:`mosaic_drake.core.tick`, which every engine runs.
 
 Everything stays in the log domain until the last step: λ_i ∝ exp(log λ̂_i − E_i/2σ²) is a log-sum-exp
 softmax, so errors of 10⁶ neither underflow to 0/0 nor give NaN, and a prior λ̂ from an observer (whose
 entries underflow to exactly 0.0 in double precision once two errors differ by more than ~6,000 in Eq. 8)
-can be carried as log λ̂ without turning into a hard mask.
+can be carried as log λ̂ without turning into a hard mask. The functions here check their arguments and
+compute with :func:`~mosaic_drake.core.tick.logits`, :func:`~mosaic_drake.core.tick.softmax` and
+:func:`~mosaic_drake.core.tick.log_softmax` (the modules on axis 0 there, so one set of errors is one
+column).
 """
 
 from __future__ import annotations
@@ -12,27 +16,8 @@ import math
 
 import numpy as np
 
+from . import tick
 from .errors import SIGMA_RANGE, InvalidParameterError, check_finite_array, check_positive, check_range
-
-
-def _softmax(logits: np.ndarray) -> np.ndarray:
-    """Normalized exp(logits) by log-sum-exp; entries of −inf get weight 0 (at least one is finite)."""
-    shifted = logits - np.max(logits)
-    weights = np.exp(shifted)
-    return weights / weights.sum()
-
-
-def _logits(E: np.ndarray, inv_two_sigma_sq: float, log_prior=None) -> np.ndarray:
-    """log λ̂_i − E_i/2σ² up to a constant, shifted so that the best allowed module's entry is finite.
-
-    E is shifted by its minimum over the modules the prior allows before scaling, so neither huge
-    errors nor a tiny σ overflow into −inf for every module.
-    """
-    with np.errstate(over="ignore"):  # an overflow here is a weight of exactly 0, as it should be
-        if log_prior is None:
-            return -(E - E.min()) * inv_two_sigma_sq
-        allowed = np.isfinite(log_prior)
-        return log_prior - (E - E[allowed].min()) * inv_two_sigma_sq
 
 
 def check_log_prior(log_prior, name: str = "log_prior") -> np.ndarray:
@@ -49,9 +34,7 @@ def check_log_prior(log_prior, name: str = "log_prior") -> np.ndarray:
 def log_softmax(logits) -> np.ndarray:
     """log of the normalized exp(logits) along the last axis: finite wherever the logits are."""
     logits = np.asarray(logits, dtype=float)
-    top = np.max(logits, axis=-1, keepdims=True)
-    shifted = logits - top
-    return shifted - np.log(np.sum(np.exp(shifted), axis=-1, keepdims=True))
+    return np.moveaxis(tick.log_softmax(np.moveaxis(logits, -1, 0)), 0, -1)
 
 
 def log_responsibility(errors, sigma: float, log_prior=None) -> np.ndarray:
@@ -61,10 +44,11 @@ def log_responsibility(errors, sigma: float, log_prior=None) -> np.ndarray:
     imitation as the prior (the prior lives in the log domain: see the module docstring).
     """
     E = np.asarray(errors, dtype=float)
-    logits = -E / (2.0 * check_positive("sigma", sigma) ** 2)
-    if log_prior is not None:
-        logits = logits + np.asarray(log_prior, dtype=float)
-    return log_softmax(logits)
+    c = 1.0 / (2.0 * check_positive("sigma", sigma) ** 2)
+    if log_prior is not None:  # modules on axis 0, as the kernel takes them
+        log_prior = np.moveaxis(np.broadcast_to(np.asarray(log_prior, dtype=float), E.shape), -1, 0)
+    with np.errstate(over="ignore"):  # an overflow is a weight of exactly 0
+        return np.moveaxis(tick.log_softmax(tick.logits(np.moveaxis(E, -1, 0), c, log_prior)), 0, -1)
 
 
 def _log_prior(prior: np.ndarray, name: str = "prior") -> np.ndarray:
@@ -113,7 +97,9 @@ def responsibility(errors, sigma: float, prior=None, *, log_prior=None) -> np.nd
                 "prior", f"prior must have shape {E.shape}, got shape {lam_hat.shape}."
             )
         log_prior = _log_prior(lam_hat)
-    return _softmax(_logits(E, 1.0 / (2.0 * sigma * sigma), log_prior))
+    with np.errstate(over="ignore"):  # an overflow here is a weight of exactly 0, as it should be
+        z = tick.logits(E[:, None], 1.0 / (2.0 * sigma * sigma), None if log_prior is None else log_prior[:, None])
+    return tick.softmax(z)[:, 0]
 
 
 def brief_average_decay(dt: float, epsilon: float) -> float:

@@ -1,26 +1,47 @@
-"""One MOSAIC tick for one trial in plain Python floats: what the responsibility mixer runs every dt.
+"""One MOSAIC tick: the equations every engine runs, written once.
 
-:func:`scalar_tick` returns a function specialized to the sizes (n modules, nx states, nu inputs): its
-body is straight-line code, one statement per quantity, generated once at construction (as
-``dataclasses`` and ``namedtuple`` generate theirs), so a tick does no loop, slice or temporary list.
-The equations, in the order the function computes them:
+Two forms of the same equations live here. :func:`scalar_tick` is the responsibility mixer's tick for
+one trial in plain Python floats, specialized to the sizes (n modules, nx states, nu inputs): its body
+is straight-line code, one statement per quantity, generated once at construction (as ``dataclasses``
+and ``namedtuple`` generate theirs), so a tick does no loop, slice or temporary list. The array
+functions below it are the same equations for N trials at once, in numpy, modules (or positions) on
+axis 0 and the trials on the last axis, as the batched engine lays them out; the responsibility
+reference (:mod:`mosaic_drake.core.responsibility`) calls them with N = 1.
 
-* e_i = Σ_j r_ij² (Eq. 2 on the residuals r_i = ẋ̂_i − ẋ the module systems output);
-* E_i = a·E_i + (1 − a)·e_i with a = exp(−dt/ε) (Eq. 7 exactly discretized; a = 0: E = e);
+The equations, in the order a tick computes them:
+
+* e_i = Σ_j r_ij² (Eq. 2 on the residuals r_i = ẋ̂_i − ẋ), summed over j left to right
+  (:func:`squared_errors`);
+* E_i = a·E_i + (1 − a)·e_i with a = exp(−dt/ε) (Eq. 7 exactly discretized; a = 0: E = e, and the
+  callers skip the step; :func:`brief_average`);
 * without a prior, z_i = (min_j E_j − E_i)·c with c = 1/2σ²; with log λ̂,
   z_i = log λ̂_i − (E_i − min_{j allowed} E_j)·c, then shifted by max_j z_j (Eq. 4 in the log domain;
-  log λ̂_j = −inf excludes module j);
-* λ_i = exp(z_i) / Σ_j exp(z_j), summed left to right;
-* u_k = Σ_i λ_i·u_ik (Eq. 18), clipped to ±limit when the limit is finite.
+  log λ̂_j = −inf excludes module j; :func:`logits`);
+* λ_i = exp(z_i) / Σ_j exp(z_j), the sum taken over the modules left to right (:func:`softmax`; log λ
+  by :func:`log_softmax`);
+* u_k = Σ_i λ_i·u_ik (Eq. 18), summed left to right, clipped to ±limit when there is a limit
+  (:func:`mixed_torque`).
 
-:func:`responsibility` in :mod:`mosaic_drake.core.responsibility` is the same softmax in numpy, the
-reference the tests compare this with; :func:`tick_source` shows the generated code.
+The array functions take the sums over modules and components as Python loops in a fixed order, never
+a numpy reduction (``np.sum`` adds 8 or more terms pairwise, in an order that depends on the layout), so
+a trial's numbers do not depend on N or on its place among the trials, and they are the scalar tick's
+numbers bit for bit (same operations in the same order). They set no floating-point error state: an
+overflow in z is a weight of exactly 0, and callers silence it as they see fit.
+
+The symbolic prior's belief over positions (:mod:`mosaic_drake.core.symbolic`) steps by
+:func:`symbolic_predict` (step 1), :func:`symbolic_log_prior` (step 2, before E_k) and
+:func:`symbolic_update` (steps 3–4: the update with E_k and the clock fallback), on the per-position
+tables of :class:`SymbolicTables`, positions on axis 0. :func:`tick_source` shows the generated code of
+the scalar tick.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import NamedTuple, Optional
+
+import numpy as np
 
 from .errors import check_int
 
@@ -77,3 +98,192 @@ def scalar_tick(num_modules: int, num_states: int, num_inputs: int = 1, *, with_
     source = tick_source(num_modules, num_states, num_inputs, with_prior=with_prior)
     exec(compile(source, f"<mosaic tick n={num_modules} nx={num_states} nu={num_inputs}>", "exec"), namespace)
     return namespace["tick"]
+
+
+# --- The same equations for N trials: modules on axis 0, trials on the last axis ----------------------
+
+
+def _ordered_sum(terms):
+    """terms[0] + terms[1] + … over axis 0, left to right (a new array)."""
+    total = terms[0].copy()
+    for i in range(1, len(terms)):
+        total += terms[i]
+    return total
+
+
+def squared_errors(residuals: np.ndarray) -> np.ndarray:
+    """e_i = Σ_j r_ij² (Eq. 2): residuals (n, nx, N) → errors (n, N), j summed left to right."""
+    r = residuals[:, 0]
+    e = r * r
+    for j in range(1, residuals.shape[1]):
+        r = residuals[:, j]
+        e = e + r * r
+    return e
+
+
+def brief_average_decays(dt: float, epsilon: np.ndarray) -> np.ndarray:
+    """Eq. 7's factor a = exp(−dt/ε) per trial, (N,) from ε (N,); 0 where ε = 0 (no averaging)."""
+    return np.where(epsilon > 0, np.exp(-dt / np.where(epsilon > 0, epsilon, 1.0)), 0.0)
+
+
+def brief_average(previous: np.ndarray, e: np.ndarray, a) -> np.ndarray:
+    """Eq. 7's brief average over one tick, a·E + (1 − a)·e (a: a number or one per trial, (N,))."""
+    return a * previous + (1.0 - a) * e
+
+
+def logits(E: np.ndarray, c, log_prior: Optional[np.ndarray] = None) -> np.ndarray:
+    """z (n, N) from the errors E (n, N), c = 1/2σ² (a number or (N,)) and optionally log λ̂ (n, N).
+
+    Without a prior z_i = −(E_i − min_j E_j)·c; with one, z_i = log λ̂_i − (E_i − min_{j allowed} E_j)·c
+    shifted by max_j z_j (a module is allowed where log λ̂ is finite; at least one must be). Either way
+    the largest z is 0 where the numbers are finite.
+    """
+    if log_prior is None:
+        return -(E - E.min(axis=0)) * c
+    best = np.where(np.isfinite(log_prior), E, np.inf).min(axis=0)
+    z = log_prior - (E - best) * c
+    z -= z.max(axis=0)
+    return z
+
+
+def softmax(z: np.ndarray) -> np.ndarray:
+    """λ_i = exp(z_i) / Σ_j exp(z_j) over axis 0 (z from :func:`logits`: its largest entry 0)."""
+    w = np.exp(z)
+    return w / _ordered_sum(w)
+
+
+def log_softmax(z: np.ndarray) -> np.ndarray:
+    """log λ_i = z_i − max z − log Σ_j exp(z_j − max z) over axis 0: finite wherever z is."""
+    top = z[0]
+    for i in range(1, len(z)):
+        top = np.maximum(top, z[i])
+    shifted = z - top
+    return shifted - np.log(_ordered_sum(np.exp(shifted)))
+
+
+def mixed_torque(lam: np.ndarray, torques: np.ndarray, limit=None) -> np.ndarray:
+    """u = Σ_i λ_i·u_i (Eq. 18), summed over the modules left to right, then clipped to ±limit.
+
+    ``lam`` is (n, N); ``torques`` the modules' u_i, (n, N) for one input or (n, nu, N); ``limit`` a
+    number or one per trial (inf: none for that trial), None: no clip. Returns (N,) or (nu, N).
+    """
+    if torques.ndim > lam.ndim:
+        lam = lam.reshape(lam.shape[:1] + (1,) * (torques.ndim - lam.ndim) + lam.shape[1:])
+    u = _ordered_sum(lam * torques)
+    if limit is not None:
+        u = np.minimum(np.maximum(u, -limit), limit)
+    return u
+
+
+class SymbolicTables(NamedTuple):
+    """The symbolic prior's per-position numbers for N beliefs, positions on axis 0 (M, N).
+
+    A belief with m < M positions is padded past its last position j = m − 1: ``module`` −1,
+    ``log_stay`` 0, ``log_move`` and ``limit`` as at its last position (−inf: no move, inf: no
+    fallback); its log-belief there stays −inf.
+
+    Attributes:
+        module: s_j − 1, the 0-based module of position j (int).
+        log_stay: log(1 − a_j). log_move: log a_j (−inf from the last position on).
+        limit: the ticks argmax ℓ may stay on position j before the clock fallback (inf from the last
+            position on: it absorbs).
+        last: m − 1 per belief, (N,) int.
+    """
+
+    module: np.ndarray
+    log_stay: np.ndarray
+    log_move: np.ndarray
+    limit: np.ndarray
+    last: np.ndarray
+
+
+def stack_symbolic_tables(tables: Sequence[SymbolicTables]) -> SymbolicTables:
+    """Several beliefs' tables side by side on the trials axis, each padded to the longest one's M."""
+    M = max(t.module.shape[0] for t in tables)
+    N = sum(t.module.shape[1] for t in tables)
+    out = SymbolicTables(module=np.full((M, N), -1), log_stay=np.zeros((M, N)),
+                         log_move=np.full((M, N), -np.inf), limit=np.full((M, N), np.inf),
+                         last=np.concatenate([t.last for t in tables]))
+    column = 0
+    for t in tables:
+        m, width = t.module.shape
+        for name in ("module", "log_stay", "log_move", "limit"):
+            getattr(out, name)[:m, column:column + width] = getattr(t, name)
+        column += width
+    return out
+
+
+def symbolic_predict(ell: np.ndarray, tables: SymbolicTables) -> np.ndarray:
+    """Step 1: ℓ⁻(j) = logsumexp(ℓ(j) + log(1 − a_j), ℓ(j−1) + log a_{j−1}) for ℓ (M, N)."""
+    predicted = ell + tables.log_stay
+    predicted[1:] = np.logaddexp(predicted[1:], ell[:-1] + tables.log_move[:-1])
+    return predicted
+
+
+def symbolic_log_prior(predicted: np.ndarray, tables: SymbolicTables, num_modules: int,
+                       floor: float) -> np.ndarray:
+    """Step 2: log λ̂ (n, N) from ℓ⁻ (M, N): λ̂_i = max(Σ_j softmax(ℓ⁻)_j·[s_j = i], floor), renormalized;
+    the sums over positions and modules left to right."""
+    top = predicted[0].copy()
+    for j in range(1, len(predicted)):
+        top = np.maximum(top, predicted[j])
+    w = np.exp(predicted - top)
+    total = _ordered_sum(w)
+    mass = np.zeros((num_modules,) + predicted.shape[1:])
+    for j in range(len(predicted)):  # Σ_j softmax(ℓ⁻)_j·[s_j = i], j in order
+        for i in range(num_modules):
+            mass[i] += np.where(tables.module[j] == i, w[j] / total, 0.0)
+    mass = np.maximum(mass, floor)
+    return np.log(mass) - np.log(_ordered_sum(mass))
+
+
+def symbolic_update(predicted: np.ndarray, E: np.ndarray, c, tables: SymbolicTables, position: np.ndarray,
+                    ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 3–4: ℓ = normalize(ℓ⁻ − E_{s_j}/2σ²), then the clock fallback (:func:`symbolic_fallback`).
+
+    ``predicted`` is ℓ⁻ (M, N), ``E`` the errors E_k (n, N), c = 1/2σ² (a number or (N,)); ``position``
+    and ``ticks`` (N,) the fallback's count before this tick. E is shifted by its smallest entry over the
+    live positions (ℓ⁻ finite) and the log-sum-exp sums over the positions left to right. Returns
+    (ℓ, position, ticks).
+    """
+    M = predicted.shape[0]
+    err = np.take_along_axis(E, np.maximum(tables.module, 0), axis=0)  # E_{s_j}
+    alive = np.isfinite(predicted)
+    smallest = np.where(alive[0], err[0], np.inf)
+    for j in range(1, M):
+        smallest = np.minimum(smallest, np.where(alive[j], err[j], np.inf))
+    ell = predicted - (err - smallest) * c
+    top = ell[0].copy()
+    for j in range(1, M):
+        top = np.maximum(top, ell[j])
+    total = np.exp(ell[0] - top)
+    for j in range(1, M):
+        total += np.exp(ell[j] - top)
+    return symbolic_fallback(ell - (top + np.log(total)), tables, position, ticks)
+
+
+def symbolic_fallback(ell: np.ndarray, tables: SymbolicTables, position: np.ndarray,
+                      ticks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 4, the clock fallback, on the updated ℓ (M, N) and the count before this tick: the position
+    (N,) argmax ℓ had been on and for how many ticks (N,).
+
+    This tick counts one tick on argmax ℓ (1 on a new position; ties to the lowest position); when the
+    count exceeds the position's limit (never on the last position), ℓ moves one position forward
+    (ℓ(j) ← ℓ(j−1), ℓ(1) ← −inf, the last position absorbing what is shifted into it) and the count
+    restarts at 0 on the new argmax. Returns (ℓ, position, ticks).
+    """
+    M, N = ell.shape[0], ell.shape[1]
+    new = np.argmax(ell, axis=0)
+    ticks = np.where(new == position, ticks + 1, 1.0)
+    columns = np.arange(N)
+    last = tables.last
+    shift = (new < last) & (ticks > tables.limit[new, columns])
+    if shift.any():
+        moved = np.full_like(ell, -np.inf)
+        moved[1:] = ell[:-1]
+        moved[last, columns] = np.logaddexp(ell[last - 1, columns], ell[last, columns])
+        moved[np.arange(M)[:, None] > last[None, :]] = -np.inf
+        ell = np.where(shift, moved, ell)
+        new = np.where(shift, np.argmax(ell, axis=0), new)
+        ticks = np.where(shift, 0.0, ticks)
+    return ell, new, ticks
