@@ -21,6 +21,13 @@ Then a log-belief ℓ over positions j = 1..m, one-hot at j = 1, and per tick k 
    ℓ is shifted one position forward (ℓ(j) ← ℓ(j−1), ℓ(1) ← −inf, the last position absorbs what is
    shifted into it) and the count restarts at 0 on the new argmax.
 
+The steps are :mod:`mosaic_drake.core.tick`'s (:func:`~mosaic_drake.core.tick.symbolic_predict`,
+:func:`~mosaic_drake.core.tick.symbolic_log_prior`, :func:`~mosaic_drake.core.tick.symbolic_update`), which
+the batched engine runs for many beliefs at once on :attr:`SymbolicBelief.tables`. :class:`SymbolicBelief`
+runs steps 1 and 4 through them; its steps 2 and 3 normalize with numpy's own sums, which add 8 or more
+terms (positions or modules) pairwise where the kernel adds them left to right, so for such schedules
+its numbers may differ from the batched engine's in the last bits (below 8 they are the same).
+
 Choices the rule leaves open: a short FIRST run has no previous run and is merged into the next;
 the tick count starts at 0 on position 1 and tick k's update counts as one tick on its argmax; the
 fallback never fires on the last position (it absorbs; a shift would move nothing out of it); ties in
@@ -34,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InvalidParameterError, check_finite_array, check_int, check_positive
+from .tick import SymbolicTables, symbolic_fallback, symbolic_predict
 
 #: The prior's floor: hard enough that the learner's own likelihood gaps (10–10³ nats per tick) cannot
 #: override it (1e-6, 13.8 nats, is overridden and the imitation vanishes), still finite in log.
@@ -152,6 +160,18 @@ class SymbolicBelief:
         self._inv_two_sigma_sq = 1.0 / (2.0 * self.sigma**2)
         self._index = self.symbols - 1
         self._limit = FALLBACK_FACTOR * self.durations / self.dt * (1 + 1e-9)  # ticks allowed per position
+        m = self.num_positions
+        self._tables = SymbolicTables(  # the kernel's layout: one column (N = 1)
+            module=self._index.reshape(m, 1), log_stay=self._log_stay.reshape(m, 1),
+            log_move=np.append(self._log_move, -np.inf).reshape(m, 1),
+            limit=np.append(self._limit[:-1], np.inf).reshape(m, 1), last=np.array([m - 1]))
+
+    @property
+    def tables(self) -> SymbolicTables:
+        """This belief's per-position numbers in the layout of :mod:`mosaic_drake.core.tick` (positions
+        on axis 0, one column: N = 1): the 0-based modules s_j − 1, log(1 − a_j), log a_j and the clock
+        fallback's tick limits (−inf and inf at the last position: it absorbs). A copy."""
+        return SymbolicTables(*(np.array(values, copy=True) for values in self._tables))
 
     @classmethod
     def from_observation(cls, log_lam_obs, *, dt: float = 0.01, sigma: float = 1.0,
@@ -169,9 +189,7 @@ class SymbolicBelief:
     def predict(self, log_belief) -> np.ndarray:
         """Step 1: ℓ⁻(j) = logsumexp(ℓ(j) + log(1 − a_j), ℓ(j−1) + log a_{j−1})."""
         ell = np.asarray(log_belief, dtype=float)
-        predicted = ell + self._log_stay
-        predicted[1:] = np.logaddexp(predicted[1:], ell[:-1] + self._log_move)
-        return predicted
+        return symbolic_predict(ell[:, None], self._tables)[:, 0]
 
     def log_prior(self, predicted) -> np.ndarray:
         """Step 2: log λ̂ (n,) from ℓ⁻: λ̂_i = max(Σ_j softmax(ℓ⁻)_j [s_j = i], 1e-300), renormalized."""
@@ -195,16 +213,9 @@ class SymbolicBelief:
         with np.errstate(over="ignore"):  # an overflow is a weight of exactly 0, as in the mixer
             ell = ell - (err - err[alive].min()) * self._inv_two_sigma_sq
         ell = ell - _logsumexp(ell)
-        top = int(np.argmax(ell))
-        ticks = state.ticks + 1 if top == state.position else 1
-        if top < self.num_positions - 1 and ticks > self._limit[top]:
-            shifted = np.empty_like(ell)
-            shifted[0] = -np.inf
-            shifted[1:] = ell[:-1]
-            shifted[-1] = np.logaddexp(ell[-2], ell[-1])
-            ell = shifted
-            top, ticks = int(np.argmax(ell)), 0
-        return BeliefState(log_belief=ell, position=top, ticks=ticks)
+        ell, top, ticks = symbolic_fallback(ell[:, None], self._tables, np.array([state.position]),
+                                            np.array([float(state.ticks)]))
+        return BeliefState(log_belief=ell[:, 0], position=int(top[0]), ticks=int(ticks[0]))
 
     def step(self, state: BeliefState, errors) -> tuple[np.ndarray, BeliefState]:
         """One tick: (log λ̂_k, the belief after E_k). log λ̂_k comes from ``state`` alone (predicted,

@@ -14,7 +14,9 @@ The semantics are a single run's (:mod:`mosaic_drake.systems.controller`): at ti
 λ = softmax(log λ̂ − E/2σ²) with the prior in the log domain (row k of the trial's table at tick k,
 the last row held after its end); u = Σ λ_i·u_i, clipped to the trial's torque limit; the applied
 torque adds the trial's noise, N(0, dt) by default. Before tick 0, x_{−1} = x_0 − dt·f(x_0, 0) and
-u_{−1} = 0.
+u_{−1} = 0. The equations from the residuals on (e, E, λ, u and the symbolic prior's belief) are
+:mod:`mosaic_drake.core.tick`'s array functions; this module evaluates the plant, the forward models and
+the controllers, and keeps the statistics.
 
 **A trial's result depends only on its own parameters and seed.** Every array has the trial axis last;
 every reduction over modules or state components is a Python loop over the small axis in a fixed
@@ -51,6 +53,18 @@ from ..core.errors import (
 )
 from ..core.modules import check_modules
 from ..core.symbolic import PRIOR_FLOOR, SymbolicBelief
+from ..core.tick import (
+    brief_average,
+    brief_average_decays,
+    logits,
+    mixed_torque,
+    softmax,
+    squared_errors,
+    stack_symbolic_tables,
+    symbolic_log_prior,
+    symbolic_predict,
+    symbolic_update,
+)
 
 #: How the errors measure ẋ (see :class:`BatchedMosaic`).
 LOOP_BREAKS = ("midpoint", "exact")
@@ -173,7 +187,7 @@ class _Tick:
         self.F = self.EXCURSION + len(spec.angle_indices)
         self._symbolic_setup(spec)
         eps = spec.epsilon
-        self.decay = np.where(eps > 0, np.exp(-dt / np.where(eps > 0, eps, 1.0)), 0.0)
+        self.decay = brief_average_decays(dt, eps)
         self.use_decay = bool(np.any(eps > 0))
         self.inv2s2 = 1.0 / (2.0 * spec.sigma ** 2)
         self.has_limit = bool(np.any(np.isfinite(spec.torque_limit)))
@@ -197,85 +211,28 @@ class _Tick:
                     else np.ascontiguousarray(spec.xi[i, j]) for j in range(nx)] for i in range(n)]
 
     def _symbolic_setup(self, spec: BatchSpec) -> None:
-        """The trials that imitate by symbols: their schedules padded to M positions, and the rows
-        of S that hold each one's log-belief ℓ (M), argmax position and ticks on it."""
+        """The trials that imitate by symbols: their beliefs' tables side by side, padded to M positions
+        (:func:`~mosaic_drake.core.tick.stack_symbolic_tables`), and the rows of S that hold each one's
+        log-belief ℓ (M), argmax position and ticks on it."""
         self.sym = np.array(sorted(spec.beliefs), dtype=np.intp)
         if not self.sym.size:
             return
-        beliefs = [spec.beliefs[j] for j in self.sym]
-        M, Ns = max(b.num_positions for b in beliefs), len(beliefs)
-        self.M = M
-        self.sym_module = np.full((M, Ns), -1)
-        self.log_stay = np.zeros((M, Ns))
-        self.log_move = np.full((M, Ns), -np.inf)
-        self.limit = np.full((M, Ns), np.inf)
-        self.last = np.array([b.num_positions - 1 for b in beliefs])
-        for c, b in enumerate(beliefs):
-            m = b.num_positions
-            self.sym_module[:m, c] = b.symbols - 1
-            self.log_stay[:m, c] = b._log_stay
-            self.log_move[:m - 1, c] = b._log_move
-            self.limit[:m - 1, c] = b._limit[:m - 1]  # the last position absorbs: no fallback there
+        self.sym_tables = stack_symbolic_tables([spec.beliefs[j].tables for j in self.sym])
+        self.M = M = self.sym_tables.module.shape[0]
         self.BELIEF = self.F
         self.POSITION, self.ON = self.F + M, self.F + M + 1
         self.F += M + 2
 
     def _symbolic_prior(self, S):
         """Steps 1–2 for the symbolic trials: ℓ⁻ = predict(ℓ) and log λ̂ (n, Ns), before E_k."""
-        ell = S[self.BELIEF:self.BELIEF + self.M][:, self.sym]
-        predicted = ell + self.log_stay
-        predicted[1:] = np.logaddexp(predicted[1:], ell[:-1] + self.log_move[:-1])
-        top = predicted[0].copy()
-        for j in range(1, self.M):
-            top = np.maximum(top, predicted[j])
-        w = np.exp(predicted - top)
-        total = w[0].copy()
-        for j in range(1, self.M):
-            total += w[j]
-        mass = np.zeros((self.n, len(self.sym)))
-        for j in range(self.M):  # Σ_j softmax(ℓ⁻)_j·[s_j = i], j in order
-            for i in range(self.n):
-                mass[i] += np.where(self.sym_module[j] == i, w[j] / total, 0.0)
-        mass = np.maximum(mass, PRIOR_FLOOR)
-        z = mass[0].copy()
-        for i in range(1, self.n):
-            z += mass[i]
-        return predicted, np.log(mass) - np.log(z)
+        predicted = symbolic_predict(S[self.BELIEF:self.BELIEF + self.M][:, self.sym], self.sym_tables)
+        return predicted, symbolic_log_prior(predicted, self.sym_tables, self.n, PRIOR_FLOOR)
 
     def _symbolic_update(self, S, S_new, predicted, e, frozen) -> None:
         """Steps 3–4: ℓ = normalize(ℓ⁻ − E_{s_j}/2σ²), then the clock fallback; frozen trials keep theirs."""
         cols, M = self.sym, self.M
-        err = np.zeros((M, len(cols)))
-        for j in range(M):
-            index = np.maximum(self.sym_module[j], 0)
-            err[j] = e[index, cols]
-        alive = np.isfinite(predicted)
-        smallest = np.where(alive[0], err[0], np.inf)
-        for j in range(1, M):
-            smallest = np.minimum(smallest, np.where(alive[j], err[j], np.inf))
-        ell = predicted - (err - smallest) * self.inv2s2[cols]
-        top = ell[0].copy()
-        for j in range(1, M):
-            top = np.maximum(top, ell[j])
-        total = np.exp(ell[0] - top)
-        for j in range(1, M):
-            total += np.exp(ell[j] - top)
-        ell = ell - (top + np.log(total))
-        position = np.argmax(ell, axis=0)
-        held = S[self.POSITION, cols].astype(int)
-        on = np.where(position == held, S[self.ON, cols] + 1, 1.0)
-        limit = self.limit[position, np.arange(len(cols))]
-        shift = (position < self.last) & (on > limit)
-        if shift.any():
-            moved = np.full_like(ell, -np.inf)
-            moved[1:] = ell[:-1]
-            c = np.arange(len(cols))
-            moved[self.last, c] = np.logaddexp(ell[self.last - 1, c], ell[self.last, c])
-            beyond = np.arange(M)[:, None] > self.last[None, :]
-            moved[beyond] = -np.inf
-            ell = np.where(shift, moved, ell)
-            position = np.where(shift, np.argmax(ell, axis=0), position)
-            on = np.where(shift, 0.0, on)
+        ell, position, on = symbolic_update(predicted, e[:, cols], self.inv2s2[cols], self.sym_tables,
+                                            S[self.POSITION, cols].astype(int), S[self.ON, cols])
         keep = frozen[cols]
         S_new[self.BELIEF:self.BELIEF + M, cols] = np.where(keep, S[self.BELIEF:self.BELIEF + M, cols], ell)
         S_new[self.POSITION, cols] = np.where(keep, S[self.POSITION, cols], position)
@@ -338,44 +295,30 @@ class _Tick:
             else:  # the backward difference over the tick just ended, predicted at its midpoint
                 xdot = (x - x_prev) / self.dt
                 d = self._differences(0.5 * (x + x_prev))
-            e = None
-            for r in range(nx):  # e_i = Σ_r (c + A·d + B·u − ẋ)_r², r in order
+            residuals = np.empty((n, nx, N))
+            for r in range(nx):  # r_i = c + A·d + B·u − ẋ, row r, its terms in order
                 p = self.c_rows[r]
                 for j, a in self.A_terms[r]:
                     p = a * d[:, j] if p is None else p + a * d[:, j]
                 if self.B_rows[r] is not None:
                     p = self.B_rows[r] * u_prev if p is None else p + self.B_rows[r] * u_prev
-                residual = -np.broadcast_to(xdot[r], (n, N)) if p is None else p - xdot[r]
-                e = residual * residual if e is None else e + residual * residual
+                residuals[:, r] = -xdot[r] if p is None else p - xdot[r]
+            e = squared_errors(residuals)
             if self.use_decay:
-                e = self.decay * S[self.E:self.E + n] + (1.0 - self.decay) * e
+                e = brief_average(S[self.E:self.E + n], e, self.decay)
             if self.use_prior:
                 log_prior = self.prior[min(k, len(self.prior) - 1)][:, spec.prior_index]
                 if self.sym.size:
                     predicted, log_prior[:, self.sym] = self._symbolic_prior(S)
-                best = np.where(np.isfinite(log_prior), e, np.inf).min(axis=0)
-                z = log_prior - (e - best) * self.inv2s2
-                z -= z.max(axis=0)
+                lam = softmax(logits(e, self.inv2s2, log_prior))
             else:
-                z = -(e - e.min(axis=0)) * self.inv2s2
-            w = np.exp(z)
-            total = w[0].copy()
-            for i in range(1, n):
-                total += w[i]
-            lam = w / total
+                lam = softmax(logits(e, self.inv2s2))
             dk = d if self.exact else self._differences(x)  # the exact break predicts at x_k too
             ui = None
-            for j, kj in self.K_cols:  # K_i·wrap(x − x_i), j in order; u_i is its negative
+            for j, kj in self.K_cols:  # K_i·wrap(x − x_i), j in order; u_i is its negative (Eq. 13)
                 ui = kj * dk[:, j] if ui is None else ui + kj * dk[:, j]
-            if ui is None:
-                ui = np.zeros((n, N))
-            weighted = lam * ui
-            u = weighted[0].copy()
-            for i in range(1, n):
-                u += weighted[i]
-            u = -u
-            if self.has_limit:
-                u = np.minimum(np.maximum(u, -spec.torque_limit), spec.torque_limit)
+            ui = np.zeros((n, N)) if ui is None else -ui
+            u = mixed_torque(lam, ui, spec.torque_limit if self.has_limit else None)
             bad_u = ~np.isfinite(u) & ~frozen
             S_new[self.FIRST:] = S[self.FIRST:]
             if frozen.any() or bad_u.any():
