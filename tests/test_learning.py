@@ -275,7 +275,6 @@ def test_operating_points_need_not_be_equilibria():
     plant.get_input_port().FixValue(context, [0.0])
     f0 = plant.EvalTimeDerivatives(context).CopyToVector()
     np.testing.assert_allclose(m.c, f0, rtol=1e-12)  # the affine term is kept
-    np.testing.assert_allclose(m.predict(x, [0.0]), f0, rtol=1e-12)
 
 
 def test_the_pendulum_swings_up_and_balances_with_two_modules():

@@ -9,7 +9,9 @@ operating points x_i, one reward model Q_i per point and the torque cost R, and 
 * the controller u_i = −K_i·wrap(x − x_i) (Eq. 13), with K_i from Drake's ``LinearQuadraticRegulator``
   after Appendix 2's sign trick (:func:`synthesize_controller`).
 
-``wrap`` maps the angle components of a difference to (−π, π].
+``wrap`` maps the angle components of a difference to (−π, π]. The records hold the numbers; the
+engines evaluate the model and the controller (:func:`~mosaic_drake.systems.module.AddMosaicModule` as
+Drake systems for one trial, :class:`~mosaic_drake.systems.batched.BatchedMosaic` for many at once).
 """
 
 from __future__ import annotations
@@ -94,14 +96,6 @@ class Module:
     def error(self, x: np.ndarray) -> np.ndarray:
         """wrap(x − x_i); ``x`` may be a batch (..., nx)."""
         return wrap_angles(np.asarray(x, dtype=float) - self.x, self.angle_indices)
-
-    def predict(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The forward model ẋ̂_i (Eq. 14) for states (..., nx) and torques (..., nu)."""
-        return self.c + self.error(x) @ self.A.T + np.asarray(u, dtype=float) @ self.B.T
-
-    def control(self, x: np.ndarray) -> np.ndarray:
-        """The controller u_i = −K_i·wrap(x − x_i) (Eq. 13) for states (..., nx)."""
-        return -self.error(x) @ self.K.T
 
     def to_dict(self) -> dict:
         """A JSON-ready description (1-based ``index`` and ``flipped_joints``)."""
