@@ -62,7 +62,7 @@ def test_a_direct_collocation_teacher_loads_resamples_reaches_the_goal_and_is_re
 def test_a_time_warped_mosaic_teacher_resamples_onto_the_tick_and_keeps_its_symbols(tmp_path, mosaic_teacher):
     original = mosaic_teacher
     warped = Teacher(t=original.t * 2.5, x=original.x, u=original.u, lam=original.lam)
-    path = save_teacher_csv(tmp_path / "slow.csv", warped)
+    path = save_teacher_csv(tmp_path / "slow.csv", warped, plant="acrobot")  # a bare Teacher records none
     loaded = load_teacher(path)
     np.testing.assert_array_equal(loaded.t, warped.t)  # repr round-trips every float
     np.testing.assert_array_equal(loaded.x, warped.x)
@@ -137,7 +137,29 @@ def test_a_csv_is_read_with_the_named_plants_state_names(tmp_path):
     path = _csv(tmp_path, "t,theta,thetadot\n0,0,0\n0.01,0.1,0\n")
     assert load_teacher(path, plant="pendulum").x.shape == (2, 2)
     with pytest.raises(TeacherFileError, match="missing column"):
-        load_teacher(path)  # the acrobot's names
+        load_teacher(path, plant="acrobot")
+
+
+def test_without_a_plant_a_csv_is_the_plant_whose_state_names_its_header_holds(tmp_path):
+    assert load_teacher(_csv(tmp_path, "t,theta,thetadot\n0,0,0\n0.01,0.1,0\n", "p.csv")).x.shape == (2, 2)
+    # The cart-pole's columns hold the pendulum's two names as well: the plant with the most wins.
+    cartpole = _csv(tmp_path, "t,x,theta,xdot,thetadot\n0,0,0,0,0\n0.01,0,0.1,0,0\n", "c.csv")
+    assert load_teacher(cartpole).x.shape == (2, 4)
+    assert load_teacher(_csv(tmp_path, HEADER + "\n" + GOOD_ROWS, "a.csv")).x.shape[1] == 4  # the acrobot
+    with pytest.raises(TeacherFileError, match="cannot be told") as info:
+        load_teacher(_csv(tmp_path, "t,alpha,alphadot\n0,0,0\n0.01,0.1,0\n", "q.csv"))
+    assert "acrobot: theta1" in str(info.value)
+
+
+def test_a_teacher_without_a_recorded_plant_needs_one_to_be_written_as_csv(tmp_path):
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.io.teacher import Teacher, save_teacher_csv
+
+    bare = Teacher(t=np.array([0.0, 0.01]), x=np.zeros((2, 4)))
+    with pytest.raises(InvalidParameterError) as info:
+        save_teacher_csv(tmp_path / "bare.csv", bare)
+    assert info.value.parameter == "plant"
+    assert load_teacher(save_teacher_csv(tmp_path / "bare.csv", bare, plant="acrobot")).x.shape == (2, 4)
     with pytest.raises(TeacherFileError, match="nor a .csv"):
         load_teacher(_csv(tmp_path, HEADER + "\n" + GOOD_ROWS, name="teacher.txt"))
 

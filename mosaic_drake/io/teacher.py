@@ -53,7 +53,7 @@ import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import TEACHER_STATE_RANGE, InvalidParameterError, MosaicError, check_positive, limit
-from ..plants import PlantSpec, plant_spec
+from ..plants import PLANTS, PlantSpec, plant_spec
 from .files import atomic_write, path_kind
 
 
@@ -135,17 +135,38 @@ class TeacherResolutionWarning(UserWarning):
     """A teacher is sampled coarser than the tick (but not so coarse that it is refused)."""
 
 
-def _as_plant(plant) -> PlantSpec:
-    return plant_spec("acrobot" if plant is None else plant)
+def _as_plant(plant) -> Optional[PlantSpec]:
+    return None if plant is None else plant_spec(plant)
 
 
-def load_teacher(path, plant="acrobot") -> Teacher:
+def _plant_of_header(header: list, fail) -> PlantSpec:
+    """The registered plant a CSV header is for: of the plants whose state names it holds, the one with
+    the most of them (a cart-pole's header holds the pendulum's two names too); when it holds no plant's
+    names in full, the one that shares the most with it (so that the parser names the missing columns).
+    Refused when no plant shares a name with it, or the best are tied."""
+    names = set(header)
+
+    def fit(spec):
+        shared = len(set(spec.state_names) & names)
+        return (shared == len(spec.state_names), shared)
+
+    ranked = sorted(PLANTS.values(), key=fit, reverse=True)
+    if ranked and fit(ranked[0])[1] > 0 and (len(ranked) == 1 or fit(ranked[1]) != fit(ranked[0])):
+        return ranked[0]
+    known = "; ".join(f"{spec.name}: {', '.join(spec.state_names)}" for spec in PLANTS.values())
+    fail(f"the plant cannot be told from its header {header}; give plant (the known plants' state "
+         f"columns: {known}).")
+
+
+def load_teacher(path, plant=None) -> Teacher:
     """Reads a teacher ``.npz`` or ``.csv`` (by its suffix; see the module docstring for both formats).
 
     Args:
         path: the file.
-        plant: a :class:`~mosaic_drake.plants.base.PlantSpec` or a plant's name (default the acrobot):
-            a CSV's state columns are that plant's ``state_names``. An ``.npz`` does not need it.
+        plant: a :class:`~mosaic_drake.plants.base.PlantSpec` or a plant's name: a CSV's state columns
+            are that plant's ``state_names``. Without it, a CSV's plant is the registered plant whose
+            state names its header holds (refused when none or several fit). An ``.npz`` does not
+            need it.
 
     Raises:
         TeacherFileError: the file is missing or malformed; the message names the file and the problem.
@@ -327,7 +348,7 @@ def save_teacher(path, teacher: Teacher) -> Path:
 
 def as_teacher(teacher, plant=None) -> Teacher:
     """A :class:`Teacher`, loading it when given the path of a teacher file (a CSV's columns are
-    ``plant``'s state names, the acrobot's without one); with ``plant`` (a
+    ``plant``'s state names, or those of the plant its header names without one); with ``plant`` (a
     :class:`~mosaic_drake.plants.base.PlantSpec`), checked to hold that plant's states. Not resampled:
     see :func:`resample_to_tick`."""
     if isinstance(teacher, (str, os.PathLike)):
@@ -382,7 +403,7 @@ def _csv_lines(f, fail):
             yield number, row
 
 
-def _load_csv(path: Path, spec: PlantSpec, max_bytes: int = MAX_CSV_BYTES) -> Teacher:
+def _load_csv(path: Path, spec: Optional[PlantSpec], max_bytes: int = MAX_CSV_BYTES) -> Teacher:
     def fail(problem):
         raise TeacherFileError(f"Teacher {path}: {problem}")
 
@@ -419,13 +440,16 @@ def _more_lines_than(f, most: int, chunk: int = MAX_CSV_LINE) -> bool:
             return False
 
 
-def _parse_csv(path: Path, spec: PlantSpec, f, fail, most: int) -> Teacher:
+def _parse_csv(path: Path, spec: Optional[PlantSpec], f, fail, most: int) -> Teacher:
     lines = _csv_lines(f, fail)
     first = next(lines, None)
     if first is None:
-        fail("is empty; a teacher CSV needs a header row (t, " + ", ".join(spec.state_names) + ").")
+        names = "the plant's state names" if spec is None else ", ".join(spec.state_names)
+        fail(f"is empty; a teacher CSV needs a header row (t, {names}).")
     header_line, header = first
     header = [name.strip() for name in header]
+    if spec is None:
+        spec = _plant_of_header(header, fail)
     required = ["t", *spec.state_names]
     expected = ", ".join(required)
     duplicated = sorted({name for name in header if header.count(name) > 1})
@@ -481,10 +505,17 @@ def _parse_csv(path: Path, spec: PlantSpec, f, fail, most: int) -> Teacher:
     return Teacher(t=t, x=x, u=u, lam=lam, source=str(path))
 
 
-def save_teacher_csv(path, teacher: Teacher, plant="acrobot") -> Path:
+def save_teacher_csv(path, teacher: Teacher, plant=None) -> Path:
     """Writes ``teacher`` to ``path`` as a teacher CSV (t, ``plant``'s state names, then ``u`` and
     ``lam_1 … lam_m`` when it has them), atomically; every number round-trips exactly (``repr``).
-    ``config`` and ``log_lam`` are not written (a CSV carries the movement, not its provenance)."""
+    Without ``plant``, the plant its config records (a run's teacher has one). ``config`` and
+    ``log_lam`` are not written (a CSV carries the movement, not its provenance)."""
+    if plant is None:
+        plant = (teacher.config or {}).get("plant") if isinstance(teacher, Teacher) else None
+        if not isinstance(plant, str):
+            raise InvalidParameterError(
+                "plant", "plant must be given: the teacher's config records no plant, and a teacher CSV's "
+                "columns are a plant's state names.")
     spec = _as_plant(plant)
     if teacher.x.shape[1] != spec.num_states:
         raise TeacherFileError(
