@@ -505,9 +505,10 @@ class SuccessRegion(Config):
         self.velocity = check_positive("success.velocity", self.velocity)
         self.stay = check_positive("success.stay", self.stay)
 
-    def inside(self, x: np.ndarray, plant: Optional[PlantSpec] = None) -> np.ndarray:
-        """Per row of x (…, nx): is the state inside the region around ``plant``'s goal (default acrobot)?"""
-        plant = plant_spec("acrobot") if plant is None else plant
+    def inside(self, x: np.ndarray, plant) -> np.ndarray:
+        """Per row of x (…, nx): is the state inside the region around ``plant``'s goal? ``plant``: a
+        :class:`~mosaic_drake.plants.base.PlantSpec` or a plant's name."""
+        plant = plant_spec(plant)
         nq = plant.num_positions
         dx = wrap_angles(np.asarray(x) - plant.goal, plant.angle_indices)
         positions = list(range(nq)) if plant.success_positions is None else list(plant.success_positions)

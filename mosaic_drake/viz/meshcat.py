@@ -413,10 +413,9 @@ def _named(i: int, names) -> str:
     return f" ({names[i - 1]})" if i <= len(names) else ""
 
 
-def legend_text(num_modules: int, names=("hanging", "link 2 up", "link 1 up", "upright"),
-                plant: str = "acrobot") -> str:
+def legend_text(num_modules: int, names=(), plant: str = "plant") -> str:
     """The legend in words, for a live view (the browser shows no HTML legend there); ``names``: the
-    modules' names (a plant's ``module_names``; the default is the acrobot's)."""
+    modules' names (a plant's ``module_names``), ``plant``: its name."""
     rows = [f"module {i} {_COLOR_NAMES[(i - 1) % len(_COLOR_NAMES)]}{_named(i, names)}"
             for i in range(1, num_modules + 1)]
     return (f"λ bars, right of the {plant}, left to right: " + ", ".join(rows)

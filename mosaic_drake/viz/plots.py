@@ -32,7 +32,7 @@ def figure_png(fig: Figure) -> bytes:
     return buffer.getvalue()
 
 
-def plot_phase(ax, x, lam, *, plant: PlantSpec | str = "acrobot", every: int = 4, title: str = "") -> None:
+def plot_phase(ax, x, lam, *, plant: PlantSpec | str, every: int = 4, title: str = "") -> None:
     """θ1–θ2 trajectory marked by the dominant module (Figs. 6–7, left column).
 
     For a plant with one angle (the pendulum, the cart-pole) the phase portrait θ–θ̇ of that angle.
