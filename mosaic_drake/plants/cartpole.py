@@ -100,6 +100,12 @@ class CartPoleParameters:
     g: float  # gravity magnitude [m/s²]
 
 
+def _layout(holds: bool, problem: str) -> None:
+    if not holds:
+        raise MosaicError(f"{CARTPOLE_SDF}: {problem}; the cart-pole's closed-form dynamics assume a cart "
+                          "along world x, a pin at its origin about ±y and the pole's centre of mass below it.")
+
+
 @functools.lru_cache(maxsize=1)
 def cartpole_parameters() -> CartPoleParameters:
     """Reads M, m, L, I, damping and g from the parsed SDF (once; cached).
@@ -112,14 +118,17 @@ def cartpole_parameters() -> CartPoleParameters:
     plant = _parse_cartpole()
     cart, pole = plant.GetBodyByName("Cart"), plant.GetBodyByName("Pole")
     slider, pin = plant.GetJointByName("CartSlider"), plant.GetJointByName("PolePin")
-    assert np.allclose(slider.translation_axis(), [1.0, 0.0, 0.0]), slider.translation_axis()
     axis = np.asarray(pin.revolute_axis())
-    assert np.allclose(np.abs(axis), [0.0, 1.0, 0.0]), axis
-    assert np.allclose(pin.frame_on_parent().GetFixedPoseInBodyFrame().GetAsMatrix4(), np.eye(4))
+    _layout(np.allclose(slider.translation_axis(), [1.0, 0.0, 0.0]),
+            f"CartSlider moves along {slider.translation_axis()}, not world x")
+    _layout(np.allclose(np.abs(axis), [0.0, 1.0, 0.0]), f"PolePin turns about {axis}, not ±y")
+    _layout(np.allclose(pin.frame_on_parent().GetFixedPoseInBodyFrame().GetAsMatrix4(), np.eye(4)),
+            "PolePin is not at the cart's origin")
     # The pole's centre of mass in the pin's child frame, at θ = 0.
     X_PinPole = pin.frame_on_child().GetFixedPoseInBodyFrame().inverse()
     p_com = X_PinPole.multiply(pole.default_com())
-    assert abs(p_com[0]) < 1e-15 and abs(p_com[1]) < 1e-15 and p_com[2] < 0.0, p_com  # below the pin
+    _layout(abs(p_com[0]) < 1e-15 and abs(p_com[1]) < 1e-15 and p_com[2] < 0.0,
+            f"the pole's centre of mass is at {p_com} from the pin at θ = 0, not straight below it")
     L = float(-p_com[2])
     # Rotational inertia of the pole about its centre of mass, about the pin axis.
     I_Bo = pole.default_rotational_inertia().CopyToFullMatrix3()
@@ -127,7 +136,7 @@ def cartpole_parameters() -> CartPoleParameters:
     m = float(pole.default_mass())
     I_com = I_Bo - m * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
     gravity = np.asarray(plant.gravity_field().gravity_vector())
-    assert np.allclose(gravity[:2], 0.0) and gravity[2] < 0.0, gravity
+    _layout(np.allclose(gravity[:2], 0.0) and gravity[2] < 0.0, f"gravity is {gravity}, not along −z")
     if not (np.isclose(m, CARTPOLE_POLE_MASS, rtol=1e-12) and np.isclose(L, CARTPOLE_POLE_COM, rtol=1e-12)):
         raise MosaicError(
             f"{CARTPOLE_SDF} has a pole of m = {m:g} kg at L = {L:g} m; the cart-pole's reward models "
@@ -241,7 +250,7 @@ PLANT = PlantSpec(
     success_positions=CARTPOLE_SUCCESS_POSITION_INDICES,
     receptive_field=(1.0, 1.0, 2.0, 4.0),  # [m, rad, m/s, rad/s]; a guess, not tuned
     height=cartpole_pole_height,
-    top=0.5,
+    top=CARTPOLE_POLE_COM,  # the pole's centre of mass, upright (the first parse checks it against the SDF)
     derivative=cartpole_derivative,
     input_name="force",
     input_unit="N",

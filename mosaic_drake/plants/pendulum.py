@@ -1,7 +1,8 @@
 """A second plant: Drake's ``PendulumPlant`` swung up by two MOSAIC modules.
 
 State x = (θ, θ̇) [rad, rad/s], θ = 0 hanging down; input τ [N·m] at the pivot. Drake's default
-parameters: mass 1 kg, length 0.5 m, damping 0.1 N·m·s/rad, gravity 9.81 m/s². The modules sit at the
+parameters, read from ``PendulumParams`` (today mass 1 kg, length 0.5 m, damping 0.1 N·m·s/rad,
+gravity 9.81 m/s²). The modules sit at the
 bottom (θ = 0: its reward Hessian is negative, so the sign trick makes an energy-pumping, destabilizing
 controller) and at the top (θ = π: a balancing LQR). The reward has the shape of the paper's Eq. 19,
 r(θ) = −½·m·l·cos θ (height, without g), so Q_i = −∇²r(x_i).
@@ -10,15 +11,17 @@ r(θ) = −½·m·l·cos θ (height, without g), so Q_i = −∇²r(x_i).
 from __future__ import annotations
 
 import numpy as np
-from pydrake.examples import PendulumPlant
+from pydrake.examples import PendulumParams, PendulumPlant
 from pydrake.systems.framework import DiagramBuilder
 
 from ..core.modules import build_modules
 from .base import PlantSpec
 
 PENDULUM_OPERATING_POINTS = np.array([[0.0, 0.0], [np.pi, 0.0]])
-#: Drake's ``PendulumParams`` defaults [kg, m, N·m·s/rad, m/s²].
-MASS, LENGTH, DAMPING, GRAVITY = 1.0, 0.5, 0.1, 9.81
+_DRAKE_DEFAULTS = PendulumParams()
+#: Drake's ``PendulumParams`` defaults [kg, m, N·m·s/rad, m/s²], read from Drake.
+MASS, LENGTH, DAMPING, GRAVITY = (float(_DRAKE_DEFAULTS.mass()), float(_DRAKE_DEFAULTS.length()),
+                                  float(_DRAKE_DEFAULTS.damping()), float(_DRAKE_DEFAULTS.gravity()))
 
 
 def AddPendulum(builder: DiagramBuilder, *, name: str = "pendulum") -> PendulumPlant:
