@@ -13,7 +13,7 @@ The equations, in the order a tick computes them:
 * e_i = Σ_j r_ij² (Eq. 2 on the residuals r_i = ẋ̂_i − ẋ), summed over j left to right
   (:func:`squared_errors`);
 * E_i = a·E_i + (1 − a)·e_i with a = exp(−dt/ε) (Eq. 7 exactly discretized; a = 0: E = e, and the
-  callers skip the step; :func:`brief_average`);
+  callers skip the step; :func:`brief_average`, a per trial by :func:`brief_average_decays`);
 * without a prior, z_i = (min_j E_j − E_i)·c with c = 1/2σ²; with log λ̂,
   z_i = log λ̂_i − (E_i − min_{j allowed} E_j)·c, then shifted by max_j z_j (Eq. 4 in the log domain;
   log λ̂_j = −inf excludes module j; :func:`logits`);
@@ -22,17 +22,19 @@ The equations, in the order a tick computes them:
 * u_k = Σ_i λ_i·u_ik (Eq. 18), summed left to right, clipped to ±limit when there is a limit
   (:func:`mixed_torque`).
 
-The array functions take the sums over modules and components as Python loops in a fixed order, never
-a numpy reduction (``np.sum`` adds 8 or more terms pairwise, in an order that depends on the layout), so
-a trial's numbers do not depend on N or on its place among the trials, and they are the scalar tick's
-numbers bit for bit (same operations in the same order). They set no floating-point error state: an
-overflow in z is a weight of exactly 0, and callers silence it as they see fit.
+The array functions add over modules, positions and components in Python loops in a fixed order, never
+with ``np.sum`` (which adds 8 or more terms pairwise, in an order that depends on the layout); minima and
+maxima are exact in any order. So a trial's numbers do not depend on N or on its place among the trials,
+and they are the scalar tick's numbers bit for bit (the same operations in the same order, wherever
+numpy's exp is the C library's, which ``math.exp`` is; numpy's AVX-512 exp may round differently). They set no floating-point error state: an overflow
+in z is a weight of exactly 0, and callers silence the warning as they see fit.
 
-The symbolic prior's belief over positions (:mod:`mosaic_drake.core.symbolic`) steps by
-:func:`symbolic_predict` (step 1), :func:`symbolic_log_prior` (step 2, before E_k) and
-:func:`symbolic_update` (steps 3–4: the update with E_k and the clock fallback), on the per-position
-tables of :class:`SymbolicTables`, positions on axis 0. :func:`tick_source` shows the generated code of
-the scalar tick.
+The symbolic prior's belief over positions (the four steps of :mod:`mosaic_drake.core.symbolic`) steps
+by :func:`symbolic_predict` (step 1), :func:`symbolic_log_prior` (step 2, before E_k) and
+:func:`symbolic_update` (step 3, the update with E_k, then step 4, :func:`symbolic_fallback`), on the
+per-position tables of :class:`SymbolicTables`, positions on axis 0: the batched engine runs all four,
+:class:`~mosaic_drake.core.symbolic.SymbolicBelief` steps 1 and 4 (see there why not 2 and 3).
+:func:`tick_source` shows the generated code of the scalar tick.
 """
 
 from __future__ import annotations
