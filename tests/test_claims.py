@@ -2,10 +2,8 @@
 
 import pytest
 
-from mosaic_drake.experiments.study import (
-    CLAIMS,
-    LOOSE_CLAIMS,
-    PAPER_SENTENCES,
+from mosaic_drake.experiments.claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES
+from mosaic_drake.experiments.paper_claims import (
     has_a_2_before_the_first_3,
     pumps_before_swinging_up,
     rate_rises,
@@ -66,3 +64,91 @@ def test_every_strict_claim_the_paper_states_loosely_quotes_its_sentence_and_kee
         assert claim in CLAIMS and len(PAPER_SENTENCES[claim].split()) > 10
         assert f"{claim}-loose" in LOOSE_CLAIMS
     assert not set(CLAIMS) & set(LOOSE_CLAIMS)
+
+
+# --- a claim is one declaration -----------------------------------------------------------------
+
+@pytest.fixture
+def only_these_claims():
+    """The registry emptied for the test (the paper's claims put back after it)."""
+    from mosaic_drake.experiments.claims import REGISTRY
+
+    saved = dict(REGISTRY)
+    REGISTRY.clear()
+    yield REGISTRY
+    REGISTRY.clear()
+    REGISTRY.update(saved)
+
+
+def _mostly_succeeds(evidence):
+    from mosaic_drake.experiments.claims import Cell
+
+    rate = evidence.rate(Cell(R=0.002, teacher_R=0.002))
+    return {"holds": rate["rate"] > 0.5, "rate": rate["rate"], "ci": rate["ci"]}
+
+
+def test_a_claim_declared_here_is_registered_and_scored_by_the_study(tmp_path, only_these_claims):
+    from mosaic_drake.experiments.claims import Cell, Claim, register_claim
+    from mosaic_drake.experiments.study import LITERAL, StudySettings, report_markdown, run_study
+
+    register_claim(Claim("imitating-the-fig7-teacher-works", "imitating the R = 0.002 teacher, R = 0.002 from "
+                         "π/12 mostly succeeds", (Cell(R=0.002, teacher_R=0.002),), _mostly_succeeds))
+    register_claim(Claim("alone-rate", "reported, not scored", (Cell(R=0.002),),
+                         lambda evidence: {"holds": True, "rate": evidence.rate(Cell(R=0.002))["rate"]}, scored=False))
+    study = run_study([LITERAL], StudySettings(trials=2, candidates=3, duration=20.0), tmp_path, workers=1)
+    reading, = study["readings"]
+    mine, reported = reading["claims"]
+    assert (mine["id"], mine["scored"], reported["id"], reported["scored"]) == (
+        "imitating-the-fig7-teacher-works", True, "alone-rate", False)
+    assert 0.0 <= mine["rate"] <= 1.0 and mine["ci"][0] <= mine["rate"] <= mine["ci"][1]
+    assert reading["score"] == int(mine["holds"])  # the unscored one does not count
+    assert set(reading["cells"]) == {"R=0.002 from 0.2618 imitating R=0.002", "R=0.002 from 0.2618"}
+    assert list(reading["teachers"]) == ["0.002"]
+    assert "`imitating-the-fig7-teacher-works`" in report_markdown(study)
+
+
+def test_a_new_claim_makes_a_stored_reading_stale(only_these_claims):
+    from mosaic_drake.experiments.claims import Cell, Claim, register_claim, unregister_claim
+    from mosaic_drake.experiments.study import LITERAL, StudySettings, reading_key
+
+    settings = StudySettings(trials=2)
+    before = reading_key(LITERAL, settings)
+    register_claim(Claim("x", "x", (Cell(R=0.002),), _mostly_succeeds))
+    assert reading_key(LITERAL, settings) != before
+    unregister_claim("x")
+    assert reading_key(LITERAL, settings) == before
+
+
+@pytest.mark.parametrize("fields, parameter", [
+    (dict(id="two words"), "id"),
+    (dict(id=""), "id"),
+    (dict(cells=()), "cells"),
+    (dict(cells=[0.002]), "cells"),
+    (dict(score="not callable"), "score"),
+])
+def test_a_malformed_claim_is_refused_by_name(fields, parameter):
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.experiments.claims import Cell, Claim
+
+    values = dict(id="ok", checks="ok", cells=(Cell(R=0.002),), score=_mostly_succeeds)
+    values.update(fields)
+    with pytest.raises(InvalidParameterError) as info:
+        Claim(**values)
+    assert info.value.parameter == parameter
+
+
+def test_a_claim_id_is_registered_once_and_a_cell_is_checked(only_these_claims):
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.experiments.claims import Cell, Claim, register_claim, unregister_claim
+
+    register_claim(Claim("once", "once", (Cell(R=0.002),), _mostly_succeeds))
+    with pytest.raises(InvalidParameterError, match="already registered"):
+        register_claim(Claim("once", "again", (Cell(R=0.002),), _mostly_succeeds))
+    with pytest.raises(InvalidParameterError) as info:
+        unregister_claim("never")
+    assert info.value.parameter == "claim_id"
+    for bad, parameter in ((dict(R=-1.0), "R"), (dict(R=0.002, teacher_R=0.0), "teacher_R"),
+                           (dict(R=0.002, start=[0.1, 0, 0, 0]), "start")):
+        with pytest.raises(InvalidParameterError) as info:
+            Cell(**bad)
+        assert info.value.parameter == parameter

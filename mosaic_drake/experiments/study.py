@@ -3,9 +3,10 @@
 The paper fixes R, σ = 1, σ_obs = 2, ε = 0.02 for observation and the 30 s limit, but not the torque
 limit, the averaging in control, how the λ ↔ u loop is broken, the integrator, the success region, or
 which teacher run is imitated. A *reading* fixes all of them (:class:`Reading`); :func:`run_study`
-runs, per reading, the Fig. 8 grid (7 R × with/without imitation), Fig. 6's runs (R = 0.0009, 0.001,
-0.002 from θ1 = π/6) and Fig. 7's (R = 0.002 from π/12, with and without imitating the π/6 teacher) on
-the batched engine, and scores each claim (:data:`CLAIMS`) with Wilson 95 % intervals.
+runs, per reading, the cells of trials the registered claims declare (:mod:`.claims`; the paper's are
+in :mod:`.paper_claims`: the Fig. 8 grid, 7 R × with/without imitation, Fig. 6's runs from θ1 = π/6
+and Fig. 7's from π/12) on the batched engine, each cell once, and scores each claim on them, with
+Wilson 95 % intervals. A new claim is one declaration (:func:`~.claims.register_claim`).
 
 Each finished reading is stored as its own JSON file under ``OUT/readings/`` at once, named by a
 digest of the reading and the study's settings, so a rerun reuses it and a study stopped part-way
@@ -41,92 +42,12 @@ from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
 from ..core.symbolic import symbolic_schedule
-from .config import MAX_TEACHER_CANDIDATES, PAPER_R_VALUES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
+from . import paper_claims  # noqa: F401  (registers the paper's claims)
+from .claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, TEACHER_START, Evidence
+from .config import MAX_TEACHER_CANDIDATES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
 from .pool import check_scheduler_address, cluster, run_tasks
-from .sweep import summarize
 
-#: The claims of Sec. 3.2.2 and 3.3.2, by id: what each checks (the paper's sentence is in
-#: :data:`PAPER_SENTENCES`). The ``-loose`` ones are the earlier, looser readings of three of them, kept
-#: beside the strict ones; they do not count in a reading's score.
-CLAIMS = {
-    "fails-alone-0.01": "no success without imitation at R = 0.01",
-    "fails-alone-0.005": "no success without imitation at R = 0.005",
-    "imitation-rescues": "with imitation, R = 0.005 and 0.01 succeed (rate ≥ 0.5 at both)",
-    "imitation-raises-rate": "at every other R where the rate alone is below 1, imitation raises it "
-                             "significantly (one-sided two-proportion z > 1.645; at least one such R)",
-    "imitation-faster": "mean time to goal shorter with imitation at every R but 0.0001 (the paper's exception)",
-    "fig7-no-rotation": "the teacher does not turn link 2 a full turn; most of Fig. 7's imitating learners "
-                        "(R = 0.002 from π/12) reach the goal without a full turn; most alone reach it after one",
-    "fig6-pumping": "at R = 0.0009, 0.001, 0.002 from π/6, most runs alternate the postures of modules 1 "
-                    "and 2 before the first 3: only 1s and 2s before it, starting 1-2, at least two 2s",
-}
-
-#: The looser readings, reported beside the strict claims and not scored.
-LOOSE_CLAIMS = {
-    "imitation-raises-rate-loose": "at every R the rate with imitation is not significantly below the rate alone",
-    "fig7-no-rotation-loose": "most imitating Fig. 7 learners do not turn link 2 a full turn; most alone do",
-    "fig6-pumping-loose": "at R = 0.0009, 0.001, 0.002, most runs have a 2 anywhere before the first 3",
-}
-
-#: The paper's own sentences behind the three claims it states most loosely (Sec. 3.2.2, 3.3.1, 3.3.2).
-PAPER_SENTENCES = {
-    "fig6-pumping": "a posture in which the upper body and foot are raised (θ1 = 0, θ2 = 0) and a posture in "
-                    "which only the foot is lifted (θ1 = 0, θ2 = π) are alternated several times with R = "
-                    "0.0009, 0.001, and then a posture in which only the upper body is lifted (θ1 = π, θ2 = π) "
-                    "is implemented; the transition is 1-2-1-2-1-3-4-… (and 1-2-1-2-1-2-1-3-4-1-3-4 at R = 0.002)",
-    "imitation-raises-rate": "The success rate rises for any other parameter, meaning that imitation can "
-                             "provide more robust swing-up.",
-    "fig7-no-rotation": "When started from an initial value of θ1 = π/12 without using imitation, link 2 "
-                        "slowly decreased its speed while rotating and came to rest at the inversion point "
-                        "after link 1 swung up. When observing and imitating the movement pattern …, link 2 "
-                        "came to rest at the inversion point without rotating after link 1 swung up.",
-}
-
-
-def pumps_before_swinging_up(symbols: str) -> bool:
-    """Fig. 6's pumping as the paper describes it: a 3 comes, and before the first 3 there are only 1s
-    and 2s, starting 1-2, with at least two 2s (the two postures "alternated several times").
-    ``1-2-1-2-1-3-4`` pumps; ``1-4-2-4-3`` (module 4, upright, acting at the bottom) does not."""
-    tokens = symbols.split("-") if symbols else []
-    if "3" not in tokens:
-        return False
-    before = tokens[:tokens.index("3")]
-    return before[:2] == ["1", "2"] and set(before) <= {"1", "2"} and before.count("2") >= 2
-
-
-def has_a_2_before_the_first_3(symbols: str) -> bool:
-    """The looser reading of Fig. 6's pumping: any 2 before the first 3 (or anywhere without a 3)."""
-    tokens = symbols.split("-") if symbols else []
-    return "2" in tokens[:tokens.index("3") if "3" in tokens else len(tokens)]
-
-
-def rate_rises(imitating: dict, alone: dict) -> Optional[bool]:
-    """Whether imitation's rate is significantly above the rate alone (one-sided z > 1.645, 95 %); None
-    where the rate alone is already 1, so it cannot rise (the claim is not tested there)."""
-    if alone["successes"] == alone["trials"]:
-        return None
-    return _z(imitating, alone) > 1.645
-
-
-def stops_without_turning(turned: list, reached: list, teacher_turned: bool) -> bool:
-    """Fig. 7: the teacher does not turn link 2 a full turn, most imitating learners reach the goal
-    without one; ``turned``/``reached`` are per-trial flags {False: alone, True: imitating}. Most
-    learners alone must reach the goal after a full turn. (The paper's "after link 1 swung up" orders
-    the turn and the swing; the batched engine records no time of the turn, so that is not checked.)"""
-    imitating, alone = fig7_fractions(turned, reached)
-    return (not teacher_turned) and imitating > 0.5 and alone > 0.5
-
-
-def fig7_fractions(turned: dict, reached: dict) -> tuple[float, float]:
-    """The fractions of imitating learners that reach the goal without a full turn of link 2, and of
-    learners alone that reach it after one (flags as in :func:`stops_without_turning`)."""
-    imitating = np.mean([r and not t for t, r in zip(turned[True], reached[True])])
-    alone = np.mean([r and t for t, r in zip(turned[False], reached[False])])
-    return float(imitating), float(alone)
-
-
-FIG6_R = (0.0009, 0.001, 0.002)
 TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 
 
@@ -215,12 +136,12 @@ def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> l
 
 
 def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tuple[Teacher, dict]:
-    """The torque-cost-R candidates from π/6 under the reading; the first that succeeds and stays, or
-    the one of median time to goal among those that do. The others (diverged, failed, fell) are named
-    in the info's ``skipped``; only when none works is it refused."""
-    start = (math.pi / 6, 0.0, 0.0, 0.0)
+    """The torque-cost-R candidates from :data:`~mosaic_drake.experiments.claims.TEACHER_START` under
+    the reading; the first that succeeds and stays, or the one of median time to goal among those that
+    do. The others (diverged, failed, fell) are named in the info's ``skipped``; only when none works is
+    it refused."""
     seeds = [10_000 + s for s in range(settings.candidates)]
-    runs = _batch([_trial(modules[R], start, s, reading) for s in seeds], [], reading, settings, states=True)
+    runs = _batch([_trial(modules[R], TEACHER_START, s, reading) for s in seeds], [], reading, settings, states=True)
     good = [(r.time_to_goal, s, r) for s, r in zip(seeds, runs) if r.success and r.stays]
     # A candidate that diverged or failed is skipped like one that did not swing up, and named.
     skipped = [{"seed": s, "reason": r.error or ("swung up but did not stay up" if r.success
@@ -240,103 +161,38 @@ def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tu
                      "skipped": skipped}
 
 
-def _rate(results, R: float, imitation: bool) -> dict:
-    """A cell's successes, rate, Wilson interval, mean first entry into the goal region (``mean_time``,
-    Fig. 8(b)'s reading and the one ``imitation-faster`` compares) and mean settle time (the sweep's
-    summary)."""
-    cell = summarize(R, imitation, results)
-    return {"successes": cell.successes, "trials": cell.trials, "rate": cell.success_rate,
-            "ci": [cell.ci_low, cell.ci_high], "mean_time": cell.mean_time,
-            "mean_settle_time": cell.mean_settle_time}
-
-
-def _z(a: dict, b: dict) -> float:
-    """The two-proportion z of a's rate over b's."""
-    p = (a["successes"] + b["successes"]) / (a["trials"] + b["trials"])
-    if p in (0.0, 1.0):
-        return 0.0
-    return (a["rate"] - b["rate"]) / math.sqrt(p * (1 - p) * (1 / a["trials"] + 1 / b["trials"]))
-
-
-def run_reading(reading: Reading, settings: StudySettings) -> dict:
-    """One reading: its runs and the scored claims (a JSON-ready dict)."""
+def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
+    """One reading: the cells the claims declare, each run once on one batch, and every claim scored on
+    them (a JSON-ready dict). ``claims``: the claims to score, default every registered one
+    (:data:`~mosaic_drake.experiments.claims.REGISTRY`), in their order."""
+    claims = list(REGISTRY.values()) if claims is None else list(claims)
     spec = plant_spec("acrobot")
-    costs = sorted(set(PAPER_R_VALUES) | set(FIG6_R))
+    cells = list(dict.fromkeys(cell for claim in claims for cell in claim.cells))  # each once, in order
+    imitated = sorted({(cell.teacher_R, cell.R) for cell in cells if cell.imitation})
+    costs = sorted({cell.R for cell in cells} | {teacher_R for teacher_R, _ in imitated})
     modules = {R: tuple(spec.modules(R)) for R in costs}
-    teacher, teacher_info = _teacher(reading, settings, modules, 0.001)  # Fig. 8's teacher
-    fig7_teacher, fig7_info = _teacher(reading, settings, modules, 0.002)  # Fig. 7's (Sec. 3.3.1)
-    tables = [observe(teacher, config=ObserveConfig(R=R), modules=modules[R]).log_lam for R in PAPER_R_VALUES]
-    tables.append(observe(fig7_teacher, config=ObserveConfig(R=0.002), modules=modules[0.002]).log_lam)
+    teachers = {R: _teacher(reading, settings, modules, R) for R in sorted({t for t, _ in imitated})}
+    tables = [observe(teachers[teacher_R][0], config=ObserveConfig(R=R), modules=modules[R]).log_lam
+              for teacher_R, R in imitated]
     schedules = None
     if settings.prior == "symbolic":
         schedules = [tuple(tuple(v.tolist()) for v in symbolic_schedule(table, 0.01)) for table in tables]
-    learner = (math.pi / 12, 0.0, 0.0, 0.0)
     seeds = [settings.seed + j for j in range(settings.trials)]
-    trials, cells = [], []
-    for i, R in enumerate(PAPER_R_VALUES):
-        for imitation in (False, True):
-            cells.append(("fig8", R, imitation))
-            trials += [_trial(modules[R], learner, s, reading, prior=i if imitation else None,
-                              schedules=schedules) for s in seeds]
-    for R in FIG6_R:
-        cells.append(("fig6", R, False))
-        trials += [_trial(modules[R], (math.pi / 6, 0.0, 0.0, 0.0), s, reading) for s in seeds]
-    cells.append(("fig7", 0.002, True))
-    trials += [_trial(modules[0.002], learner, s, reading, prior=len(PAPER_R_VALUES), schedules=schedules)
-               for s in seeds]
+    trials = []
+    for cell in cells:
+        prior = imitated.index((cell.teacher_R, cell.R)) if cell.imitation else None
+        trials += [_trial(modules[cell.R], cell.start, s, reading, prior=prior, schedules=schedules) for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
-    by_cell = {cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)}
-    fig8 = {(R, imitation): _rate(by_cell[("fig8", R, imitation)], R, imitation)
-            for R in PAPER_R_VALUES for imitation in (False, True)}
-    claims = []
-
-    def claim(id_, holds, scored=True, **numbers):
-        claims.append({"id": id_, "holds": bool(holds), "scored": scored, **numbers})
-
-    for R in (0.01, 0.005):
-        alone = fig8[(R, False)]
-        claim(f"fails-alone-{R:g}", alone["successes"] == 0, rate=alone["rate"], ci=alone["ci"])
-    rescued = [fig8[(R, True)] for R in (0.005, 0.01)]
-    claim("imitation-rescues", all(r["rate"] >= 0.5 for r in rescued),
-          rates=[r["rate"] for r in rescued], ci=[r["ci"] for r in rescued])
-    z = {R: _z(fig8[(R, True)], fig8[(R, False)]) for R in PAPER_R_VALUES}
-    others = [R for R in PAPER_R_VALUES if R not in (0.005, 0.01)]
-    rises = {f"{R:g}": rate_rises(fig8[(R, True)], fig8[(R, False)]) for R in others}
-    claim("imitation-raises-rate", all(v is not False for v in rises.values()) and any(rises.values()),
-          per_R=rises, z={f"{R:g}": round(z[R], 3) for R in others}, trials_per_cell=settings.trials,
-          rates={f"{R:g}": [fig8[(R, False)]["rate"], fig8[(R, True)]["rate"]] for R in others})
-    claim("imitation-raises-rate-loose", all(v > -1.96 for v in z.values()), scored=False,
-          z={f"{R:g}": round(v, 3) for R, v in z.items()})
-    faster = {}
-    for R in PAPER_R_VALUES:
-        alone, imitating = fig8[(R, False)]["mean_time"], fig8[(R, True)]["mean_time"]
-        faster[f"{R:g}"] = (imitating is not None) and (alone is None or imitating < alone)
-    claim("imitation-faster", all(v for R, v in faster.items() if R != "0.0001"), per_R=faster,
-          mean_times={f"{R:g}": [fig8[(R, False)]["mean_time"], fig8[(R, True)]["mean_time"]]
-                      for R in PAPER_R_VALUES})
-    # Fig. 7: R = 0.002 from π/12, alone or imitating the R = 0.002 π/6 teacher: a full turn of link 2
-    # is an excursion of θ2 of 2π or more.
-    fig7 = {imitation: by_cell[("fig7" if imitation else "fig8", 0.002, imitation)] for imitation in (False, True)}
-    turned = {k: [r.excursion[1] >= 2 * math.pi for r in v] for k, v in fig7.items()}
-    reached = {k: [bool(r.success) for r in v] for k, v in fig7.items()}
-    teacher_turned = bool(np.ptp(fig7_teacher.x[:, 1]) >= 2 * math.pi)
-    imitating_fraction, alone_fraction = fig7_fractions(turned, reached)
-    claim("fig7-no-rotation", stops_without_turning(turned, reached, teacher_turned),
-          teacher_turns=teacher_turned, trials_per_cell=settings.trials,
-          reached_without_turn_imitating=imitating_fraction, reached_after_turn_alone=alone_fraction)
-    claim("fig7-no-rotation-loose", np.mean(turned[False]) > 0.5 and np.mean(turned[True]) < 0.5, scored=False,
-          full_turn_alone=float(np.mean(turned[False])), full_turn_imitating=float(np.mean(turned[True])))
-    pumping, loose = {}, {}
-    for R in FIG6_R:
-        sequences = [r.symbols or "" for r in by_cell[("fig6", R, False)]]
-        pumping[f"{R:g}"] = float(np.mean([pumps_before_swinging_up(q) for q in sequences]))
-        loose[f"{R:g}"] = float(np.mean([has_a_2_before_the_first_3(q) for q in sequences]))
-    claim("fig6-pumping", all(v > 0.5 for v in pumping.values()), pumping_fraction=pumping,
-          trials_per_cell=settings.trials)
-    claim("fig6-pumping-loose", all(v > 0.5 for v in loose.values()), scored=False, pumping_fraction=loose)
-    return {"params": _params(reading), "claims": claims, "score": sum(c["holds"] for c in claims if c["scored"]),
-            "teacher": teacher_info, "fig7_teacher": fig7_info, "fig8": {f"{R:g}/{'with' if imitation else 'without'}": v
-                                              for (R, imitation), v in fig8.items()}}
+    evidence = Evidence({cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)},
+                        {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials)
+    scored = []
+    for claim in claims:
+        numbers = dict(claim.score(evidence))
+        holds = numbers.pop("holds")
+        scored.append({"id": claim.id, "holds": bool(holds), "scored": claim.scored, **numbers})
+    return {"params": _params(reading), "claims": scored, "score": sum(c["holds"] for c in scored if c["scored"]),
+            "teachers": {f"{R:g}": info for R, (_, info) in teachers.items()},
+            "cells": {cell.label(): evidence.rate(cell) for cell in cells}}
 
 
 def _params(reading: Reading) -> dict:
@@ -359,10 +215,24 @@ def code_version() -> str:
     return f"{version}+{digest.hexdigest()[:12]}"
 
 
+def claims_fingerprint() -> list:
+    """What the registered claims are, for :func:`reading_key`: each one's id, cells, whether it is
+    scored and its score function (name and compiled code), so a claim registered, changed or removed
+    outside the package (a user's file, a test) makes a stored reading stale."""
+    def code(function) -> str:
+        body = getattr(function, "__code__", None)
+        raw = b"" if body is None else body.co_code + repr(body.co_consts).encode()
+        name = f"{getattr(function, '__module__', '?')}.{getattr(function, '__qualname__', repr(function))}"
+        return f"{name}:{hashlib.sha256(raw).hexdigest()[:12]}"
+
+    return [[c.id, [cell.label() for cell in c.cells], c.scored, code(c.score)] for c in REGISTRY.values()]
+
+
 def reading_key(reading: Reading, settings: StudySettings) -> str:
-    """The name of a reading's stored file: a digest of the reading, the settings and :func:`code_version`."""
-    text = json.dumps({"reading": asdict(reading), "settings": asdict(settings), "code": code_version()},
-                      sort_keys=True)
+    """The name of a reading's stored file: a digest of the reading, the settings, :func:`code_version`
+    and the registered claims (:func:`claims_fingerprint`)."""
+    text = json.dumps({"reading": asdict(reading), "settings": asdict(settings), "code": code_version(),
+                       "claims": claims_fingerprint()}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -440,8 +310,10 @@ def run_study(
 ) -> dict:
     """Runs (or reuses) every reading, storing each as it finishes; returns the study as a dict.
 
-    A reading is stored under ``OUT/readings/`` by :func:`reading_key` (a digest of the reading, the
-    settings and :func:`code_version`), with that key, the code version and a digest of the result in
+    Every registered claim is scored (:data:`~mosaic_drake.experiments.claims.REGISTRY`): local workers
+    are forked and see a claim registered in the calling process; on a Dask cluster, register it in a
+    module the workers import. A reading is stored under ``OUT/readings/`` by :func:`reading_key` (a
+    digest of the reading, the settings, :func:`code_version` and the registered claims), with that key, the code version and a digest of the result in
     the file. A stored file is reused only when it parses and all of these match; any other (truncated,
     empty, binary, another reading's, another version's) is set aside as ``<name>.rejected`` and the
     reading is run again, said so through ``notice(message)`` (default: a
