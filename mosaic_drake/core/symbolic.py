@@ -21,12 +21,15 @@ Then a log-belief ℓ over positions j = 1..m, one-hot at j = 1, and per tick k 
    ℓ is shifted one position forward (ℓ(j) ← ℓ(j−1), ℓ(1) ← −inf, the last position absorbs what is
    shifted into it) and the count restarts at 0 on the new argmax.
 
-The steps are :mod:`mosaic_drake.core.tick`'s (:func:`~mosaic_drake.core.tick.symbolic_predict`,
+The same steps for many beliefs at once, positions on axis 0 and the beliefs on the last, are
+:mod:`mosaic_drake.core.tick`'s (:func:`~mosaic_drake.core.tick.symbolic_predict`,
 :func:`~mosaic_drake.core.tick.symbolic_log_prior`, :func:`~mosaic_drake.core.tick.symbolic_update`), which
-the batched engine runs for many beliefs at once on :attr:`SymbolicBelief.tables`. :class:`SymbolicBelief`
-runs steps 1 and 4 through them; its steps 2 and 3 normalize with numpy's own sums, which add 8 or more
-terms (positions or modules) pairwise where the kernel adds them left to right, so for such schedules
-its numbers may differ from the batched engine's in the last bits (below 8 they are the same).
+the batched engine runs on the beliefs' :attr:`SymbolicBelief.tables`. :class:`SymbolicBelief` is the
+one-belief form, which the per-trial engine steps every tick: step 1 is the kernel's; steps 2–4 are
+its own, on 1-D arrays and Python ints (for one belief the kernel's array fallback alone took about as
+long as the rest of the update). Their numbers are the kernel's bit for bit below 8 positions and 8
+modules; from 8 terms on, numpy's sums in steps 2 and 3 add pairwise where the kernel adds left to
+right, so they may differ in the last bits.
 
 Choices the rule leaves open: a short FIRST run has no previous run and is merged into the next;
 the tick count starts at 0 on position 1 and tick k's update counts as one tick on its argmax; the
@@ -41,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InvalidParameterError, check_finite_array, check_int, check_positive
-from .tick import SymbolicTables, symbolic_fallback, symbolic_predict
+from .tick import SymbolicTables, symbolic_predict
 
 #: The prior's floor: hard enough that the learner's own likelihood gaps (10–10³ nats per tick) cannot
 #: override it (1e-6, 13.8 nats, is overridden and the imitation vanishes), still finite in log.
@@ -213,9 +216,16 @@ class SymbolicBelief:
         with np.errstate(over="ignore"):  # an overflow is a weight of exactly 0, as in the mixer
             ell = ell - (err - err[alive].min()) * self._inv_two_sigma_sq
         ell = ell - _logsumexp(ell)
-        ell, top, ticks = symbolic_fallback(ell[:, None], self._tables, np.array([state.position]),
-                                            np.array([float(state.ticks)]))
-        return BeliefState(log_belief=ell[:, 0], position=int(top[0]), ticks=int(ticks[0]))
+        top = int(np.argmax(ell))
+        ticks = state.ticks + 1 if top == state.position else 1
+        if top < self.num_positions - 1 and ticks > self._limit[top]:
+            shifted = np.empty_like(ell)
+            shifted[0] = -np.inf
+            shifted[1:] = ell[:-1]
+            shifted[-1] = np.logaddexp(ell[-2], ell[-1])
+            ell = shifted
+            top, ticks = int(np.argmax(ell)), 0
+        return BeliefState(log_belief=ell, position=top, ticks=ticks)
 
     def step(self, state: BeliefState, errors) -> tuple[np.ndarray, BeliefState]:
         """One tick: (log λ̂_k, the belief after E_k). log λ̂_k comes from ``state`` alone (predicted,

@@ -33,7 +33,7 @@ The symbolic prior's belief over positions (the four steps of :mod:`mosaic_drake
 by :func:`symbolic_predict` (step 1), :func:`symbolic_log_prior` (step 2, before E_k) and
 :func:`symbolic_update` (step 3, the update with E_k, then step 4, :func:`symbolic_fallback`), on the
 per-position tables of :class:`SymbolicTables`, positions on axis 0: the batched engine runs all four,
-:class:`~mosaic_drake.core.symbolic.SymbolicBelief` steps 1 and 4 (see there why not 2 and 3).
+:class:`~mosaic_drake.core.symbolic.SymbolicBelief` step 1 (see there why not the others).
 :func:`tick_source` shows the generated code of the scalar tick.
 """
 
