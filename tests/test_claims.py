@@ -152,3 +152,18 @@ def test_a_claim_id_is_registered_once_and_a_cell_is_checked(only_these_claims):
         with pytest.raises(InvalidParameterError) as info:
             Cell(**bad)
         assert info.value.parameter == parameter
+
+
+def test_a_readings_key_is_the_same_in_every_process():
+    # A rerun in a new process must find the stored readings: no address or other per-process value in
+    # the key (the paper's claims' score functions hold nested code objects and closures).
+    import subprocess
+    import sys
+
+    from mosaic_drake.experiments.study import LITERAL, StudySettings, reading_key
+
+    script = ("from mosaic_drake.experiments.study import LITERAL, StudySettings, reading_key\n"
+              "print(reading_key(LITERAL, StudySettings()))")
+    keys = {subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.strip()
+            for _ in range(2)}
+    assert keys == {reading_key(LITERAL, StudySettings())}

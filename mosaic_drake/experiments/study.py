@@ -27,6 +27,7 @@ import itertools
 import json
 import math
 import os
+import types
 import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -219,11 +220,24 @@ def claims_fingerprint() -> list:
     """What the registered claims are, for :func:`reading_key`: each one's id, cells, whether it is
     scored and its score function (name and compiled code), so a claim registered, changed or removed
     outside the package (a user's file, a test) makes a stored reading stale."""
+    def compiled(body, digest) -> None:  # nested code objects by their own bytes, not their repr's address
+        digest.update(body.co_code + repr(body.co_names).encode())
+        for constant in body.co_consts:
+            if isinstance(constant, types.CodeType):
+                compiled(constant, digest)
+            else:
+                digest.update(repr(constant).encode())
+
     def code(function) -> str:
-        body = getattr(function, "__code__", None)
-        raw = b"" if body is None else body.co_code + repr(body.co_consts).encode()
+        digest = hashlib.sha256()
+        if isinstance(getattr(function, "__code__", None), types.CodeType):
+            compiled(function.__code__, digest)
+        for cell in getattr(function, "__closure__", None) or ():  # e.g. the R a closure was made for
+            value = cell.cell_contents
+            simple = isinstance(value, (bool, int, float, str, tuple, type(None)))
+            digest.update((repr(value) if simple else type(value).__qualname__).encode())
         name = f"{getattr(function, '__module__', '?')}.{getattr(function, '__qualname__', repr(function))}"
-        return f"{name}:{hashlib.sha256(raw).hexdigest()[:12]}"
+        return f"{name}:{digest.hexdigest()[:12]}"
 
     return [[c.id, [cell.label() for cell in c.cells], c.scored, code(c.score)] for c in REGISTRY.values()]
 
