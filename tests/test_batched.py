@@ -72,6 +72,26 @@ def test_a_diverging_trial_fails_alone_and_changes_no_other_by_a_bit(table):
     assert all(np.isfinite(with_bad[k].final_state).all() for k in (10, 11))  # frozen, last finite
 
 
+@pytest.mark.parametrize("limit", [None, 100.0])
+def test_an_infinite_torque_fails_the_trial_at_once_on_both_engines_even_under_a_torque_limit(limit):
+    # Module 1's gain on θ1 alone is 1.7e308, so at θ1 = 1.2 its torque overflows to -inf (not NaN)
+    # while it holds the responsibility, and so does Σ λ_i·u_i; a limit must not clip that into a finite
+    # ±limit and go on as if nothing had happened.
+    import dataclasses
+
+    from mosaic_drake.core.errors import SimulationFailedError
+    from mosaic_drake.experiments.swingup import SwingUpRunner
+
+    K = np.zeros_like(MODULES[0.002][0].K)
+    K[0, 0] = 1.7e308
+    huge = tuple(dataclasses.replace(m, K=K) if m.index == 1 else m for m in MODULES[0.002])
+    start = (1.2, 0.0, 0.0, 0.0)
+    result, = run_batch([BatchTrial(modules=huge, x0=start, seed=0, torque_limit=limit)], duration=1.0)
+    assert result.error and "torque became non-finite at t = 0.00 s" in result.error, result
+    with pytest.raises(SimulationFailedError, match="t = 0.00 s.*not finite"):
+        SwingUpRunner(SwingUpConfig(duration=1.0, torque_limit=limit, initial_state=start), modules=huge).run()
+
+
 def test_the_first_tick_is_a_single_runs_first_tick():
     # Tick 0: x_{-1} = x_0 − dt·f(x_0, 0) (Appendix 1's f written out), u_{-1} = 0, λ from Eq. 1,
     # u from Eqs. 13 and 18.

@@ -172,9 +172,13 @@ def mixed_torque(lam: np.ndarray, torques: np.ndarray, limit=None) -> np.ndarray
     if torques.ndim > lam.ndim:
         lam = lam.reshape(lam.shape[:1] + (1,) * (torques.ndim - lam.ndim) + lam.shape[1:])
     u = _ordered_sum(lam * torques)
-    if limit is not None:
-        u = np.minimum(np.maximum(u, -limit), limit)
-    return u
+    return u if limit is None else clip_torque(u, limit)
+
+
+def clip_torque(u: np.ndarray, limit) -> np.ndarray:
+    """u clipped to ±limit (a number or one per trial; inf: no clip for that trial). Check u for
+    finiteness before: the clip turns an infinite torque into ±limit."""
+    return np.minimum(np.maximum(u, -limit), limit)
 
 
 class SymbolicTables(NamedTuple):

@@ -56,6 +56,7 @@ from ..core.symbolic import PRIOR_FLOOR, SymbolicBelief
 from ..core.tick import (
     brief_average,
     brief_average_decays,
+    clip_torque,
     logits,
     mixed_torque,
     softmax,
@@ -318,8 +319,10 @@ class _Tick:
             for j, kj in self.K_cols:  # K_i·wrap(x − x_i), j in order; u_i is its negative (Eq. 13)
                 ui = kj * dk[:, j] if ui is None else ui + kj * dk[:, j]
             ui = np.zeros((n, N)) if ui is None else -ui
-            u = mixed_torque(lam, ui, spec.torque_limit if self.has_limit else None)
-            bad_u = ~np.isfinite(u) & ~frozen
+            u = mixed_torque(lam, ui)
+            bad_u = ~np.isfinite(u) & ~frozen  # before the clip, which would make an infinite torque ±limit
+            if self.has_limit:
+                u = clip_torque(u, spec.torque_limit)
             S_new[self.FIRST:] = S[self.FIRST:]
             if frozen.any() or bad_u.any():
                 S_new[self.FTICK] = np.where(newly | bad_u, k, S[self.FTICK])
