@@ -36,6 +36,7 @@ from .experiments.diagrams import write_diagrams
 from .experiments.imitate import imitate
 from .experiments.learn import LearnConfig, run_learning
 from .experiments.observe import observe
+from .experiments.priors import PRIORS
 from .experiments.study import StudySettings, figure_study, grid, report_markdown, run_study
 from .experiments.sweep import TrialsFile, run_sweep, sweep_key, write_sweep
 from .io.files import LOCK_NAME, atomic_write, check_outputs, output_lock
@@ -246,6 +247,10 @@ def _float_list(text: str) -> list[float]:
     return values
 
 
+#: The priors for ``--help``, one per file in :mod:`mosaic_drake.experiments.priors`.
+_PRIOR_HELP = "; ".join(f"{name}: {spec.help}" for name, spec in PRIORS.items()) + "; default time"
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="mosaic-drake", description="MOSAIC on Drake: swing the acrobot up.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -293,9 +298,7 @@ def _build_parser() -> argparse.ArgumentParser:
     imi = sub.add_parser("imitate", help="swing up with a teacher's recognized λ as the prior")
     imi.add_argument("--teacher", metavar="FILE", required=True,
                      help="a teacher file: .npz (t, x, optional u, lam) or .csv (t and the plant's state names)")
-    imi.add_argument("--prior", choices=["time", "symbolic"], default="time",
-                     help="time: λ_obs(t) at the same t (the paper's, default); symbolic: a belief that follows "
-                          "the recognized symbol sequence")
+    imi.add_argument("--prior", choices=list(PRIORS), default="time", help=_PRIOR_HELP)
     _add_swingup_options(imi, learner=True)
     _add_view_options(imi, "imitate")
 
@@ -313,7 +316,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--engine", choices=["batched", "per-trial"], default=None,
                     help="batched: each batch of trials is one Drake system (default); per-trial: one "
                          "diagram per trial, the reference")
-    sw.add_argument("--prior", choices=["time", "symbolic"], default=None,
+    sw.add_argument("--prior", choices=list(PRIORS), default=None,
                     help="how imitation feeds the observation back; default time (the paper's)")
     sw.add_argument("--batch-size", type=int, default=None,
                     help="the most trials per batch; default 0 = split evenly over the workers (≤ 1000)")
@@ -332,7 +335,7 @@ def _build_parser() -> argparse.ArgumentParser:
     st.add_argument("--trials", type=int, default=None,
                     help="trials per cell; default 50 (quick) or 200 (full)")
     st.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
-    st.add_argument("--prior", choices=["time", "symbolic"], default="time",
+    st.add_argument("--prior", choices=list(PRIORS), default="time",
                     help="how imitation feeds the observation back; default time (the paper's)")
     st.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
     st.add_argument("--scheduler", metavar="ADDRESS", default=None,

@@ -77,6 +77,7 @@ from ..core.errors import (
 )
 from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
+from .priors import PRIORS as PRIOR_SPECS, prior_spec
 from ..io.files import path_kind
 from .pool import max_workers
 
@@ -92,8 +93,8 @@ FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler
 EXPLICIT_INTEGRATORS = ("explicit_euler", "semi_explicit_euler", "runge_kutta2", "runge_kutta3",
                         "runge_kutta5", "bogacki_shampine3")
 
-#: How imitation feeds the observation back: at the same t (the paper's) or following the symbols.
-PRIORS = ("time", "symbolic")
+#: How imitation feeds the observation back: the priors' names (one file each, :mod:`.priors`).
+PRIORS = tuple(PRIOR_SPECS)
 
 #: The sweep's engines: all trials of a batch in one system, or one diagram per trial.
 ENGINES = ("batched", "per-trial")
@@ -778,8 +779,7 @@ class SweepConfig(Config):
         check_seed("seed + trials", self.seed + self.trials - 1)
         self.workers = check_int("workers", self.workers, minimum=0, maximum=max_workers())
         self.batch_size = check_int("batch_size", self.batch_size, minimum=0, maximum=100_000)
-        if self.prior not in PRIORS:
-            raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
+        prior_spec(self.prior)
         self.learner_initial_state = _start("learner_initial_state", spec, self.learner_initial_state)
         self.teacher_initial_state = _start("teacher_initial_state", spec, self.teacher_initial_state)
         self.duration = check_positive("duration", self.duration)

@@ -11,11 +11,11 @@ from typing import Optional
 import numpy as np
 
 from ..core.errors import InvalidParameterError
-from ..core.symbolic import SymbolicBelief
 from ..core.symbols import symbol_sequence
 from ..io.teacher import TeacherFileError, as_teacher
 from ..plants import plant_spec
-from .config import PRIORS, ObserveConfig, SwingUpConfig
+from .config import ObserveConfig, SwingUpConfig
+from .priors import prior_spec
 from .observe import Observation, check_teacher_span, observe
 from .swingup import SwingUpResult, SwingUpRunner
 
@@ -48,14 +48,12 @@ class ImitationResult:
 
 
 def imitation_prior(observation: Observation, kind: str, *, dt: float, sigma: float, min_symbol_duration: float):
-    """The prior of imitation from ``observation``: a log trajectory (``"time"``) or a
-    :class:`~mosaic_drake.core.symbolic.SymbolicBelief` (``"symbolic"``)."""
-    if kind == "time":
-        return observation.prior_trajectory()
-    if kind == "symbolic":
-        return SymbolicBelief.from_observation(observation.log_lam, dt=dt, sigma=sigma,
-                                               min_duration=min_symbol_duration)
-    raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {kind!r}.")
+    """The per-trial prior of imitation from ``observation`` by the prior ``kind``
+    (:data:`~mosaic_drake.experiments.priors.PRIORS`): a log trajectory (``"time"``), a
+    :class:`~mosaic_drake.core.symbolic.SymbolicBelief` (``"symbolic"``), or None (no prior)."""
+    spec = prior_spec(kind)
+    payload = spec.payload(observation, dt=dt, min_symbol_duration=min_symbol_duration)
+    return spec.per_trial(payload, dt=dt, sigma=sigma, num_modules=observation.log_lam.shape[1])
 
 
 def imitate(
@@ -80,8 +78,7 @@ def imitate(
     config = learner_config() if config is None else config
     if not isinstance(config, SwingUpConfig):
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
-    if prior not in PRIORS:
-        raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {prior!r}.")
+    prior_spec(prior)
     spec = config.plant_spec()
     teacher = check_teacher_span(as_teacher(teacher, spec), config.dt)
     if not config.success.inside(teacher.x, spec).any():

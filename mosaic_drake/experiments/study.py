@@ -42,12 +42,12 @@ from ..io.teacher import Teacher
 from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
-from ..core.symbolic import symbolic_schedule
 from . import paper_claims  # noqa: F401  (registers the paper's claims)
 from .claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, TEACHER_START, Evidence
-from .config import MAX_TEACHER_CANDIDATES, PRIORS, ObserveConfig, SuccessRegion, default_simulator
+from .config import MAX_TEACHER_CANDIDATES, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
 from .pool import check_scheduler_address, cluster, run_tasks
+from .priors import prior_spec
 
 TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 
@@ -110,8 +110,7 @@ class StudySettings:
     prior: str = "time"
 
     def __post_init__(self):
-        if self.prior not in PRIORS:
-            raise InvalidParameterError("prior", f"prior must be one of {', '.join(PRIORS)}, got {self.prior!r}.")
+        prior_spec(self.prior)
         check_int("trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // 20))
         check_seed("seed", self.seed)
         last = self.seed + self.trials - 1
@@ -124,11 +123,10 @@ class StudySettings:
         check_ticks("duration", self.duration, 0.01)
 
 
-def _trial(modules, x0, seed, reading: Reading, prior=None, schedules=None) -> BatchTrial:
-    """A trial; ``prior`` indexes the log-prior tables, or, given ``schedules``, their schedules."""
-    schedule = None if prior is None or schedules is None else schedules[prior]
+def _trial(modules, x0, seed, reading: Reading, **prior) -> BatchTrial:
+    """A trial; ``prior``: its prior's fields (``prior=`` a table's index or ``schedule=``), none alone."""
     return BatchTrial(modules=modules, x0=x0, seed=seed, sigma=reading.sigma, epsilon=reading.epsilon,
-                      torque_limit=reading.torque_limit, prior=None if schedule else prior, schedule=schedule)
+                      torque_limit=reading.torque_limit, **prior)
 
 
 def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
@@ -173,16 +171,23 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     costs = sorted({cell.R for cell in cells} | {teacher_R for teacher_R, _ in imitated})
     modules = {R: tuple(spec.modules(R)) for R in costs}
     teachers = {R: _teacher(reading, settings, modules, R) for R in sorted({t for t, _ in imitated})}
-    tables = [observe(teachers[teacher_R][0], config=ObserveConfig(R=R), modules=modules[R]).log_lam
-              for teacher_R, R in imitated]
-    schedules = None
-    if settings.prior == "symbolic":
-        schedules = [tuple(tuple(v.tolist()) for v in symbolic_schedule(table, 0.01)) for table in tables]
+    prior = prior_spec(settings.prior)
+    forms = {pair: prior.batch(prior.payload(observe(teachers[pair[0]][0], config=ObserveConfig(R=pair[1]),
+                                                     modules=modules[pair[1]]), dt=0.01, min_symbol_duration=0.1))
+             for pair in imitated}
+    tabled = [pair for pair in imitated if forms[pair] is not None and forms[pair][0] == "table"]
+
+    def prior_fields(cell) -> dict:  # what the cell's prior gives its trials (see PriorSpec.batch)
+        form = forms[(cell.teacher_R, cell.R)] if cell.imitation else None
+        if form is None:
+            return {}
+        return {"prior": tabled.index((cell.teacher_R, cell.R))} if form[0] == "table" else {"schedule": form[1]}
+
+    tables = [forms[pair][1] for pair in tabled]
     seeds = [settings.seed + j for j in range(settings.trials)]
     trials = []
     for cell in cells:
-        prior = imitated.index((cell.teacher_R, cell.R)) if cell.imitation else None
-        trials += [_trial(modules[cell.R], cell.start, s, reading, prior=prior, schedules=schedules) for s in seeds]
+        trials += [_trial(modules[cell.R], cell.start, s, reading, **prior_fields(cell)) for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
     evidence = Evidence({cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)},
                         {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials)

@@ -29,6 +29,7 @@ import io
 import json
 import math
 import os
+import pickle
 import stat
 import sys
 import tempfile
@@ -46,8 +47,8 @@ from ..io.files import atomic_write, output_lock
 from ..io.teacher import Teacher
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
-from ..core.symbolic import SymbolicBelief, symbolic_schedule
-from .observe import observe, prior_from_samples
+from .observe import observe
+from .priors import prior_spec
 from .pool import check_scheduler_address, cluster, report_progress, run_tasks
 from .swingup import SwingUpRunner
 
@@ -184,11 +185,10 @@ _RUNNERS: dict = {}  # per process: one diagram per (learner config, prior), reu
 
 
 def _runner_key(config: SweepConfig, R: float, prior) -> tuple:
-    """prior: None, ("time", (breaks, values)) or ("symbolic", (symbols, durations))."""
+    """prior: None (alone) or (the prior's name, its payload: see :class:`~.priors.PriorSpec`)."""
     digest = None
     if prior is not None:
-        digest = prior[0] + hashlib.sha256(np.ascontiguousarray(prior[1][0]).tobytes()
-                                           + np.ascontiguousarray(prior[1][1]).tobytes()).hexdigest()
+        digest = prior[0] + hashlib.sha256(pickle.dumps(prior[1])).hexdigest()
     return (config_json(config.learner(R)), digest)
 
 
@@ -207,11 +207,9 @@ def _run_task(task) -> list[TrialOutcome]:
         if key not in _RUNNERS:
             learner = config.learner(R)
             belief = None
-            if prior is not None and prior[0] == "time":
-                belief = prior_from_samples(*prior[1])
-            elif prior is not None:
-                belief = SymbolicBelief(prior[1][0], prior[1][1], config.plant_spec().num_modules,
-                                        dt=learner.dt, sigma=learner.sigma)
+            if prior is not None:
+                belief = prior_spec(prior[0]).per_trial(prior[1], dt=learner.dt, sigma=learner.sigma,
+                                                        num_modules=config.plant_spec().num_modules)
             _RUNNERS[key] = SwingUpRunner(learner, prior=belief)
         runner = _RUNNERS[key]
     except Exception as exc:  # the cell cannot even be built: every trial fails with the reason
@@ -275,15 +273,21 @@ def _say_skipped(candidate: dict) -> None:
 
 def _run_batch_task(task) -> list[TrialOutcome]:
     """A batch of (R, imitation, seed) trials on the batched engine, in one system."""
-    config, cells, modules, tables, schedules = task
+    config, cells, modules, forms = task
     learner = config.learner(config.R_values[0])
+    tabled = [R for R in config.R_values if forms[R] is not None and forms[R][0] == "table"]
+
+    def prior_fields(R, imitation) -> dict:  # what the cell's prior gives its trials (see PriorSpec.batch)
+        form = forms[R] if imitation else None
+        if form is None:
+            return {}
+        return {"prior": tabled.index(R)} if form[0] == "table" else {"schedule": form[1]}
+
     trials = [BatchTrial(modules=modules[R], x0=tuple(learner.initial()), seed=seed,
                          sigma=learner.sigma, epsilon=learner.epsilon, torque_limit=learner.torque_limit,
-                         prior=config.R_values.index(R) if imitation and schedules is None else None,
-                         schedule=schedules[R] if imitation and schedules is not None else None,
-                         noise_std=learner.noise_std if learner.noise else 0.0)
+                         noise_std=learner.noise_std if learner.noise else 0.0, **prior_fields(R, imitation))
               for R, imitation, seed in cells]
-    results = run_batch(trials, [tables[R] for R in config.R_values], plant=config.plant,
+    results = run_batch(trials, [forms[R][1] for R in tabled], plant=config.plant,
                         success=learner.success, dt=learner.dt, duration=config.duration,
                         simulator=learner.simulator, progress=report_progress)
     return [TrialOutcome(R=R, imitation=imitation, seed=seed, success=r.success, stays=r.stays,
@@ -302,8 +306,9 @@ def _cells(config: SweepConfig) -> list:
             for j in range(config.trials)]
 
 
-def _batched_tasks(config: SweepConfig, tables: dict, workers: int, schedules: Optional[dict],
-                   cells: Optional[list] = None) -> list:
+def _batched_tasks(config: SweepConfig, forms: dict, workers: int, cells: Optional[list] = None) -> list:
+    """The batches of ``cells``; ``forms``: per R, what its prior gives the batched engine
+    (:attr:`~.priors.PriorSpec.batch`)."""
     spec = config.plant_spec()
     modules = {R: tuple(spec.modules(R)) for R in config.R_values}
     cells = _cells(config) if cells is None else cells
@@ -313,7 +318,7 @@ def _batched_tasks(config: SweepConfig, tables: dict, workers: int, schedules: O
         size = config.batch_size
     else:
         size = math.ceil(len(cells) / max(workers, math.ceil(len(cells) / MAX_BATCH)))
-    return [(config, cells[i:i + size], modules, tables, schedules) for i in range(0, len(cells), size)]
+    return [(config, cells[i:i + size], modules, forms) for i in range(0, len(cells), size)]
 
 
 def sweep_key(config: SweepConfig, trial: Callable = run_trial) -> str:
@@ -409,15 +414,12 @@ def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -
     teacher_seed, teacher_run, skipped = search_teacher(config, on_skip=_say_skipped if progress else None)
     teacher = Teacher.from_result(teacher_run)
 
-    priors, tables, recognized = {}, {}, {}
+    spec, priors, recognized = prior_spec(config.prior), {}, {}
     for R in config.R_values:
         observation = observe(teacher, config=config.observer(R))
-        priors[R] = ("time", observation.prior_samples())
-        if config.prior == "symbolic":
-            learner = config.learner(R)
-            schedule = symbolic_schedule(observation.log_lam, learner.dt, learner.min_symbol_duration)
-            priors[R] = ("symbolic", tuple(tuple(v.tolist()) for v in schedule))
-        tables[R] = observation.log_lam
+        learner = config.learner(R)
+        priors[R] = (spec.name, spec.payload(observation, dt=learner.dt,
+                                             min_symbol_duration=learner.min_symbol_duration))
         recognized[R] = observation.symbols
 
     workers = config.workers or os.cpu_count() or 1
@@ -432,8 +434,8 @@ def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -
                           for i in range(0, len(seeds), chunk)]
         function, cells_of = _run_task, lambda task: [(task[1], task[2], s) for s in task[4]]
     else:
-        schedules = {R: p[1] for R, p in priors.items()} if config.prior == "symbolic" else None
-        tasks = _batched_tasks(config, tables, workers, schedules, missing)
+        tasks = _batched_tasks(config, {R: spec.batch(payload) for R, (_, payload) in priors.items()}, workers,
+                               missing)
         function, cells_of = _run_batch_task, lambda task: task[1]
     outcomes: list[TrialOutcome] = list(done)
     not_run: list[dict] = []
