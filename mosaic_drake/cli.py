@@ -345,6 +345,12 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="where study.json, report.md, study.png and readings/ go; default mosaic-output/study")
     st.add_argument("--json", action="store_true", help='print {"readings": [...], "best": {...}} as JSON')
     st.add_argument("--no-progress", action="store_true", help="no progress lines")
+    st.add_argument("--search", type=int, default=None, metavar="N",
+                    help="instead of a grid, search N readings with Optuna (TPE; resumes from --out's "
+                         "search.db), then re-run the best at --confirm-trials; needs mosaic_drake[search]; default none (the --grid)")
+    st.add_argument("--confirm-trials", type=int, default=200,
+                    help="trials per cell of the best readings' re-run after --search; default 200")
+    st.add_argument("--top", type=int, default=3, help="how many of the best readings --search re-runs; default 3")
     modules = sub.add_parser("modules", help="a plant's modules (x_i, A, B, Q, K)")
     _plant_option(modules)
     modules.add_argument("--R", type=_finite_float, default=None,
@@ -684,11 +690,50 @@ def _interrupted(status: int) -> int:
     return status
 
 
+def _cmd_search(args, settings: StudySettings, out: Path) -> int:
+    from .experiments.search import STORAGE_NAME, run_search, search_report
+
+    _check_outputs({f"--out ({name})": str(out / name) for name in ("search.json", "report.md", STORAGE_NAME,
+                                                                   "readings/x.json", LOCK_NAME)}, {})
+    _INTERRUPT.update(done=0, total=args.search, what="readings", kept=out / STORAGE_NAME)
+
+    def progress(done, total):
+        _INTERRUPT["done"] = done
+        if not args.no_progress:
+            print(f"reading {done} of {total} searched", file=sys.stderr, flush=True)
+
+    with output_lock(out, "--out"):
+        try:
+            search = run_search(args.search, settings, out, top=args.top, confirm_trials=args.confirm_trials,
+                                workers=args.workers or 0, scheduler=args.scheduler, progress=progress,
+                                notice=lambda text: print(f"mosaic-drake: {text}", file=sys.stderr, flush=True))
+        except IncompleteRunError as exc:
+            return _incomplete(exc, out / "readings", exc.total - exc.missing)
+        atomic_write(out / "search.json", json.dumps(search, indent=1))
+        atomic_write(out / "report.md", search_report(search))
+    if args.json:
+        print(json.dumps({"top": search["top"]}))
+        return 0
+    best = search["top"][0]
+    print(f"{search['searched']} readings searched; the best, {best['params']}, reproduces {best['score']} "
+          f"claims at {args.confirm_trials} trials per cell.")
+    print(f"Wrote {out / 'search.json'}, {out / 'report.md'}")
+    return 0
+
+
 def _cmd_study(args) -> int:
     readings = grid(args.grid)
     trials = args.trials if args.trials is not None else (50 if args.grid == "quick" else 200)
     settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior)
     out = Path(_explicit("--out", args.out))
+    if args.search is not None:
+        check_int("--search", args.search, minimum=1, maximum=100_000)
+        check_int("--top", args.top, minimum=1, maximum=100)
+        check_int("--confirm-trials", args.confirm_trials, minimum=1, maximum=100_000)
+        if args.workers is not None:
+            check_int("--workers", args.workers, minimum=0, maximum=max_workers())
+        _check_scheduler(args, "study")
+        return _cmd_search(args, settings, out)
     _check_outputs({f"--out ({name})": str(out / name) for name in ("study.json", "report.md", "study.png",
                                                                    "readings/x.json", LOCK_NAME)}, {})
     if args.workers is not None:

@@ -99,7 +99,8 @@ class Evidence:
 class Claim:
     """One claim: ``id``; ``checks``, what it checks in words; ``cells``, the cells it reads; ``score``,
     a function of the :class:`Evidence` returning ``{"holds": bool, ...}`` (the other entries are its
-    numbers, JSON-ready, written into the study's results); ``sentence``, the paper's words behind it;
+    numbers, JSON-ready, written into the study's results; an optional ``margin`` in [0, 1] says how
+    close a claim that does not hold came, the search's tie-break); ``sentence``, the paper's words behind it;
     ``scored``: whether it counts in a reading's score (a looser variant is reported, not scored)."""
 
     id: str

@@ -84,13 +84,15 @@ def fig7_fractions(turned: dict, reached: dict) -> tuple[float, float]:
 def _fails_alone(R):
     def score(evidence: Evidence) -> dict:
         alone = evidence.rate(fig8(R, False))
-        return {"holds": alone["successes"] == 0, "rate": alone["rate"], "ci": alone["ci"]}
+        return {"holds": alone["successes"] == 0, "margin": 1.0 - alone["rate"], "rate": alone["rate"],
+                "ci": alone["ci"]}
     return score
 
 
 def _rescues(evidence: Evidence) -> dict:
     rescued = [evidence.rate(fig8(R, True)) for R in (0.005, 0.01)]
-    return {"holds": all(r["rate"] >= 0.5 for r in rescued), "rates": [r["rate"] for r in rescued],
+    return {"holds": all(r["rate"] >= 0.5 for r in rescued), "margin": min(1.0, min(r["rate"] for r in rescued) / 0.5),
+            "rates": [r["rate"] for r in rescued],
             "ci": [r["ci"] for r in rescued]}
 
 
@@ -103,7 +105,9 @@ def _z(evidence: Evidence, R: float) -> float:
 
 def _raises_rate(evidence: Evidence) -> dict:
     rises = {f"{R:g}": rate_rises(evidence.rate(fig8(R, True)), evidence.rate(fig8(R, False))) for R in _OTHERS}
-    return {"holds": all(v is not False for v in rises.values()) and any(rises.values()), "per_R": rises,
+    tested = [v for v in rises.values() if v is not None]
+    return {"holds": all(v is not False for v in rises.values()) and any(rises.values()),
+            "margin": float(np.mean(tested)) if tested else 0.0, "per_R": rises,
             "z": {f"{R:g}": round(_z(evidence, R), 3) for R in _OTHERS}, "trials_per_cell": evidence.trials,
             "rates": {f"{R:g}": [evidence.rate(fig8(R, False))["rate"], evidence.rate(fig8(R, True))["rate"]]
                       for R in _OTHERS}}
@@ -119,7 +123,8 @@ def _faster(evidence: Evidence) -> dict:
              for R in PAPER_R_VALUES}
     faster = {R: (imitating is not None) and (alone is None or imitating < alone)
               for R, (alone, imitating) in times.items()}
-    return {"holds": all(v for R, v in faster.items() if R != "0.0001"), "per_R": faster, "mean_times": times}
+    counted = [v for R, v in faster.items() if R != "0.0001"]
+    return {"holds": all(counted), "margin": float(np.mean(counted)), "per_R": faster, "mean_times": times}
 
 
 def _fig7_flags(evidence: Evidence):
@@ -135,7 +140,9 @@ def _fig7_flags(evidence: Evidence):
 def _fig7(evidence: Evidence) -> dict:
     turned, reached, teacher_turned = _fig7_flags(evidence)
     imitating, alone = fig7_fractions(turned, reached)
-    return {"holds": stops_without_turning(turned, reached, teacher_turned), "teacher_turns": teacher_turned,
+    margin = 0.0 if teacher_turned else (min(1.0, imitating / 0.5) + min(1.0, alone / 0.5)) / 2
+    return {"holds": stops_without_turning(turned, reached, teacher_turned), "margin": margin,
+            "teacher_turns": teacher_turned,
             "trials_per_cell": evidence.trials, "reached_without_turn_imitating": imitating,
             "reached_after_turn_alone": alone}
 
@@ -150,7 +157,8 @@ def _pumping(test, with_trials: bool):
     def score(evidence: Evidence) -> dict:
         fractions = {f"{R:g}": float(np.mean([test(r.symbols or "") for r in evidence.results(fig6(R))]))
                      for R in FIG6_R}
-        out = {"holds": all(v > 0.5 for v in fractions.values()), "pumping_fraction": fractions}
+        out = {"holds": all(v > 0.5 for v in fractions.values()),
+               "margin": float(np.mean([min(1.0, v / 0.5) for v in fractions.values()])), "pumping_fraction": fractions}
         if with_trials:
             out["trials_per_cell"] = evidence.trials
         return out

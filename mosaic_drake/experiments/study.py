@@ -170,7 +170,12 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     imitated = sorted({(cell.teacher_R, cell.R) for cell in cells if cell.imitation})
     costs = sorted({cell.R for cell in cells} | {teacher_R for teacher_R, _ in imitated})
     modules = {R: tuple(spec.modules(R)) for R in costs}
-    teachers = {R: _teacher(reading, settings, modules, R) for R in sorted({t for t, _ in imitated})}
+    try:
+        teachers = {R: _teacher(reading, settings, modules, R) for R in sorted({t for t, _ in imitated})}
+    except MosaicError as exc:  # no teacher under this reading: no claim can hold, and the result says why
+        scored = [{"id": c.id, "holds": False, "scored": c.scored, "margin": 0.0} for c in claims]
+        return {"params": _params(reading), "claims": scored, "score": 0, "error": str(exc), "teachers": {},
+                "cells": {}}
     prior = prior_spec(settings.prior)
     forms = {pair: prior.batch(prior.payload(observe(teachers[pair[0]][0], config=ObserveConfig(R=pair[1]),
                                                      modules=modules[pair[1]]), dt=0.01, min_symbol_duration=0.1))
@@ -194,8 +199,12 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     scored = []
     for claim in claims:
         numbers = dict(claim.score(evidence))
-        holds = numbers.pop("holds")
-        scored.append({"id": claim.id, "holds": bool(holds), "scored": claim.scored, **numbers})
+        holds = bool(numbers.pop("holds"))
+        # How close it came (1 when it holds; below 1 when not, whatever the claim said): the search's
+        # tie-break between readings of one score.
+        margin = 1.0 if holds else min(0.99, max(0.0, float(numbers.pop("margin", 0.0))))
+        numbers.pop("margin", None)
+        scored.append({"id": claim.id, "holds": holds, "scored": claim.scored, "margin": round(margin, 6), **numbers})
     return {"params": _params(reading), "claims": scored, "score": sum(c["holds"] for c in scored if c["scored"]),
             "teachers": {f"{R:g}": info for R, (_, info) in teachers.items()},
             "cells": {cell.label(): evidence.rate(cell) for cell in cells}}
