@@ -35,17 +35,12 @@ from pydrake.symbolic import MakeVectorVariable, Variable, exp, floor
 from pydrake.symbolic import max as sym_max
 from pydrake.symbolic import min as sym_min
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import (AffineSystem, Demultiplexer, LinearSystem, MatrixGain, Multiplexer,
-                                        SymbolicVectorSystem, VectorLogSink, ZeroOrderHold)
+from pydrake.systems.primitives import AffineSystem, MatrixGain, Multiplexer, SymbolicVectorSystem, ZeroOrderHold
 
-from bench_swingup import best_of, fixed_step_run
+from bench_swingup import HELD, N, NU, NX, best_of, fixed_step_run, framework_floor, package_module, stand_in_mixer
 from mosaic_drake import AddAcrobot, SwingUpConfig, SwingUpRunner, acrobot_modules
 from mosaic_drake.core.tick import scalar_tick
-from mosaic_drake.systems.module import AddMosaicModule
-from mosaic_drake.systems.noise import AddTorqueNoise
 
-N, NX, NU = 4, 4, 1
-HELD = NU + 2 * N  # [u; λ; E]
 
 
 def _wrap(u, low, high):
@@ -137,54 +132,31 @@ def held_mixer(builder, tick_system, dt):
     return stack.get_input_port(0), hold.get_output_port()
 
 
-def stand_in_mixer(builder, dt):
-    B = np.zeros((HELD, N * (NX + NU)))
-    B[0, (N - 1) * (NX + NU) + NX] = 1.0  # holds module 4's torque
-    system = builder.AddSystem(LinearSystem(np.zeros((HELD, HELD)), B, np.eye(HELD),
-                                            np.zeros((HELD, N * (NX + NU))), dt))
+def one_leaf_module(builder, module, dt):
+    """A module as one C++ ``MatrixGain`` (not MOSAIC's model: no wrap)."""
+    system = builder.AddSystem(MatrixGain(np.hstack([np.zeros((NX + NU, 2 * NX)), np.ones((NX + NU, NU))])))
     return system.get_input_port(), system.get_output_port()
+
+
+def symbolic_leaf_module(builder, module, dt):
+    system = builder.AddSystem(symbolic_module(module, dt))
+    return system.get_input_port(), system.get_output_port()
+
+
+def python_copy_mixer(builder, dt):
+    copy = builder.AddSystem(PythonCopy(dt))
+    return copy.get_input_port(), copy.get_output_port()
+
+
+MODULES = {"package": package_module, "one-leaf": one_leaf_module, "symbolic": symbolic_leaf_module}
+MIXERS = {"stand-in": stand_in_mixer, "python-copy": python_copy_mixer,
+          "symbolic": lambda builder, dt: held_mixer(builder, symbolic_tick(dt), dt),
+          "python": lambda builder, dt: held_mixer(builder, PythonTick(), dt)}
 
 
 def design(config, x0, module_kind: str, mixer_kind: str):
     """The swing-up diagram with the given module and mixer; returns a function that runs it once."""
-    modules, dt = acrobot_modules(config.R), config.dt
-    builder = DiagramBuilder()
-    plant = AddAcrobot(builder)
-    noise = AddTorqueNoise(builder, torque_input=plant.get_input_port(), dt=dt)
-    hold = builder.AddSystem(ZeroOrderHold(dt, NX))
-    inputs = builder.AddSystem(Multiplexer([NX, NX, NU]))
-    outputs = builder.AddSystem(Multiplexer([NX + NU] * N))
-    for i, module in enumerate(modules):
-        if module_kind == "package":
-            part = AddMosaicModule(builder, module, dt=dt)
-            port_in, port_out = part.inputs, part.prediction
-        else:
-            system = builder.AddSystem(symbolic_module(module, dt) if module_kind == "symbolic" else MatrixGain(
-                np.hstack([np.zeros((NX + NU, 2 * NX)), np.ones((NX + NU, NU))])))
-            port_in, port_out = system.get_input_port(), system.get_output_port()
-        builder.Connect(inputs.get_output_port(), port_in)
-        builder.Connect(port_out, outputs.get_input_port(i))
-    if mixer_kind == "stand-in":
-        mixer_in, mixer_out = stand_in_mixer(builder, dt)
-    elif mixer_kind == "python-copy":
-        copy = builder.AddSystem(PythonCopy(dt))
-        mixer_in, mixer_out = copy.get_input_port(), copy.get_output_port()
-    else:
-        mixer_in, mixer_out = held_mixer(builder, symbolic_tick(dt) if mixer_kind == "symbolic" else PythonTick(), dt)
-    split = builder.AddSystem(Demultiplexer([NU, N, N]))
-    builder.Connect(outputs.get_output_port(), mixer_in)
-    builder.Connect(mixer_out, split.get_input_port())
-    builder.Connect(plant.get_output_port(), hold.get_input_port())
-    builder.Connect(plant.get_output_port(), inputs.get_input_port(0))
-    builder.Connect(hold.get_output_port(), inputs.get_input_port(1))
-    builder.Connect(split.get_output_port(0), inputs.get_input_port(2))
-    builder.Connect(split.get_output_port(0), noise.command_input)
-    logged = builder.AddSystem(Multiplexer([NX, HELD]))
-    builder.Connect(plant.get_output_port(), logged.get_input_port(0))
-    builder.Connect(mixer_out, logged.get_input_port(1))
-    log = builder.AddSystem(VectorLogSink(NX + HELD, dt))
-    builder.Connect(logged.get_output_port(), log.get_input_port())
-    return fixed_step_run(builder, plant, config, x0, log)
+    return framework_floor(config, x0, MODULES[module_kind], MIXERS[mixer_kind])
 
 
 class PythonNoOp(LeafSystem):

@@ -21,7 +21,7 @@ import time
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import AffineSystem, LinearSystem, Multiplexer, VectorLogSink, ZeroOrderHold
+from pydrake.systems.primitives import AffineSystem, Demultiplexer, LinearSystem, Multiplexer, VectorLogSink, ZeroOrderHold
 
 from mosaic_drake import AddAcrobot, ObserveConfig, SwingUpConfig, Teacher, SwingUpRunner, acrobot_modules, set_acrobot_parameters
 from mosaic_drake.experiments.config import default_simulator
@@ -76,39 +76,54 @@ def lqr_baseline(config: SwingUpConfig):
     return fixed_step_run(builder, plant, config, [np.pi - 0.1, 0.05, 0.0, 0.0])
 
 
-def framework_floor(config: SwingUpConfig, x0) -> callable:
-    """The swing-up's diagram with a C++ stand-in for the mixer (see the module docstring); returns a
-    function that runs it once."""
-    modules = acrobot_modules(config.R)
-    n, nx, nu, dt = len(modules), 4, 1, config.dt
+N, NX, NU = 4, 4, 1  # the acrobot's modules, states and inputs
+HELD = NU + 2 * N  # [u; λ; E], as the mixer holds them
+
+
+def stand_in_mixer(builder, dt):
+    """The C++ stand-in for the mixer: a discrete ``LinearSystem`` x[k+1] = B·v that holds module 4's
+    torque and does no MOSAIC math; returns (its input, its output [u; λ; E])."""
+    B = np.zeros((HELD, N * (NX + NU)))
+    B[0, (N - 1) * (NX + NU) + NX] = 1.0
+    system = builder.AddSystem(LinearSystem(np.zeros((HELD, HELD)), B, np.eye(HELD),
+                                            np.zeros((HELD, N * (NX + NU))), dt))
+    return system.get_input_port(), system.get_output_port()
+
+
+def package_module(builder, module, dt):
+    """The package's ``module_i``; returns (its input, its output [r_i; u_i])."""
+    part = AddMosaicModule(builder, module, dt=dt)
+    return part.inputs, part.prediction
+
+
+def framework_floor(config: SwingUpConfig, x0, add_module=package_module, add_mixer=stand_in_mixer) -> callable:
+    """The swing-up's diagram (plant, noise, the hold, the stacks, the logger) with ``add_module`` for
+    each module and ``add_mixer`` for the mixer, by default the package's modules and the C++ stand-in
+    (see the module docstring); returns a function that runs it once."""
+    dt = config.dt
     builder = DiagramBuilder()
     plant = AddAcrobot(builder)
     noise = AddTorqueNoise(builder, torque_input=plant.get_input_port(), dt=dt)
-    hold = builder.AddSystem(ZeroOrderHold(dt, nx))
-    inputs = builder.AddSystem(Multiplexer([nx, nx, nu]))
-    outputs = builder.AddSystem(Multiplexer([nx + nu] * n))
-    for i, module in enumerate(modules):
-        part = AddMosaicModule(builder, module, dt=dt)
-        builder.Connect(inputs.get_output_port(), part.inputs)
-        builder.Connect(part.prediction, outputs.get_input_port(i))
-    held = 1 + 2 * n  # [u; λ; E], as the mixer holds them; x[k+1] = B·v keeps module 4's u
-    B = np.zeros((held, n * (nx + nu)))
-    B[0, (n - 1) * (nx + nu) + nx] = 1.0
-    stand_in = builder.AddSystem(LinearSystem(np.zeros((held, held)), B, np.eye(held),
-                                              np.zeros((held, n * (nx + nu))), dt))
-    torque = builder.AddSystem(LinearSystem(np.zeros((0, 0)), np.zeros((0, held)), np.zeros((1, 0)),
-                                            np.eye(1, held)))
-    builder.Connect(outputs.get_output_port(), stand_in.get_input_port())
-    builder.Connect(stand_in.get_output_port(), torque.get_input_port())
+    hold = builder.AddSystem(ZeroOrderHold(dt, NX))
+    inputs = builder.AddSystem(Multiplexer([NX, NX, NU]))
+    outputs = builder.AddSystem(Multiplexer([NX + NU] * N))
+    for i, module in enumerate(acrobot_modules(config.R)):
+        port_in, port_out = add_module(builder, module, dt)
+        builder.Connect(inputs.get_output_port(), port_in)
+        builder.Connect(port_out, outputs.get_input_port(i))
+    mixer_in, mixer_out = add_mixer(builder, dt)
+    split = builder.AddSystem(Demultiplexer([NU, N, N]))
+    builder.Connect(outputs.get_output_port(), mixer_in)
+    builder.Connect(mixer_out, split.get_input_port())
     builder.Connect(plant.get_output_port(), hold.get_input_port())
     builder.Connect(plant.get_output_port(), inputs.get_input_port(0))
     builder.Connect(hold.get_output_port(), inputs.get_input_port(1))
-    builder.Connect(torque.get_output_port(), inputs.get_input_port(2))
-    builder.Connect(torque.get_output_port(), noise.command_input)
-    logged = builder.AddSystem(Multiplexer([nx, held]))
+    builder.Connect(split.get_output_port(0), inputs.get_input_port(2))
+    builder.Connect(split.get_output_port(0), noise.command_input)
+    logged = builder.AddSystem(Multiplexer([NX, HELD]))
     builder.Connect(plant.get_output_port(), logged.get_input_port(0))
-    builder.Connect(stand_in.get_output_port(), logged.get_input_port(1))
-    log = builder.AddSystem(VectorLogSink(nx + held, dt))
+    builder.Connect(mixer_out, logged.get_input_port(1))
+    log = builder.AddSystem(VectorLogSink(NX + HELD, dt))
     builder.Connect(logged.get_output_port(), log.get_input_port())
     return fixed_step_run(builder, plant, config, x0, log)
 
