@@ -46,8 +46,10 @@ def test_a_search_draws_from_the_space_scores_each_reading_once_and_re_runs_the_
     for r in search["readings"]:
         assert all(r["params"][k] in values for k, values in SPACE.items())
     best = sorted(search["readings"], key=lambda r: -r["objective"])[:2]
-    assert [t["params"] for t in search["top"]] == [b["params"] for b in best]
     assert [r for r, trials in counted if trials == 40] == [Reading(**b["params"]) for b in best]
+    as_text = lambda rows: sorted(json.dumps(r["params"], sort_keys=True) for r in rows)
+    assert as_text(search["top"]) == as_text(best)
+    assert [t["objective"] for t in search["top"]] == sorted((t["objective"] for t in search["top"]), reverse=True)
     report = search_report(search)
     assert "# Reading search" in report and "re-run at 40 trials per cell" in report
     assert "No reading searched reproduces:" in report

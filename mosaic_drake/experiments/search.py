@@ -77,7 +77,8 @@ def run_search(
 ) -> dict:
     """Searches ``n`` readings (counting those a stopped search already completed in ``out_dir``), then
     runs the ``top`` best again at ``confirm_trials`` trials per cell; returns the search as a dict
-    (``readings`` in the order searched, each with its ``objective``; ``top``, the confirmed ones).
+    (``readings`` in the order searched, each with its ``objective``; ``top``, the confirmed ones,
+    ranked by their objective at ``confirm_trials``).
 
     Raises:
         InvalidParameterError: a bad argument. MosaicError: Optuna is not installed.
@@ -125,9 +126,10 @@ def run_search(
     best = sorted(readings, key=lambda r: (-r["objective"], order.index(Reading(**r["params"]))))[:top]
     confirmed = run_study([Reading(**r["params"]) for r in best], replace(settings, trials=confirm_trials),
                           out, workers=workers, scheduler=scheduler, notice=notice)
+    top = [dict(r, objective=objective(r)) for r in confirmed["readings"]]  # ranked again at more trials
+    top = [r for _, r in sorted(enumerate(top), key=lambda kr: (-kr[1]["objective"], kr[0]))]
     return {"settings": asdict(settings), "searched": len(searched), "readings": readings,
-            "confirm_trials": confirm_trials,
-            "top": [dict(r, objective=objective(r)) for r in confirmed["readings"]]}
+            "confirm_trials": confirm_trials, "top": top}
 
 
 def search_report(search: dict) -> str:
