@@ -47,7 +47,7 @@ def _teacher(name):
 
 
 def _learner(name, start=None):
-    overrides = {"plant": name, "noise": False}
+    overrides = {"plant": name, "noise": False, "duration": 12.0}  # every run here is up by 8 s
     if start is not None:
         overrides["initial_state"] = start
     elif name == "cartpole":  # its imitation start is the equilibrium: without noise nothing would move

@@ -3,9 +3,6 @@ alone, on both engines, through imitate, the sweep and the study."""
 
 import json
 import math
-import subprocess
-import sys
-
 import pytest
 
 from mosaic_drake import SwingUpConfig, SwingUpRunner, Teacher
@@ -15,11 +12,13 @@ from mosaic_drake.io.teacher import save_teacher
 from .test_cli import cli
 
 
-def test_the_uniform_prior_is_registered_and_offered_by_every_command():
+def test_the_uniform_prior_is_registered_and_offered_by_every_command(capsys):
+    from mosaic_drake.cli import main
+
     assert "uniform" in PRIORS
     for command in ("imitate", "sweep", "study"):
-        proc = cli(command, "--prior", "bogus")
-        assert proc.returncode == 2 and "'uniform'" in proc.stderr, proc.stderr
+        assert main([command, "--prior", "bogus"]) == 2
+        assert "'uniform'" in capsys.readouterr().err
 
 
 def test_imitate_with_the_uniform_prior_is_the_learner_alone(tmp_path):
