@@ -134,9 +134,11 @@ class ResponsibilityWeightedRLS:
     def unpack(self, vector) -> None:
         """Loads a state :meth:`pack` made (checked: its size, finite)."""
         n, p, nx = len(self.modules), self.p, self.nx
-        self._unpack(check_finite_array("vector", vector, (n * p * nx + n * p * p + n,)))
+        self.unpack_unchecked(check_finite_array("vector", vector, (n * p * nx + n * p * p + n,)))
 
-    def _unpack(self, v: np.ndarray) -> None:
+    def unpack_unchecked(self, v: np.ndarray) -> None:
+        """:meth:`unpack` without its checks, for a caller that holds only states :meth:`pack` made
+        (a Drake context's, every sample checked on entry)."""
         n, p, nx = len(self.modules), self.p, self.nx
         self.theta = v[: n * p * nx].reshape(n, p, nx).copy()
         self.P = v[n * p * nx: n * p * nx + n * p * p].reshape(n, p, p).copy()
@@ -145,7 +147,7 @@ class ResponsibilityWeightedRLS:
     # -- learning -----------------------------------------------------------------------------------
     def update(self, x, u, xdot, lam) -> None:
         """One sample: state x (nx), torque u (nu), derivative ẋ (nx), responsibilities λ (n) in [0, 1]."""
-        self._update(check_finite_array("x", x, (self.nx,)), check_finite_array("u", u, (self.nu,)),
+        self.update_unchecked(check_finite_array("x", x, (self.nx,)), check_finite_array("u", u, (self.nu,)),
                      check_finite_array("xdot", xdot, (self.nx,)), self.check_responsibility(lam))
 
     def check_responsibility(self, lam, shape=None) -> np.ndarray:
@@ -155,8 +157,9 @@ class ResponsibilityWeightedRLS:
             raise InvalidParameterError("lam", "lam (the responsibilities) must lie in [0, 1].")
         return lam
 
-    def _update(self, x, u, xdot, lam) -> None:
-        """:meth:`update` without the checks (the callers have made them)."""
+    def update_unchecked(self, x, u, xdot, lam) -> None:
+        """:meth:`update` without its checks, for a caller that has made them (once per batch, or per
+        tick inside a Drake system)."""
         r2_torque = 0.0 if self.torque_field is None else float(np.sum((u / self.torque_field) ** 2))
         fielded = self.receptive_field is not None or self.torque_field is not None
         for i, w in enumerate(lam):
@@ -188,7 +191,7 @@ class ResponsibilityWeightedRLS:
         xdot = check_finite_array("xdot", xdot, (n, self.nx))
         lam = self.check_responsibility(lam, (n, len(self.modules)))
         for k in range(n):
-            self._update(x[k], u[k], xdot[k], lam[k])
+            self.update_unchecked(x[k], u[k], xdot[k], lam[k])
         return self
 
     def fit_run(self, x, u_applied, lam, dt: float) -> "ResponsibilityWeightedRLS":

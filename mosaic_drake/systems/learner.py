@@ -57,7 +57,7 @@ class ModuleLearner(LeafSystem):
             return  # tick 0: no tick has ended yet
         x, x_prev = self._x.Eval(context), self._x_prev.Eval(context)
         est = self._estimator
-        est._unpack(context.get_discrete_state(self._state).value())  # finite: every sample was checked
+        est.unpack_unchecked(context.get_discrete_state(self._state).value())  # finite: every sample was checked
         u, lam = self._u.Eval(context), self._lam.Eval(context)
         sample = np.concatenate([x, x_prev, u, lam])
         if not np.isfinite(sample).all() or lam.min() < 0.0 or lam.max() > 1.0:
@@ -65,7 +65,7 @@ class ModuleLearner(LeafSystem):
             raise SimulationFailedError(
                 f"ModuleLearner at t = {context.get_time():.2f} s: the sample is not finite or λ is "
                 f"outside [0, 1] (x = {x.tolist()!r}, u = {u.tolist()!r}, λ = {lam.tolist()!r}).")
-        est._update(0.5 * (x + x_prev), u, (x - x_prev) / self.dt, lam)
+        est.update_unchecked(0.5 * (x + x_prev), u, (x - x_prev) / self.dt, lam)  # checked just above
         discrete_state.set_value(self._state, est.pack())
 
     def estimator(self, context) -> ResponsibilityWeightedRLS:
