@@ -47,7 +47,7 @@ from .claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, TEACHER_STA
 from .config import MAX_TEACHER_CANDIDATES, ObserveConfig, SuccessRegion, default_simulator
 from .observe import observe
 from .pool import check_scheduler_address, cluster, run_tasks
-from .priors import prior_spec
+from .priors import batch_priors, prior_spec
 
 TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 
@@ -180,30 +180,22 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     forms = {pair: prior.batch(prior.payload(observe(teachers[pair[0]][0], config=ObserveConfig(R=pair[1]),
                                                      modules=modules[pair[1]]), dt=0.01, min_symbol_duration=0.1))
              for pair in imitated}
-    tabled = [pair for pair in imitated if forms[pair] is not None and forms[pair][0] == "table"]
-
-    def prior_fields(cell) -> dict:  # what the cell's prior gives its trials (see PriorSpec.batch)
-        form = forms[(cell.teacher_R, cell.R)] if cell.imitation else None
-        if form is None:
-            return {}
-        return {"prior": tabled.index((cell.teacher_R, cell.R))} if form[0] == "table" else {"schedule": form[1]}
-
-    tables = [forms[pair][1] for pair in tabled]
+    tables, fields = batch_priors(forms)
     seeds = [settings.seed + j for j in range(settings.trials)]
     trials = []
     for cell in cells:
-        trials += [_trial(modules[cell.R], cell.start, s, reading, **prior_fields(cell)) for s in seeds]
+        prior_fields = fields[(cell.teacher_R, cell.R)] if cell.imitation else {}
+        trials += [_trial(modules[cell.R], cell.start, s, reading, **prior_fields) for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
     evidence = Evidence({cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)},
                         {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials)
     scored = []
     for claim in claims:
         numbers = dict(claim.score(evidence))
-        holds = bool(numbers.pop("holds"))
+        holds, claimed = bool(numbers.pop("holds")), numbers.pop("margin", 0.0)
         # How close it came (1 when it holds; below 1 when not, whatever the claim said): the search's
         # tie-break between readings of one score.
-        margin = 1.0 if holds else min(0.99, max(0.0, float(numbers.pop("margin", 0.0))))
-        numbers.pop("margin", None)
+        margin = 1.0 if holds else min(0.99, max(0.0, float(claimed)))
         scored.append({"id": claim.id, "holds": holds, "scored": claim.scored, "margin": round(margin, 6), **numbers})
     return {"params": _params(reading), "claims": scored, "score": sum(c["holds"] for c in scored if c["scored"]),
             "teachers": {f"{R:g}": info for R, (_, info) in teachers.items()},

@@ -48,7 +48,7 @@ from ..io.teacher import Teacher
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from .observe import observe
-from .priors import prior_spec
+from .priors import batch_priors, prior_spec
 from .pool import check_scheduler_address, cluster, report_progress, run_tasks
 from .swingup import SwingUpRunner
 
@@ -275,19 +275,13 @@ def _run_batch_task(task) -> list[TrialOutcome]:
     """A batch of (R, imitation, seed) trials on the batched engine, in one system."""
     config, cells, modules, forms = task
     learner = config.learner(config.R_values[0])
-    tabled = [R for R in config.R_values if forms[R] is not None and forms[R][0] == "table"]
-
-    def prior_fields(R, imitation) -> dict:  # what the cell's prior gives its trials (see PriorSpec.batch)
-        form = forms[R] if imitation else None
-        if form is None:
-            return {}
-        return {"prior": tabled.index(R)} if form[0] == "table" else {"schedule": form[1]}
-
+    tables, fields = batch_priors({R: forms[R] for R in config.R_values})
     trials = [BatchTrial(modules=modules[R], x0=tuple(learner.initial()), seed=seed,
                          sigma=learner.sigma, epsilon=learner.epsilon, torque_limit=learner.torque_limit,
-                         noise_std=learner.noise_std if learner.noise else 0.0, **prior_fields(R, imitation))
+                         noise_std=learner.noise_std if learner.noise else 0.0,
+                         **(fields[R] if imitation else {}))
               for R, imitation, seed in cells]
-    results = run_batch(trials, [forms[R][1] for R in tabled], plant=config.plant,
+    results = run_batch(trials, tables, plant=config.plant,
                         success=learner.success, dt=learner.dt, duration=config.duration,
                         simulator=learner.simulator, progress=report_progress)
     return [TrialOutcome(R=R, imitation=imitation, seed=seed, success=r.success, stays=r.stays,

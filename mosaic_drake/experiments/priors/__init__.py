@@ -51,6 +51,17 @@ def _discover() -> dict:
 PRIORS: dict = dict(sorted(_discover().items(), key=lambda kv: kv[0] != "time"))
 
 
+def batch_priors(forms: dict) -> tuple[list, dict]:
+    """What the batched engine takes from each cell's :attr:`PriorSpec.batch` form (``forms``: a key per
+    cell, its form or None for no prior): the log-prior tables, in the order of ``forms``, and per key
+    the fields of its trials' :class:`~mosaic_drake.systems.batched.BatchTrial` (``prior=`` its table's
+    index, ``schedule=``, or none)."""
+    tabled = [key for key, form in forms.items() if form is not None and form[0] == "table"]
+    fields = {key: {} if form is None else {"prior": tabled.index(key)} if form[0] == "table"
+              else {"schedule": form[1]} for key, form in forms.items()}
+    return [forms[key][1] for key in tabled], fields
+
+
 def prior_spec(name) -> PriorSpec:
     """The prior called ``name``.
 
@@ -64,4 +75,4 @@ def prior_spec(name) -> PriorSpec:
     return PRIORS[name]
 
 
-__all__ = ["PRIORS", "PriorSpec", "prior_spec"]
+__all__ = ["PRIORS", "PriorSpec", "batch_priors", "prior_spec"]
