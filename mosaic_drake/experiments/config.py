@@ -77,7 +77,7 @@ from ..core.errors import (
 )
 from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
-from .priors import PRIORS as PRIOR_SPECS, prior_spec
+from .priors import prior_spec
 from ..io.files import path_kind
 from .pool import max_workers
 
@@ -92,9 +92,6 @@ FIXED_STEP_INTEGRATORS = ("explicit_euler", "runge_kutta2", "semi_explicit_euler
 #: The explicit schemes, the ones the batched engine takes (with fixed steps).
 EXPLICIT_INTEGRATORS = ("explicit_euler", "semi_explicit_euler", "runge_kutta2", "runge_kutta3",
                         "runge_kutta5", "bogacki_shampine3")
-
-#: How imitation feeds the observation back: the priors' names (one file each, :mod:`.priors`).
-PRIORS = tuple(PRIOR_SPECS)
 
 #: The sweep's engines: all trials of a batch in one system, or one diagram per trial.
 ENGINES = ("batched", "per-trial")
