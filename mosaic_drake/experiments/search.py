@@ -21,6 +21,7 @@ Optuna is an optional dependency (``pip install 'mosaic_drake[search]'``).
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Callable, Optional
@@ -96,15 +97,15 @@ def run_search(
     storage = optuna.storages.RDBStorage(f"sqlite:///{(out / STORAGE_NAME).resolve()}")
     study = optuna.create_study(study_name="readings", storage=storage, direction="maximize",
                                 load_if_exists=True)
-    fixed = {"settings": asdict(settings)}
-    if study.user_attrs.get("settings", fixed["settings"]) != fixed["settings"]:
+    fixed = asdict(settings)
+    if study.user_attrs.get("settings", fixed) != fixed:
         raise InvalidParameterError("out_dir", f"{out} holds a search with other settings "
                                                f"({study.user_attrs['settings']}); use another --out.")
-    study.set_user_attr("settings", fixed["settings"])
+    study.set_user_attr("settings", fixed)
     for stale in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         study.tell(stale.number, state=optuna.trial.TrialState.FAIL)  # asked, never told: stopped there
     complete = lambda: study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-    batch = max(1, workers or 1) if scheduler is None else max(2, workers or 2)
+    batch = workers or os.cpu_count() or 1  # as many readings at a time as run_study has workers
     while len(complete()) < n:
         done = len(complete())
         asked = []
