@@ -156,10 +156,7 @@ def softmax(z: np.ndarray) -> np.ndarray:
 
 def log_softmax(z: np.ndarray) -> np.ndarray:
     """log λ_i = z_i − max z − log Σ_j exp(z_j − max z) over axis 0: finite wherever z is."""
-    top = z[0]
-    for i in range(1, len(z)):
-        top = np.maximum(top, z[i])
-    shifted = z - top
+    shifted = z - z.max(axis=0)
     return shifted - np.log(_ordered_sum(np.exp(shifted)))
 
 
@@ -230,10 +227,7 @@ def symbolic_log_prior(predicted: np.ndarray, tables: SymbolicTables, num_module
                        floor: float) -> np.ndarray:
     """Step 2: log λ̂ (n, N) from ℓ⁻ (M, N): λ̂_i = max(Σ_j softmax(ℓ⁻)_j·[s_j = i], floor), renormalized;
     the sums over positions and modules left to right."""
-    top = predicted[0].copy()
-    for j in range(1, len(predicted)):
-        top = np.maximum(top, predicted[j])
-    w = np.exp(predicted - top)
+    w = np.exp(predicted - predicted.max(axis=0))
     total = _ordered_sum(w)
     mass = np.zeros((num_modules,) + predicted.shape[1:])
     for j in range(len(predicted)):  # Σ_j softmax(ℓ⁻)_j·[s_j = i], j in order
@@ -252,20 +246,11 @@ def symbolic_update(predicted: np.ndarray, E: np.ndarray, c, tables: SymbolicTab
     live positions (ℓ⁻ finite) and the log-sum-exp sums over the positions left to right. Returns
     (ℓ, position, ticks).
     """
-    M = predicted.shape[0]
     err = np.take_along_axis(E, np.maximum(tables.module, 0), axis=0)  # E_{s_j}
-    alive = np.isfinite(predicted)
-    smallest = np.where(alive[0], err[0], np.inf)
-    for j in range(1, M):
-        smallest = np.minimum(smallest, np.where(alive[j], err[j], np.inf))
+    smallest = np.where(np.isfinite(predicted), err, np.inf).min(axis=0)  # over the live positions
     ell = predicted - (err - smallest) * c
-    top = ell[0].copy()
-    for j in range(1, M):
-        top = np.maximum(top, ell[j])
-    total = np.exp(ell[0] - top)
-    for j in range(1, M):
-        total += np.exp(ell[j] - top)
-    return symbolic_fallback(ell - (top + np.log(total)), tables, position, ticks)
+    top = ell.max(axis=0)
+    return symbolic_fallback(ell - (top + np.log(_ordered_sum(np.exp(ell - top)))), tables, position, ticks)
 
 
 def symbolic_fallback(ell: np.ndarray, tables: SymbolicTables, position: np.ndarray,
