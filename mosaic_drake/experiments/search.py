@@ -124,13 +124,13 @@ def run_search(
     order = list(dict.fromkeys(Reading(**t.params) for t in searched))
     found = run_study(order, settings, out, workers=workers, scheduler=scheduler, notice=notice)
     readings = [dict(r, objective=objective(r)) for r in found["readings"]]
-    best = sorted(readings, key=lambda r: (-r["objective"], order.index(Reading(**r["params"]))))[:top]
+    # Sorts are stable: ties keep the search's order.
+    best = sorted(readings, key=lambda r: -r["objective"])[:top]
     confirmed = run_study([Reading(**r["params"]) for r in best], replace(settings, trials=confirm_trials),
                           out, workers=workers, scheduler=scheduler, notice=notice)
-    top = [dict(r, objective=objective(r)) for r in confirmed["readings"]]  # ranked again at more trials
-    top = [r for _, r in sorted(enumerate(top), key=lambda kr: (-kr[1]["objective"], kr[0]))]
+    ranked = sorted((dict(r, objective=objective(r)) for r in confirmed["readings"]), key=lambda r: -r["objective"])
     return {"settings": asdict(settings), "searched": len(searched), "readings": readings,
-            "confirm_trials": confirm_trials, "top": top}
+            "confirm_trials": confirm_trials, "top": ranked}
 
 
 def search_report(search: dict) -> str:
