@@ -8,7 +8,7 @@ sampled every 0.01 s, in the swing-up region from 1.93 s on) unless named otherw
 * ``slower1.5``, ``slower2.5``: its ``t`` multiplied by 1.5 / 2.5 (its states, velocities included,
   unchanged: the same movement on a slower clock); ``faster1.5``, ``faster2.5``: ``t`` divided by
   1.5 / 2.5. ``observe`` resamples each to the 0.01 s tick (×2.5 is 2.5× coarser than the tick, and its
-  :class:`~mosaic_drake.io.teacher.TeacherResolutionWarning` is silenced here);
+  :class:`~mosaic_drake.storage.teacher.TeacherResolutionWarning` is silenced here);
 * ``later1s``, ``later3s``: the prior starts late. The record is prepended with 1 s / 3 s of its first
   state (θ1 = π/6 at rest) held, on the same 0.01 s grid, so what the teacher does at t the shifted
   teacher does at t + 1 s / t + 3 s;
@@ -56,7 +56,7 @@ from mosaic_drake import ObserveConfig, SwingUpConfig, SwingUpRunner, Teacher, o
 from mosaic_drake.core.symbolic import symbolic_schedule
 from mosaic_drake.experiments.batch import run_batch
 from mosaic_drake.experiments.sweep import wilson_interval
-from mosaic_drake.io.teacher import TeacherResolutionWarning
+from mosaic_drake.storage.teacher import TeacherResolutionWarning
 from mosaic_drake.systems.batched import BatchTrial
 
 DT = 0.01

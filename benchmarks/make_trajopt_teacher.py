@@ -6,7 +6,7 @@ end at rest upright (π, 0, 0, 0), |u| ≤ ``torque_limit`` N·m at every knot, 
 cost, ``knots`` knots (40 by default: SNOPT solves it in about a second), the total time free within [``min_time``, ``max_time``] s. It is solved with
 ``pydrake.solvers.Solve`` (SNOPT or IPOPT, whichever Drake picks) from a straight-line initial guess, and
 the solution's state trajectory (a cubic Hermite spline) is sampled every ``sample_dt`` s into a teacher
-CSV with a column ``t`` and the acrobot's state names, which :func:`mosaic_drake.io.teacher.load_teacher`
+CSV with a column ``t`` and the acrobot's state names, which :func:`mosaic_drake.storage.teacher.load_teacher`
 reads like any recorded movement. It has no ``lam`` of its own: the optimizer knows nothing of modules.
 
 Usage: ``python benchmarks/make_trajopt_teacher.py [trajopt_teacher.csv]``.
@@ -24,7 +24,7 @@ from pydrake.planning import DirectCollocation
 from pydrake.solvers import SnoptSolver, SolverOptions, Solve
 from pydrake.trajectories import PiecewisePolynomial
 
-from mosaic_drake.io.teacher import Teacher, load_teacher, save_teacher_csv
+from mosaic_drake.storage.teacher import Teacher, load_teacher, save_teacher_csv
 from mosaic_drake.plants.acrobot import acrobot_context
 
 START = np.array([np.pi / 12, 0.0, 0.0, 0.0])

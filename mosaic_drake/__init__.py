@@ -11,7 +11,7 @@ The layers, each importing only those before it:
 * ``plants``: one file per plant (the acrobot, the pendulum, the cart-pole), found by name;
 * ``systems``: the Drake systems (``module_i``, the mixer, MOSAIC's controller and observer as one
   ``Diagram`` each, noise, the online learner, the unsampled form for analysis) and the ``Add…`` builders;
-* ``io``: teacher files and atomic writes; ``viz``: Meshcat, figures, diagram pictures;
+* ``storage``: teacher files and atomic writes; ``viz``: Meshcat, figures, diagram pictures;
 * ``experiments``: configs and the ``Make…Diagram`` functions of swing-up, observe, imitate, sweep, learn;
 * ``cli``: the ``mosaic-drake`` command.
 """
@@ -33,7 +33,7 @@ from .experiments.learn import LearnConfig, run_learning
 from .experiments.observe import MakeObserverDiagram, Observation, observe
 from .experiments.sweep import run_sweep
 from .experiments.swingup import MakeSwingUpDiagram, SwingUpResult, SwingUpRunner, simulate_swingup
-from .io.teacher import Teacher, load_teacher, save_teacher
+from .storage.teacher import Teacher, load_teacher, save_teacher
 from .plants import PLANTS, PlantSpec, plant_spec, register_plant
 from .plants.acrobot import (
     ACROBOT_ANGLE_INDICES,

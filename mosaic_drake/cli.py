@@ -39,9 +39,9 @@ from .experiments.observe import observe
 from .experiments.priors import PRIORS
 from .experiments.study import StudySettings, figure_study, grid, report_markdown, run_study
 from .experiments.sweep import TrialsFile, run_sweep, sweep_key, write_sweep
-from .io.files import LOCK_NAME, atomic_write, check_outputs, output_lock
+from .storage.files import LOCK_NAME, atomic_write, check_outputs, output_lock
 from .experiments.swingup import SwingUpRunner
-from .io.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
+from .storage.teacher import Teacher, load_teacher, save_teacher, save_teacher_csv
 from .plants import PLANTS, PlantSpec, plant_choices, plant_spec
 from .viz.meshcat import legend_html, legend_text, write_recording
 from .viz.recording import HtmlRecording

@@ -152,7 +152,7 @@ def test_the_recording_loads_without_errors_and_draws_the_acrobot(chromium, tmp_
 def test_the_imitation_recording_draws_the_teacher_as_a_light_ghost(chromium, tmp_path):
     from mosaic_drake.experiments.imitate import imitate, learner_config
     from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-    from mosaic_drake.io.teacher import Teacher
+    from mosaic_drake.storage.teacher import Teacher
     from mosaic_drake.viz.meshcat import legend_html, write_recording
     from mosaic_drake.viz.recording import HtmlRecording
 

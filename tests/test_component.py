@@ -260,7 +260,7 @@ def test_a_monitor_that_ends_the_run_gives_arrays_of_one_length_and_says_so():
 def test_the_experiment_diagrams_export_the_ports_a_user_logs():
     from mosaic_drake.experiments.observe import MakeObserverDiagram
     from mosaic_drake.experiments.config import ObserveConfig
-    from mosaic_drake.io.teacher import Teacher
+    from mosaic_drake.storage.teacher import Teacher
 
     swingup = SwingUpRunner(SwingUpConfig(duration=1.0)).diagram
     assert [swingup.get_output_port(i).get_name() for i in range(swingup.num_output_ports())] == [

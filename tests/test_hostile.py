@@ -79,7 +79,7 @@ from mosaic_drake import (
     save_teacher,
 )
 from mosaic_drake.experiments.batch import run_batch
-from mosaic_drake.io.teacher import Teacher
+from mosaic_drake.storage.teacher import Teacher
 from mosaic_drake.systems.batched import BatchTrial
 
 from ._inprocess import Hung, InflateMeter, OverBudget, bytes_read, call_api, run_main
@@ -1052,7 +1052,7 @@ def test_help_shows_every_default(tmp_path, command, monkeypatch):
 
 from mosaic_drake.core.errors import InvalidParameterError, check_positive  # noqa: E402
 from mosaic_drake.experiments.config import MAX_CONFIG_BYTES  # noqa: E402
-from mosaic_drake.io.teacher import MAX_CSV_LINE, teacher_path  # noqa: E402
+from mosaic_drake.storage.teacher import MAX_CSV_LINE, teacher_path  # noqa: E402
 from mosaic_drake.plants import plant_spec  # noqa: E402
 from mosaic_drake.systems.wiring import check_modules_fit  # noqa: E402
 

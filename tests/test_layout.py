@@ -89,7 +89,7 @@ def test_the_import_check_sees_imports_inside_functions():
 
 
 def test_the_layers_point_one_way():
-    order = ["core", "plants", "systems", "io", "viz", "experiments", "cli"]
+    order = ["core", "plants", "systems", "storage", "viz", "experiments", "cli"]
     for module, targets in _graph().items():
         layer = module.split(".")[1] if module.count(".") else None
         if layer not in order:
@@ -239,7 +239,7 @@ def test_the_star_import_binds_no_standard_library_name_and_every_layer_has_a_fa
     names = {n for n in namespace if not n.startswith("__")}
     assert not names & set(sys.stdlib_module_names), names & set(sys.stdlib_module_names)
     assert "AddForwardModels" not in names and not any(isinstance(namespace[n], type(sys)) for n in names)
-    for layer in ("core", "plants", "systems", "io", "viz", "experiments"):
+    for layer in ("core", "plants", "systems", "storage", "viz", "experiments"):
         init = PACKAGE / layer / "__init__.py"
         module = importlib.import_module(f"mosaic_drake.{layer}")
         assert init.is_file() and module.__doc__ and len(module.__doc__.split()) >= 10, layer

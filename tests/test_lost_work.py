@@ -38,8 +38,8 @@ from mosaic_drake.core.errors import (
 from mosaic_drake.core.modules import ControllerSynthesisError
 from mosaic_drake.experiments import pool
 from mosaic_drake.experiments.sweep import TrialOutcome, TrialsFile
-from mosaic_drake.io.files import LOCK_NAME, output_lock
-from mosaic_drake.io.teacher import TeacherFileError
+from mosaic_drake.storage.files import LOCK_NAME, output_lock
+from mosaic_drake.storage.teacher import TeacherFileError
 from mosaic_drake.plants import plant_spec
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,7 +15,7 @@ from mosaic_drake.core.responsibility import responsibility
 from mosaic_drake.core.modules import synthesize_controller
 from mosaic_drake.experiments.sweep import SweepConfig
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.io.teacher import Teacher, TeacherFileError, load_teacher
+from mosaic_drake.storage.teacher import Teacher, TeacherFileError, load_teacher
 
 
 @pytest.mark.parametrize(

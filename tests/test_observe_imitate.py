@@ -11,7 +11,7 @@ from mosaic_drake.experiments.imitate import imitate, learner_config
 from mosaic_drake.core.responsibility import brief_average_decay
 from mosaic_drake.experiments.observe import ObserveConfig, observe
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.io.teacher import Teacher
+from mosaic_drake.storage.teacher import Teacher
 
 from .paper_equations import wrap_state as _wrap_state
 

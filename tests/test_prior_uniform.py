@@ -7,7 +7,7 @@ import pytest
 
 from mosaic_drake import SwingUpConfig, SwingUpRunner, Teacher
 from mosaic_drake.experiments.priors import PRIORS
-from mosaic_drake.io.teacher import save_teacher
+from mosaic_drake.storage.teacher import save_teacher
 
 from .test_cli import cli
 

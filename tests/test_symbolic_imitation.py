@@ -17,7 +17,7 @@ from mosaic_drake import (ObserveConfig, SwingUpConfig, SwingUpRunner, Teacher, 
 from mosaic_drake.core.symbolic import symbolic_schedule
 from mosaic_drake.experiments.batch import run_batch
 from mosaic_drake.experiments.pool import worker_pool
-from mosaic_drake.io.teacher import TeacherResolutionWarning
+from mosaic_drake.storage.teacher import TeacherResolutionWarning
 from mosaic_drake.systems.batched import BatchTrial
 
 # The must-hold benchmark: 70 per-trial imitations, built once (one xdist worker runs the file: --dist loadgroup).

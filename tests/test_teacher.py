@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.io.teacher import Teacher, TeacherFileError, load_teacher, save_teacher
+from mosaic_drake.storage.teacher import Teacher, TeacherFileError, load_teacher, save_teacher
 
 
 @pytest.fixture(scope="module")

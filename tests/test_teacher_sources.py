@@ -9,7 +9,7 @@ import pytest
 
 from mosaic_drake import observe
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-from mosaic_drake.io.teacher import (
+from mosaic_drake.storage.teacher import (
     Teacher, TeacherFileError, TeacherResolutionWarning, load_teacher, resample_to_tick, save_teacher_csv,
 )
 
@@ -153,7 +153,7 @@ def test_without_a_plant_a_csv_is_the_plant_whose_state_names_its_header_holds(t
 
 def test_a_teacher_without_a_recorded_plant_needs_one_to_be_written_as_csv(tmp_path):
     from mosaic_drake.core.errors import InvalidParameterError
-    from mosaic_drake.io.teacher import Teacher, save_teacher_csv
+    from mosaic_drake.storage.teacher import Teacher, save_teacher_csv
 
     bare = Teacher(t=np.array([0.0, 0.01]), x=np.zeros((2, 4)))
     with pytest.raises(InvalidParameterError) as info:

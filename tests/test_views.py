@@ -64,7 +64,7 @@ def test_imitation_view_has_the_teacher_ghost_and_the_bars(target):
     from pydrake.geometry import Meshcat
 
     from mosaic_drake.experiments.imitate import imitate, learner_config
-    from mosaic_drake.io.teacher import Teacher
+    from mosaic_drake.storage.teacher import Teacher
     from mosaic_drake.viz.recording import HtmlRecording
 
     teacher = Teacher.from_result(SwingUpRunner(SwingUpConfig(R=0.001, duration=3.0)).run())

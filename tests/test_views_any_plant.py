@@ -116,7 +116,7 @@ def test_any_number_of_modules_gets_a_bar_each(n):
 def test_meshcat_delete_leaves_nothing_behind(meshcat):
     """Everything the views draw, the learner, its bars and the teacher's ghost, sits inside /drake."""
     from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
-    from mosaic_drake.io.teacher import Teacher
+    from mosaic_drake.storage.teacher import Teacher
 
     meshcat.Delete()
     recording = HtmlRecording()

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 from ..core.errors import InvalidParameterError, check_positive
-from ..io.teacher import Teacher
+from ..storage.teacher import Teacher
 from .sweep import summarize
 
 #: The learner's start in Sec. 3.3.1 (θ1 = π/12) and the teachers' (θ1 = π/6, the Fig. 5 run).

@@ -78,7 +78,7 @@ from ..core.errors import (
 from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
 from .priors import prior_spec
-from ..io.files import path_kind
+from ..storage.files import path_kind
 from .pool import max_workers
 
 #: The integration schemes a config takes: Drake's, but ``cenic`` (it needs a ``MultibodyPlant``

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
-from ..io.files import atomic_write
-from ..io.teacher import Teacher
+from ..storage.files import atomic_write
+from ..storage.teacher import Teacher
 from ..plants import plant_spec
 from ..viz.diagrams import graphviz_dot, normalized_dot, render_svg
 from .config import ObserveConfig, SwingUpConfig

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..core.errors import InvalidParameterError
 from ..core.symbols import symbol_sequence
-from ..io.teacher import TeacherFileError, as_teacher
+from ..storage.teacher import TeacherFileError, as_teacher
 from ..plants import plant_spec
 from .config import ObserveConfig, SwingUpConfig
 from .priors import prior_spec

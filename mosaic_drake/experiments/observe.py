@@ -22,7 +22,7 @@ from ..core.errors import InvalidParameterError, check_ticks
 from ..core.modules import Module, check_modules
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
-from ..io.teacher import Teacher, TeacherFileError, as_teacher, resample_to_tick
+from ..storage.teacher import Teacher, TeacherFileError, as_teacher, resample_to_tick
 from ..systems.controller import AddMosaicObserver, MosaicObserver
 from ..systems.wiring import check_modules_fit
 from .config import ObserveConfig

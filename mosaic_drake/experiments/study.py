@@ -37,8 +37,8 @@ import numpy as np
 
 from ..core.errors import (MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_int,
                            check_positive, check_seed, check_ticks, limit)
-from ..io.files import atomic_write, output_lock
-from ..io.teacher import Teacher
+from ..storage.files import atomic_write, output_lock
+from ..storage.teacher import Teacher
 from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
@@ -339,7 +339,7 @@ def run_study(
     reading is run again, said so through ``notice(message)`` (default: a
     :class:`StoredReadingWarning`). The study then equals a clean run's.
 
-    ``out_dir`` is locked while it runs (:func:`~mosaic_drake.io.files.output_lock`). ``scheduler``: a
+    ``out_dir`` is locked while it runs (:func:`~mosaic_drake.storage.files.output_lock`). ``scheduler``: a
     Dask scheduler's address, checked and connected to before any work (see
     :func:`~mosaic_drake.experiments.pool.cluster`).
 

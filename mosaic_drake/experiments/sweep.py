@@ -43,8 +43,8 @@ from tqdm import tqdm
 
 from ..core.errors import MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_seed
 from ..systems.batched import BatchTrial
-from ..io.files import atomic_write, output_lock
-from ..io.teacher import Teacher
+from ..storage.files import atomic_write, output_lock
+from ..storage.teacher import Teacher
 from .batch import run_batch
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from .observe import observe
@@ -519,7 +519,7 @@ class TrialsFile:
     renamed onto ``path`` when the block ends without an error, so an existing file is replaced only by
     a complete one. Only trials that ran have a row.
 
-    While the block runs, the folder is locked (:func:`~mosaic_drake.io.files.output_lock`): a second
+    While the block runs, the folder is locked (:func:`~mosaic_drake.storage.files.output_lock`): a second
     run on it is refused, naming this one's PID. ``path.partial`` is made under a temporary name and
     renamed into place, so it is never written through a link; an existing one that is a link, or not a
     regular file, is refused.

@@ -212,7 +212,7 @@ def MakeSwingUpDiagram(
             drawable).
         recording: an :class:`~mosaic_drake.viz.recording.HtmlRecording` to draw the run into as well, for
             a standalone page without a server (:func:`~mosaic_drake.viz.meshcat.write_recording`).
-        ghost: with a view, a :class:`~mosaic_drake.io.teacher.Teacher` replayed beside the learner.
+        ghost: with a view, a :class:`~mosaic_drake.storage.teacher.Teacher` replayed beside the learner.
         convertible: build the controller from scalar-convertible parts (see
             :func:`~mosaic_drake.systems.controller.MakeMosaicController`; the same bits, slower), so the
             diagram can be cloned (``diagram.Clone()``) when it holds no Python system that cannot: a

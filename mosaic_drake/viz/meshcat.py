@@ -28,7 +28,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem, OutputPort
 
 from ..core.errors import (InvalidParameterError, SimulationFailedError, check_finite_array, check_int,
                            check_positive, check_range)
-from ..io.files import atomic_write
+from ..storage.files import atomic_write
 from ..plants import PlantSpec
 from .recording import HtmlRecording, SceneGraphRecorder, pose_in_world
 from .style import GHOST_COLORS, LEARNER_COLORS, module_color

@@ -11,7 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..core.symbols import dominant_modules
-from ..io.files import atomic_write
+from ..storage.files import atomic_write
 from ..plants import PlantSpec, plant_spec
 from .style import MODULE_MARKERS, module_color
 
