@@ -96,6 +96,9 @@ def test_a_short_learning_run_lowers_the_model_errors_and_swings_up():
 
 
 SEEDS = range(8)  # perturbation seeds: each starts from other 30 %-wrong models
+#: The pinned control runs half the seeds: pinned, no episode stayed in 80 (README), so 40 show it
+#: as well, for half the cost.
+PINNED_SEEDS = range(4)
 
 
 def _learn(job):
@@ -109,13 +112,14 @@ def _episodes_that_stay(runs) -> int:
 
 
 def _learning_makes_it_stay(runs) -> bool:
-    """The claim, over the 8 × 10 episodes: at least 15 swing up and stay.
+    """The claim, over the runs' 10 episodes each: at least 15 in 80 (3 in 16) swing up and stay.
 
     One trajectory is chaotic (a last-bit difference in a BLAS kernel turns episode 9 of seed 0 into
-    another run), so the claim is a count over seeds. Measured on machines of this kind: 27 to 32 of
-    80 with learning (README), 0 of 80 pinned; 15 leaves room on both sides.
+    another run), so the claim is a rate over seeds. Measured on machines of this kind: 27 to 32 of
+    80 with learning (README), 0 of 80 pinned; 15 in 80 leaves room on both sides.
     """
-    return _episodes_that_stay(runs) >= 15
+    episodes = sum(len(run.episodes) for run in runs)
+    return 16 * _episodes_that_stay(runs) >= 3 * episodes
 
 
 @pytest.mark.slow
@@ -124,19 +128,21 @@ def test_from_30_percent_wrong_models_learning_makes_the_acrobot_swing_up_and_st
     episodes with the models pinned: the staying is the learning's doing."""
     from mosaic_drake.experiments.pool import worker_pool
 
-    jobs = [(s, pinned) for pinned in (False, True) for s in SEEDS]
+    jobs = [(s, False) for s in SEEDS] + [(s, True) for s in PINNED_SEEDS]
     with worker_pool(2) as pool:
         runs = dict(zip(jobs, pool.map(_learn, jobs)))
     learned = [runs[(s, False)] for s in SEEDS]
-    pinned = [runs[(s, True)] for s in SEEDS]
+    pinned = [runs[(s, True)] for s in PINNED_SEEDS]
     print("stays per seed, learning:", [_episodes_that_stay([r]) for r in learned],
           "pinned:", [_episodes_that_stay([r]) for r in pinned])
     assert _learning_makes_it_stay(learned), _episodes_that_stay(learned)
     assert not _learning_makes_it_stay(pinned), _episodes_that_stay(pinned)
-    for run, still in zip(learned, pinned):
+    for run in learned:
         start = np.array(run.initial_model_error)
         final = np.array(run.episodes[-1].model_error)
         assert np.all(final <= 1.05 * start), (start, final)  # no module ends much worse
+    for run, still in zip(learned, pinned):  # the same seed: the same perturbed start
+        start = np.array(run.initial_model_error)
         assert np.allclose([e.model_error for e in still.episodes], start, rtol=1e-6)  # pinned: unmoved
     # The balancing module, the one that decides "stays", learns: on average over the seeds its error
     # ends well below its start (pinned, it ends exactly there; a seed whose learner never holds the top
