@@ -337,6 +337,9 @@ def _build_parser() -> argparse.ArgumentParser:
     st.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
     st.add_argument("--prior", choices=list(PRIORS), default="time",
                     help="how imitation feeds the observation back; default time (the paper's)")
+    st.add_argument("--plant", type=_plant_name, default=None, metavar="PLANT",
+                    help=f"the plant whose registered claims are scored: {plant_choices()} or MODULE:NAME "
+                         "(its module registers its claims); default acrobot (the paper's claims)")
     st.add_argument("--workers", type=int, default=None, help="worker processes; default 0 = all cores")
     st.add_argument("--scheduler", metavar="ADDRESS", default=None,
                     help="run the readings on a dask.distributed cluster (as sweep's --scheduler); default "
@@ -724,7 +727,8 @@ def _cmd_search(args, settings: StudySettings, out: Path) -> int:
 def _cmd_study(args) -> int:
     readings = grid(args.grid)
     trials = args.trials if args.trials is not None else (50 if args.grid == "quick" else 200)
-    settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior)
+    settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior,
+                             **({"plant": args.plant} if args.plant else {}))
     out = Path(_explicit("--out", args.out))
     if args.search is not None:
         check_int("--search", args.search, minimum=1, maximum=100_000)

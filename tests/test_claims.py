@@ -167,3 +167,40 @@ def test_a_readings_key_is_the_same_in_every_process():
     keys = {subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.strip()
             for _ in range(2)}
     assert keys == {reading_key(LITERAL, StudySettings())}
+
+
+def test_a_study_of_another_plant_scores_that_plants_claims_and_not_the_papers(tmp_path, only_these_claims):
+    import math
+
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.experiments.claims import Cell, Claim, register_claim
+    from mosaic_drake.experiments.study import LITERAL, StudySettings, run_study
+
+    alone = Cell(R=0.01)  # from the pendulum's own start: it has no imitation start, so its default, π/6
+    register_claim(Claim("pendulum-swings-up", "the pendulum alone swings up from π/6", (alone,),
+                         lambda evidence: {"holds": evidence.rate(alone)["rate"] > 0.5,
+                                           "trials": evidence.rate(alone)["trials"]}, plant="pendulum"))
+    register_claim(Claim("acrobot-only", "never scored here", (Cell(R=0.002),),
+                         lambda evidence: {"holds": True}, plant="acrobot"))
+    study = run_study([LITERAL], StudySettings(plant="pendulum", trials=2, duration=20.0), tmp_path, workers=1)
+    reading, = study["readings"]
+    assert [c["id"] for c in reading["claims"]] == ["pendulum-swings-up"]
+    assert reading["claims"][0]["trials"] == 2
+    assert list(reading["cells"]) == [f"R=0.01 from {math.pi / 6:.4g}"]
+    only_these_claims.pop("pendulum-swings-up")
+    with pytest.raises(InvalidParameterError, match="no registered claim is the pendulum's") as info:
+        run_study([LITERAL], StudySettings(plant="pendulum", trials=2, duration=20.0), tmp_path / "b", workers=1)
+    assert info.value.parameter == "plant"
+
+
+def test_a_cell_start_must_fit_the_plant():
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.experiments.claims import Cell
+    from mosaic_drake.plants import plant_spec
+
+    pendulum = plant_spec("pendulum")
+    assert Cell(R=0.01).on(pendulum).start == tuple(pendulum.default_initial_state)
+    assert Cell(R=0.01).on(plant_spec("acrobot")).start == tuple(plant_spec("acrobot").imitation_start)
+    with pytest.raises(InvalidParameterError, match="2 states") as info:
+        Cell(R=0.01, start=(0.1, 0.0, 0.0, 0.0)).on(pendulum)
+    assert info.value.parameter == "start"

@@ -23,6 +23,7 @@ from mosaic_drake.core.errors import InvalidParameterError, MosaicError, Simulat
 from mosaic_drake.core.modules import build_modules
 from mosaic_drake.experiments import study as study_module
 from mosaic_drake.experiments import sweep as sweep_module
+from mosaic_drake.experiments import teachers as teachers_module
 from mosaic_drake.experiments.config import SwingUpConfig, SweepConfig, from_dict, load_config
 from mosaic_drake.plants import PLANTS, PlantSpec, plant_spec
 from mosaic_drake.plants.acrobot import (
@@ -294,7 +295,7 @@ class _FirstDiverges(sweep_module.SwingUpRunner):
 
 
 def test_the_sweep_skips_a_diverging_teacher_candidate_and_names_it(monkeypatch, capsys):
-    monkeypatch.setattr(sweep_module, "SwingUpRunner", _FirstDiverges)
+    monkeypatch.setattr(teachers_module, "SwingUpRunner", _FirstDiverges)
     config = SweepConfig(plant=FURUTA, trials=1, R_values=(0.0006,), duration=8.0, workers=1)
     result = sweep_module.run_sweep(config, progress=True)
     assert result.teacher_seed == 1
@@ -309,7 +310,7 @@ def test_the_sweep_refuses_only_when_no_candidate_works(monkeypatch):
         def run(self, *args, seed=None, **kwargs):
             raise SimulationFailedError(f"diverged (seed {seed})")
 
-    monkeypatch.setattr(sweep_module, "SwingUpRunner", _AllDiverge)
+    monkeypatch.setattr(teachers_module, "SwingUpRunner", _AllDiverge)
     config = SweepConfig(plant=FURUTA, trials=1, R_values=(0.0006,), duration=2.0, teacher_candidates=2)
     with pytest.raises(MosaicError, match=r"seed 0: SimulationFailedError: diverged \(seed 0\); seed 1"):
         sweep_module.run_sweep(config, progress=False)

@@ -110,3 +110,13 @@ def run_batch(
             states=None if not states else out["states"][j],
         ))
     return results
+
+
+def trial_from_config(config, modules, seed: int, **prior) -> BatchTrial:
+    """The batched engine's trial of a single run's config (a
+    :class:`~mosaic_drake.experiments.config.SwingUpConfig`): its start, σ, ε, torque limit and noise,
+    with ``modules`` and noise seed ``seed``; ``prior``: its prior's fields (``prior=`` a table's index
+    or ``schedule=``), none for a learner alone."""
+    return BatchTrial(modules=tuple(modules), x0=tuple(config.initial()), seed=seed, sigma=config.sigma,
+                      epsilon=config.epsilon, torque_limit=config.torque_limit,
+                      noise_std=config.noise_std if config.noise else 0.0, **prior)

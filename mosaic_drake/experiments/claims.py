@@ -22,42 +22,51 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 from ..core.errors import InvalidParameterError, check_positive
 from ..storage.teacher import Teacher
 from .sweep import summarize
 
-#: The learner's start in Sec. 3.3.1 (θ1 = π/12) and the teachers' (θ1 = π/6, the Fig. 5 run).
-LEARNER_START = (math.pi / 12, 0.0, 0.0, 0.0)
-TEACHER_START = (math.pi / 6, 0.0, 0.0, 0.0)
-
-
 @dataclass(frozen=True)
 class Cell:
-    """A group of trials a claim reads: learners of torque cost ``R`` from ``start``, imitating the
-    study's teacher of torque cost ``teacher_R`` (run from :data:`TEACHER_START`), or alone (None)."""
+    """A group of trials a claim reads: learners of torque cost ``R`` from ``start`` (None: the plant's
+    imitation start, else its default start), imitating the study's teacher of torque cost
+    ``teacher_R`` (run from the plant's default start), or alone (None)."""
 
     R: float
-    start: tuple = LEARNER_START
+    start: Optional[tuple] = None
     teacher_R: Optional[float] = None
 
     def __post_init__(self):
         check_positive("R", self.R)
         if self.teacher_R is not None:
             check_positive("teacher_R", self.teacher_R)
-        if not isinstance(self.start, tuple) or not all(isinstance(v, (int, float)) for v in self.start):
-            raise InvalidParameterError("start", f"start must be a tuple of numbers, got {self.start!r}.")
+        if self.start is not None and (not isinstance(self.start, tuple) or
+                                       not all(isinstance(v, (int, float)) for v in self.start)):
+            raise InvalidParameterError("start", f"start must be None or a tuple of numbers, got {self.start!r}.")
 
     @property
     def imitation(self) -> bool:
         return self.teacher_R is not None
 
+    def on(self, spec) -> "Cell":
+        """This cell with its start made explicit for the plant ``spec`` (a
+        :class:`~mosaic_drake.plants.base.PlantSpec`)."""
+        if self.start is not None:
+            if len(self.start) != spec.num_states:
+                raise InvalidParameterError("start", f"a cell's start needs the {spec.name}'s {spec.num_states} "
+                                                     f"states, got {self.start!r}.")
+            return self
+        start = spec.imitation_start if spec.imitation_start is not None else spec.default_initial_state
+        return replace(self, start=tuple(float(v) for v in start))
+
     def label(self) -> str:
         """e.g. ``R=0.002 from 0.2618`` or ``R=0.01 from 0.2618 imitating R=0.001``."""
         imitating = f" imitating R={self.teacher_R:g}" if self.imitation else ""
-        return f"R={self.R:g} from {self.start[0]:.4g}{imitating}"
+        where = "the imitation start" if self.start is None else f"{self.start[0]:.4g}"
+        return f"R={self.R:g} from {where}{imitating}"
 
 
 def two_proportion_z(a: dict, b: dict) -> float:
@@ -71,11 +80,12 @@ def two_proportion_z(a: dict, b: dict) -> float:
 class Evidence:
     """What a claim scores: the trials of every cell run, the teachers, the trials per cell."""
 
-    def __init__(self, results: dict, teachers: dict, trials: int):
-        self._results, self._teachers, self.trials = results, teachers, trials
+    def __init__(self, results: dict, teachers: dict, trials: int, spec=None):
+        self._results, self._teachers, self.trials, self._spec = results, teachers, trials, spec
 
     def results(self, cell: Cell) -> list:
         """The cell's trials (:class:`~mosaic_drake.experiments.batch.BatchResult`, seed order)."""
+        cell = cell if self._spec is None else cell.on(self._spec)
         if cell not in self._results:
             raise InvalidParameterError("cell", f"{cell.label()} was not run: a claim reads only the cells it declares.")
         return self._results[cell]
@@ -101,7 +111,8 @@ class Claim:
     a function of the :class:`Evidence` returning ``{"holds": bool, ...}`` (the other entries are its
     numbers, JSON-ready, written into the study's results; an optional ``margin`` in [0, 1] says how
     close a claim that does not hold came, the search's tie-break); ``sentence``, the paper's words behind it;
-    ``scored``: whether it counts in a reading's score (a looser variant is reported, not scored)."""
+    ``scored``: whether it counts in a reading's score (a looser variant is reported, not scored);
+    ``plant``: the plant whose study scores it (None: any plant's)."""
 
     id: str
     checks: str
@@ -109,6 +120,7 @@ class Claim:
     score: Callable[[Evidence], dict]
     sentence: str = ""
     scored: bool = True
+    plant: Optional[str] = None
 
     def __post_init__(self):
         if not isinstance(self.id, str) or not self.id or any(c.isspace() for c in self.id):
@@ -118,6 +130,13 @@ class Claim:
                                                  f"got {self.cells!r}.")
         if not callable(self.score):
             raise InvalidParameterError("score", f"claim {self.id!r}: score must be callable.")
+        if self.plant is not None and (not isinstance(self.plant, str) or not self.plant):
+            raise InvalidParameterError("plant", f"claim {self.id!r}: plant must be None or a plant's name, "
+                                                 f"got {self.plant!r}.")
+
+    def applies_to(self, plant: str) -> bool:
+        """Whether a study of ``plant`` scores this claim."""
+        return self.plant is None or self.plant == plant
 
 
 #: The registered claims by id, in the order they were registered.

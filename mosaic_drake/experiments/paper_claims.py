@@ -12,20 +12,27 @@ are tested on cases taken from the paper's text.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Optional
 
 import numpy as np
 
-from .claims import TEACHER_START, Cell, Claim, Evidence, register_claim, two_proportion_z
+from .claims import Cell, Claim, Evidence, register_claim, two_proportion_z
 from .config import PAPER_R_VALUES
 
+#: The plant the paper's claims are about (a study of another plant does not score them).
+PLANT = "acrobot"
+#: The learner's start in Sec. 3.3.1 (θ1 = π/12) and the teachers' (θ1 = π/6, the Fig. 5 run): the
+#: acrobot's imitation start and default start.
+LEARNER_START = (math.pi / 12, 0.0, 0.0, 0.0)
+TEACHER_START = (math.pi / 6, 0.0, 0.0, 0.0)
 #: Fig. 8's teacher (Sec. 3.3.2) and Fig. 7's (Sec. 3.3.1), by torque cost.
 FIG8_TEACHER_R, FIG7_TEACHER_R = 0.001, 0.002
 FIG6_R = (0.0009, 0.001, 0.002)
 
 
 def fig8(R: float, imitation: bool) -> Cell:
-    return Cell(R=R, teacher_R=FIG8_TEACHER_R if imitation else None)
+    return Cell(R=R, start=LEARNER_START, teacher_R=FIG8_TEACHER_R if imitation else None)
 
 
 def fig6(R: float) -> Cell:
@@ -33,7 +40,8 @@ def fig6(R: float) -> Cell:
 
 
 #: Fig. 7's learners: alone (the Fig. 8 cell at R = 0.002) and imitating the R = 0.002 teacher.
-FIG7 = {False: Cell(R=0.002), True: Cell(R=0.002, teacher_R=FIG7_TEACHER_R)}
+FIG7 = {False: Cell(R=0.002, start=LEARNER_START),
+        True: Cell(R=0.002, start=LEARNER_START, teacher_R=FIG7_TEACHER_R)}
 FIG8_CELLS = tuple(fig8(R, imitation) for R in PAPER_R_VALUES for imitation in (False, True))
 
 
@@ -167,22 +175,27 @@ def _pumping(test, with_trials: bool):
 
 # --- the declarations, in the order a reading lists them --------------------------------------------
 
+def _register(claim: Claim) -> Claim:
+    """Registers one of the paper's claims, as the acrobot's."""
+    return register_claim(replace(claim, plant=PLANT))
+
+
 for _R in (0.01, 0.005):
-    register_claim(Claim(f"fails-alone-{_R:g}", f"no success without imitation at R = {_R:g}",
+    _register(Claim(f"fails-alone-{_R:g}", f"no success without imitation at R = {_R:g}",
                          (fig8(_R, False),), _fails_alone(_R)))
-register_claim(Claim("imitation-rescues", "with imitation, R = 0.005 and 0.01 succeed (rate ≥ 0.5 at both)",
+_register(Claim("imitation-rescues", "with imitation, R = 0.005 and 0.01 succeed (rate ≥ 0.5 at both)",
                      (fig8(0.005, True), fig8(0.01, True)), _rescues))
-register_claim(Claim(
+_register(Claim(
     "imitation-raises-rate", "at every other R where the rate alone is below 1, imitation raises it "
     "significantly (one-sided two-proportion z > 1.645; at least one such R)", FIG8_CELLS, _raises_rate,
     sentence="The success rate rises for any other parameter, meaning that imitation can provide more "
              "robust swing-up."))
-register_claim(Claim("imitation-raises-rate-loose",
+_register(Claim("imitation-raises-rate-loose",
                      "at every R the rate with imitation is not significantly below the rate alone",
                      FIG8_CELLS, _raises_rate_loose, scored=False))
-register_claim(Claim("imitation-faster", "mean time to goal shorter with imitation at every R but 0.0001 "
+_register(Claim("imitation-faster", "mean time to goal shorter with imitation at every R but 0.0001 "
                      "(the paper's exception)", FIG8_CELLS, _faster))
-register_claim(Claim(
+_register(Claim(
     "fig7-no-rotation", "the teacher does not turn link 2 a full turn; most of Fig. 7's imitating learners "
     "(R = 0.002 from π/12) reach the goal without a full turn; most alone reach it after one",
     tuple(FIG7.values()), _fig7,
@@ -190,10 +203,10 @@ register_claim(Claim(
              "decreased its speed while rotating and came to rest at the inversion point after link 1 swung "
              "up. When observing and imitating the movement pattern …, link 2 came to rest at the inversion "
              "point without rotating after link 1 swung up."))
-register_claim(Claim("fig7-no-rotation-loose",
+_register(Claim("fig7-no-rotation-loose",
                      "most imitating Fig. 7 learners do not turn link 2 a full turn; most alone do",
                      tuple(FIG7.values()), _fig7_loose, scored=False))
-register_claim(Claim(
+_register(Claim(
     "fig6-pumping", "at R = 0.0009, 0.001, 0.002 from π/6, most runs alternate the postures of modules 1 "
     "and 2 before the first 3: only 1s and 2s before it, starting 1-2, at least two 2s",
     tuple(fig6(R) for R in FIG6_R), _pumping(pumps_before_swinging_up, True),
@@ -201,6 +214,6 @@ register_claim(Claim(
              "which only the foot is lifted (θ1 = 0, θ2 = π) are alternated several times with R = 0.0009, "
              "0.001, and then a posture in which only the upper body is lifted (θ1 = π, θ2 = π) is "
              "implemented; the transition is 1-2-1-2-1-3-4-… (and 1-2-1-2-1-2-1-3-4-1-3-4 at R = 0.002)"))
-register_claim(Claim("fig6-pumping-loose",
+_register(Claim("fig6-pumping-loose",
                      "at R = 0.0009, 0.001, 0.002, most runs have a 2 anywhere before the first 3",
                      tuple(fig6(R) for R in FIG6_R), _pumping(has_a_2_before_the_first_3, False), scored=False))

@@ -25,7 +25,6 @@ import hashlib
 import importlib.metadata
 import itertools
 import json
-import math
 import os
 import types
 import warnings
@@ -43,11 +42,13 @@ from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
 from . import paper_claims  # noqa: F401  (registers the paper's claims)
-from .claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, TEACHER_START, Evidence
-from .config import MAX_TEACHER_CANDIDATES, ObserveConfig, SuccessRegion, default_simulator
+from .claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, Evidence
+from .config import (MAX_TEACHER_CANDIDATES, PAPER_DT, ObserveConfig, SuccessRegion, SwingUpConfig,
+                     default_simulator)
 from .observe import observe
 from .pool import check_scheduler_address, cluster, run_tasks
 from .priors import batch_priors, prior_spec
+from .teachers import select_teacher
 
 TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 
@@ -108,9 +109,11 @@ class StudySettings:
     candidates: int = 10
     duration: float = 30.0
     prior: str = "time"
+    plant: str = "acrobot"
 
     def __post_init__(self):
         prior_spec(self.prior)
+        plant_spec(self.plant)
         check_int("trials", self.trials, minimum=1, maximum=max(1, limit("max_trials") // 20))
         check_seed("seed", self.seed)
         last = self.seed + self.trials - 1
@@ -120,7 +123,7 @@ class StudySettings:
                 f"{self.seed} + {self.trials} - 1 = {last}; lower seed or trials.")
         check_int("candidates", self.candidates, minimum=1, maximum=MAX_TEACHER_CANDIDATES)
         check_positive("duration", self.duration)
-        check_ticks("duration", self.duration, 0.01)
+        check_ticks("duration", self.duration, PAPER_DT)
 
 
 def _trial(modules, x0, seed, reading: Reading, **prior) -> BatchTrial:
@@ -130,43 +133,40 @@ def _trial(modules, x0, seed, reading: Reading, **prior) -> BatchTrial:
 
 
 def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
-    return run_batch(trials, tables, success=reading.region(), duration=settings.duration,
+    return run_batch(trials, tables, plant=settings.plant, success=reading.region(), duration=settings.duration,
                      simulator=default_simulator(scheme=reading.integrator), loop_break=reading.loop_break, **kw)
 
 
+def _teacher_config(reading: Reading, settings: StudySettings, R: float) -> SwingUpConfig:
+    """The teacher candidates' swing-up under the reading: torque cost R from the plant's start."""
+    return SwingUpConfig(plant=settings.plant, R=R, sigma=reading.sigma, epsilon=reading.epsilon,
+                         torque_limit=reading.torque_limit, duration=settings.duration,
+                         simulator=default_simulator(scheme=reading.integrator), success=reading.region())
+
+
 def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tuple[Teacher, dict]:
-    """The torque-cost-R candidates from :data:`~mosaic_drake.experiments.claims.TEACHER_START` under
-    the reading; the first that succeeds and stays, or the one of median time to goal among those that
-    do. The others (diverged, failed, fell) are named in the info's ``skipped``; only when none works is
-    it refused."""
-    seeds = [10_000 + s for s in range(settings.candidates)]
-    runs = _batch([_trial(modules[R], TEACHER_START, s, reading) for s in seeds], [], reading, settings, states=True)
-    good = [(r.time_to_goal, s, r) for s, r in zip(seeds, runs) if r.success and r.stays]
-    # A candidate that diverged or failed is skipped like one that did not swing up, and named.
-    skipped = [{"seed": s, "reason": r.error or ("swung up but did not stay up" if r.success
-                                                 else "did not swing up")}
-               for s, r in zip(seeds, runs) if not (r.success and r.stays)]
-    if not good:
-        reasons = "; ".join(f"seed {k['seed']}: {k['reason']}" for k in skipped[:3])
-        raise MosaicError(f"no R = {R:g} teacher candidate swung up and stayed under {reading} ({reasons})")
-    if reading.teacher == "median":
-        good.sort(key=lambda g: (g[0], g[1]))
-        time, seed, run = good[(len(good) - 1) // 2]
-    else:
-        time, seed, run = good[0]
-    dt = 0.01
-    teacher = Teacher(t=np.arange(len(run.states)) * dt, x=run.states, source=f"<study teacher, seed {seed}>")
-    return teacher, {"R": R, "seed": seed, "time_to_goal": time, "successful_candidates": len(good),
-                     "skipped": skipped}
+    """The torque-cost-R teacher under the reading: :func:`~mosaic_drake.experiments.teachers.select_teacher`
+    over seeds 10000 to 10000 + ``candidates`` − 1 on the batched engine, by the reading's rule (the
+    first good candidate, or the median one); the others are named in the info's ``skipped``."""
+    choice = select_teacher(_teacher_config(reading, settings, R), [10_000 + s for s in range(settings.candidates)],
+                            engine="batched", rule=reading.teacher, modules=modules[R],
+                            loop_break=reading.loop_break, hint=f"under {reading}")
+    return choice.teacher, {"R": R, "seed": choice.seed, "time_to_goal": choice.time_to_goal,
+                            "successful_candidates": choice.successful, "skipped": choice.skipped}
 
 
 def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     """One reading: the cells the claims declare, each run once on one batch, and every claim scored on
     them (a JSON-ready dict). ``claims``: the claims to score, default every registered one
     (:data:`~mosaic_drake.experiments.claims.REGISTRY`), in their order."""
-    claims = list(REGISTRY.values()) if claims is None else list(claims)
-    spec = plant_spec("acrobot")
-    cells = list(dict.fromkeys(cell for claim in claims for cell in claim.cells))  # each once, in order
+    spec = plant_spec(settings.plant)
+    if claims is None:
+        claims = [claim for claim in REGISTRY.values() if claim.applies_to(settings.plant)]
+        if not claims:
+            raise InvalidParameterError("plant", f"no registered claim is the {settings.plant}'s or any "
+                                                 "plant's; register one (experiments.claims.register_claim).")
+    claims = list(claims)
+    cells = list(dict.fromkeys(cell.on(spec) for claim in claims for cell in claim.cells))  # each once, in order
     imitated = sorted({(cell.teacher_R, cell.R) for cell in cells if cell.imitation})
     costs = sorted({cell.R for cell in cells} | {teacher_R for teacher_R, _ in imitated})
     modules = {R: tuple(spec.modules(R)) for R in costs}
@@ -178,7 +178,8 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
                 "cells": {}}
     prior = prior_spec(settings.prior)
     forms = {pair: prior.batch(prior.payload(observe(teachers[pair[0]][0], config=ObserveConfig(R=pair[1]),
-                                                     modules=modules[pair[1]]), dt=0.01, min_symbol_duration=0.1))
+                                                     modules=modules[pair[1]]), dt=PAPER_DT,
+                                             min_symbol_duration=0.1))
              for pair in imitated}
     tables, fields = batch_priors(forms)
     seeds = [settings.seed + j for j in range(settings.trials)]
@@ -188,7 +189,7 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
         trials += [_trial(modules[cell.R], cell.start, s, reading, **prior_fields) for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
     evidence = Evidence({cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)},
-                        {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials)
+                        {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials, spec)
     scored = []
     for claim in claims:
         numbers = dict(claim.score(evidence))

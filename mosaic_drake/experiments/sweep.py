@@ -41,16 +41,15 @@ from typing import Callable, Optional
 import numpy as np
 from tqdm import tqdm
 
-from ..core.errors import MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_seed
-from ..systems.batched import BatchTrial
+from ..core.errors import MAX_SEED, IncompleteRunError, InvalidParameterError, check_seed
 from ..storage.files import atomic_write, output_lock
-from ..storage.teacher import Teacher
-from .batch import run_batch
+from .batch import run_batch, trial_from_config
 from .config import PAPER_R_VALUES, SweepConfig, config_json
 from .observe import observe
 from .priors import batch_priors, prior_spec
 from .pool import check_scheduler_address, cluster, report_progress, run_tasks
 from .swingup import SwingUpRunner
+from .teachers import select_teacher
 
 @dataclass
 class TrialOutcome:
@@ -228,42 +227,16 @@ def _run_task(task) -> list[TrialOutcome]:
 # --- the sweep ---------------------------------------------------------------------------------
 
 def search_teacher(config: SweepConfig, *, on_skip: Optional[Callable[[dict], None]] = None):
-    """The first of the seeded candidates (:meth:`SweepConfig.teacher`) that succeeds and stays, and
-    the ones passed over before it: ``(seed, result, skipped)``, each skipped candidate a dict
-    ``{"seed", "reason"}``. A candidate that diverges or fails (``SimulationFailedError`` or any other
-    error of its run) is skipped like one that does not swing up; ``on_skip`` is called with each.
+    """The sweep's teacher: :func:`~mosaic_drake.experiments.teachers.select_teacher`'s first good
+    candidate of :meth:`SweepConfig.teacher`, seeds 0 to ``teacher_candidates`` − 1, on the per-trial
+    engine (a :class:`~mosaic_drake.experiments.teachers.TeacherChoice`). A candidate that diverges or
+    fails is skipped like one that does not swing up; ``on_skip`` is called with each.
 
     Raises:
         MosaicError: no candidate swung up and stayed up (the message lists why, per seed).
     """
-    teacher_config = config.teacher()
-    runner = SwingUpRunner(teacher_config)
-    skipped = []
-    for seed in range(config.teacher_candidates):
-        try:
-            result = runner.run(seed=seed)
-        except Exception as exc:  # diverged or failed: this candidate only
-            reason = f"{type(exc).__name__}: {exc}"
-        else:
-            if result.success and result.stays:
-                return seed, result, skipped
-            reason = "swung up but did not stay up" if result.success else "did not swing up"
-        skipped.append({"seed": seed, "reason": reason})
-        if on_skip is not None:
-            on_skip(skipped[-1])
-    reasons = "; ".join(f"seed {s['seed']}: {s['reason']}" for s in skipped[:5])
-    more = f"; and {len(skipped) - 5} more" if len(skipped) > 5 else ""
-    raise MosaicError(
-        f"None of the {config.teacher_candidates} teacher candidates (R = {teacher_config.R}, "
-        f"seeds 0-{config.teacher_candidates - 1}) swung up and stayed up ({reasons}{more}); raise "
-        "teacher_candidates or change teacher_R.")
-
-
-def choose_teacher(config: SweepConfig):
-    """The first of the seeded candidates (:meth:`SweepConfig.teacher`) that succeeds and stays:
-    ``(seed, result)``; candidates that diverge or fail are skipped (see :func:`search_teacher`)."""
-    seed, result, _ = search_teacher(config)
-    return seed, result
+    return select_teacher(config.teacher(), range(config.teacher_candidates), engine="per-trial",
+                          rule="first", on_skip=on_skip, hint="raise teacher_candidates or change teacher_R")
 
 
 def _say_skipped(candidate: dict) -> None:
@@ -276,10 +249,7 @@ def _run_batch_task(task) -> list[TrialOutcome]:
     config, cells, modules, forms = task
     learner = config.learner(config.R_values[0])
     tables, fields = batch_priors({R: forms[R] for R in config.R_values})
-    trials = [BatchTrial(modules=modules[R], x0=tuple(learner.initial()), seed=seed,
-                         sigma=learner.sigma, epsilon=learner.epsilon, torque_limit=learner.torque_limit,
-                         noise_std=learner.noise_std if learner.noise else 0.0,
-                         **(fields[R] if imitation else {}))
+    trials = [trial_from_config(learner, modules[R], seed, **(fields[R] if imitation else {}))
               for R, imitation, seed in cells]
     results = run_batch(trials, tables, plant=config.plant,
                         success=learner.success, dt=learner.dt, duration=config.duration,
@@ -405,8 +375,8 @@ def _no_cluster():
 
 
 def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -> SweepResult:
-    teacher_seed, teacher_run, skipped = search_teacher(config, on_skip=_say_skipped if progress else None)
-    teacher = Teacher.from_result(teacher_run)
+    choice = search_teacher(config, on_skip=_say_skipped if progress else None)
+    teacher_seed, teacher_run, skipped, teacher = choice.seed, choice.result, choice.skipped, choice.teacher
 
     spec, priors, recognized = prior_spec(config.prior), {}, {}
     for R in config.R_values:
