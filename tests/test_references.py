@@ -10,7 +10,7 @@ CITED = re.compile(r"\b[\w./-]+\.md\b")
 
 
 def _sources():
-    for folder in ("mosaic_drake", "tests", "benchmarks", "notebooks", ".ci"):
+    for folder in ("mosaic_drake", "tests", "benchmarks", "notebooks", "docs", ".ci"):
         for path in sorted((ROOT / folder).rglob("*")):
             if path.is_file() and path.suffix in (".py", ".ipynb", ".md", "") and "__pycache__" not in path.parts:
                 yield path
