@@ -204,3 +204,32 @@ def test_a_cell_start_must_fit_the_plant():
     with pytest.raises(InvalidParameterError, match="2 states") as info:
         Cell(R=0.01, start=(0.1, 0.0, 0.0, 0.0)).on(pendulum)
     assert info.value.parameter == "start"
+
+
+OUTSIDE_PLANT_WITH_A_CLAIM = '''
+import dataclasses
+from mosaic_drake.experiments.claims import Cell, Claim, register_claim
+from mosaic_drake.plants import plant_spec
+
+PLANT = dataclasses.replace(plant_spec("pendulum"), name="my-pendulum")  # known as my_pendulum:PLANT
+ALONE = Cell(R=0.01)
+register_claim(Claim("my-pendulum-swings-up", "the pendulum alone swings up", (ALONE,),
+                     lambda evidence: {"holds": evidence.rate(ALONE)["rate"] > 0.5}, plant="my_pendulum:PLANT"))
+'''
+
+
+def test_study_plant_scores_the_claims_an_outside_plants_module_registers(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "my_pendulum.py").write_text(OUTSIDE_PLANT_WITH_A_CLAIM)
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-m", "mosaic_drake", "study", "--plant", "my_pendulum:PLANT",
+                           "--trials", "2", "--workers", "1", "--no-progress", "--json", "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    study = json.loads((tmp_path / "o" / "study.json").read_text())
+    assert {c["id"] for reading in study["readings"] for c in reading["claims"]} == {"my-pendulum-swings-up"}
+    assert len(study["readings"]) == 11  # the quick grid

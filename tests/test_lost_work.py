@@ -279,7 +279,8 @@ def test_a_bad_retry_count_is_refused_by_name(text, monkeypatch):
 
 def _reading_dying_once(args):
     """A stand-in for a study's reading: the literal one kills its worker the first time it runs."""
-    from mosaic_drake.experiments.study import CLAIMS, LITERAL
+    from mosaic_drake.experiments.claims import CLAIMS
+    from mosaic_drake.experiments.study import LITERAL
 
     reading, settings = args
     marker = Path(os.environ["LOST_WORK_MARKERS"]) / "literal-died"

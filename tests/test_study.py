@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from mosaic_drake.experiments.study import CLAIMS, LITERAL, LOOSE_CLAIMS, StudySettings, grid, run_study
+from mosaic_drake.experiments.claims import CLAIMS, LOOSE_CLAIMS
+from mosaic_drake.experiments.study import LITERAL, StudySettings, grid, run_study
 
 
 def _default_signals():

@@ -112,7 +112,8 @@ class Claim:
     numbers, JSON-ready, written into the study's results; an optional ``margin`` in [0, 1] says how
     close a claim that does not hold came, the search's tie-break); ``sentence``, the paper's words behind it;
     ``scored``: whether it counts in a reading's score (a looser variant is reported, not scored);
-    ``plant``: the plant whose study scores it (None: any plant's)."""
+    ``plant``: the plant whose study scores it, by the name its spec goes by (a shipped plant's name,
+    ``"module:NAME"`` for a plant from outside the package; None: any plant's)."""
 
     id: str
     checks: str
@@ -192,3 +193,15 @@ CLAIMS: Mapping = _View(lambda c: c.scored, "checks")
 LOOSE_CLAIMS: Mapping = _View(lambda c: not c.scored, "checks")
 #: id → the paper's sentence, for the claims that quote one.
 PAPER_SENTENCES: Mapping = _View(lambda c: bool(c.sentence), "sentence")
+
+
+def claim_ids(readings, scored: bool = True) -> list:
+    """The ids of the claims scored (``scored``) or only reported in ``readings`` (results of
+    :func:`~mosaic_drake.experiments.study.run_reading`), in the order the readings list them: what a
+    report of those readings tabulates, whatever is registered now."""
+    return list(dict.fromkeys(c["id"] for r in readings for c in r["claims"] if c.get("scored", True) == scored))
+
+
+def claim_text(claim_id: str) -> str:
+    """What the claim ``claim_id`` checks, in words (its id when it is not registered in this process)."""
+    return REGISTRY[claim_id].checks if claim_id in REGISTRY else claim_id

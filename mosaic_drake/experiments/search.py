@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..core.errors import InvalidParameterError, MosaicError, check_int
-from .claims import CLAIMS
+from .claims import claim_ids
 from .study import LITERAL, Reading, StudySettings, run_study
 
 #: The readings' space: each field of :class:`~.study.Reading` and the values the search draws from.
@@ -136,7 +136,7 @@ def run_search(
 def search_report(search: dict) -> str:
     """The search in words: the top readings re-run, every claim's numbers and intervals there, the best
     margin each claim reached anywhere, and the claims no reading reproduces."""
-    ids = list(CLAIMS)
+    ids = claim_ids(search["readings"])
 
     def name(params) -> str:
         return ", ".join(f"{k}={v}" for k, v in params.items() if v != getattr(LITERAL, k)) or "literal"

@@ -42,7 +42,7 @@ from ..plants import plant_spec
 from ..systems.batched import BatchTrial
 from .batch import BatchResult, run_batch
 from . import paper_claims  # noqa: F401  (registers the paper's claims)
-from .claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, Evidence
+from .claims import PAPER_SENTENCES, REGISTRY, Evidence, claim_ids, claim_text
 from .config import (MAX_TEACHER_CANDIDATES, PAPER_DT, ObserveConfig, SuccessRegion, SwingUpConfig,
                      default_simulator)
 from .observe import observe
@@ -161,9 +161,9 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     (:data:`~mosaic_drake.experiments.claims.REGISTRY`), in their order."""
     spec = plant_spec(settings.plant)
     if claims is None:
-        claims = [claim for claim in REGISTRY.values() if claim.applies_to(settings.plant)]
+        claims = [claim for claim in REGISTRY.values() if claim.applies_to(spec.name)]
         if not claims:
-            raise InvalidParameterError("plant", f"no registered claim is the {settings.plant}'s or any "
+            raise InvalidParameterError("plant", f"no registered claim is the {spec.name}'s or any "
                                                  "plant's; register one (experiments.claims.register_claim).")
     claims = list(claims)
     cells = list(dict.fromkeys(cell.on(spec) for claim in claims for cell in claim.cells))  # each once, in order
@@ -404,35 +404,36 @@ def _no_cluster():
 
 
 def report_markdown(study: dict) -> str:
-    """The table of readings × claims, the best reading, and what no reading reproduces."""
-    ids = list(CLAIMS)
+    """The table of readings × claims, the best reading, and what no reading reproduces (the claims the
+    study's readings scored, whatever is registered now)."""
+    ids, loose_ids = claim_ids(study["readings"]), claim_ids(study["readings"], scored=False)
     head = "| reading | " + " | ".join(ids) + " | score |\n|" + "---|" * (len(ids) + 2) + "\n"
     rows = []
     for r in study["readings"]:
         p = r["params"]
         name = ", ".join(f"{k}={v}" for k, v in p.items() if v != getattr(LITERAL, k)) or "literal"
         marks = {c["id"]: ("✓" if c["holds"] else "✗") for c in r["claims"]}
-        rows.append(f"| {name} | " + " | ".join(marks[i] for i in ids) + f" | {r['score']}/{len(ids)} |")
+        rows.append(f"| {name} | " + " | ".join(marks.get(i, "–") for i in ids) + f" | {r['score']}/{len(ids)} |")
     never = [i for i in ids if not any(c["holds"] for r in study["readings"] for c in r["claims"] if c["id"] == i)]
     best = study["best"]["params"]
     lines = ["# Reproduction study", "", f"{study['settings']['trials']} trials per cell (every verdict rests on "
              "that many trials per cell it names); claims:", ""]
-    lines += [f"- `{i}`: {text}" + (f"\n  The paper: \"{PAPER_SENTENCES[i]}\"" if i in PAPER_SENTENCES else "")
-              for i, text in CLAIMS.items()]
+    lines += [f"- `{i}`: {claim_text(i)}" + (f"\n  The paper: \"{PAPER_SENTENCES[i]}\"" if i in PAPER_SENTENCES else "")
+              for i in ids]
     lines += ["", head + "\n".join(rows), "", f"Best reading: {best} (score {study['best']['score']}).", ""]
     lines.append("No reading reproduces: " + (", ".join(f"`{i}`" for i in never) if never else "(none)") + ".")
-    loose = [(i, sum(c["holds"] for r in study["readings"] for c in r["claims"] if c["id"] == i))
-             for i in LOOSE_CLAIMS]
-    if any(any(c["id"] == i for c in r["claims"]) for r in study["readings"] for i in LOOSE_CLAIMS):
+    if loose_ids:
+        loose = [(i, sum(c["holds"] for r in study["readings"] for c in r["claims"] if c["id"] == i))
+                 for i in loose_ids]
         lines += ["", "The looser readings, not scored (readings where each holds):", ""]
-        lines += [f"- `{i}` ({LOOSE_CLAIMS[i]}): {n} of {len(study['readings'])}" for i, n in loose]
+        lines += [f"- `{i}` ({claim_text(i)}): {n} of {len(study['readings'])}" for i, n in loose]
     return "\n".join(lines) + "\n"
 
 
 def figure_study(study: dict) -> "Figure":
     """Which claims hold under which reading: a readings × claims grid."""
-    ids = list(CLAIMS)
-    grid_ = np.array([[next(c["holds"] for c in r["claims"] if c["id"] == i) for i in ids]
+    ids = claim_ids(study["readings"])
+    grid_ = np.array([[next((c["holds"] for c in r["claims"] if c["id"] == i), False) for i in ids]
                       for r in study["readings"]], dtype=float)
     from matplotlib.figure import Figure  # Matplotlib only when a figure is drawn
 
