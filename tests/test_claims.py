@@ -233,3 +233,17 @@ def test_study_plant_scores_the_claims_an_outside_plants_module_registers(tmp_pa
     study = json.loads((tmp_path / "o" / "study.json").read_text())
     assert {c["id"] for reading in study["readings"] for c in reading["claims"]} == {"my-pendulum-swings-up"}
     assert len(study["readings"]) == 11  # the quick grid
+
+
+def test_fig7s_second_learner_runs_as_the_paper_runs_it():
+    # "the authors then had the acrobot perform the swing-up task for R = 0.002 (equivalent) and
+    # R = 0.0035 (slightly different)", both imitating the R = 0.002 teacher from π/12.
+    import math
+
+    from mosaic_drake.experiments import paper_claims  # noqa: F401  (registers them)
+    from mosaic_drake.experiments.claims import REGISTRY
+
+    claim = REGISTRY["fig7-no-rotation-0.0035"]
+    assert not claim.scored and claim.plant == "acrobot" and "0.0035" in claim.sentence
+    assert {(c.R, c.teacher_R, c.start[0]) for c in claim.cells} == {(0.0035, None, math.pi / 12),
+                                                                    (0.0035, 0.002, math.pi / 12)}

@@ -39,9 +39,18 @@ def fig6(R: float) -> Cell:
     return Cell(R=R, start=TEACHER_START)
 
 
-#: Fig. 7's learners: alone (the Fig. 8 cell at R = 0.002) and imitating the R = 0.002 teacher.
-FIG7 = {False: Cell(R=0.002, start=LEARNER_START),
-        True: Cell(R=0.002, start=LEARNER_START, teacher_R=FIG7_TEACHER_R)}
+#: Fig. 7's learners (Sec. 3.3.1): of R = 0.002, as the teacher ("equivalent"), and of R = 0.0035
+#: ("slightly different"), from π/12, alone and imitating the R = 0.002 teacher.
+FIG7_R = (0.002, 0.0035)
+
+
+def fig7(R: float = 0.002) -> dict:
+    """Fig. 7's two cells of the learner of torque cost R: alone (False) and imitating (True)."""
+    return {False: Cell(R=R, start=LEARNER_START), True: Cell(R=R, start=LEARNER_START, teacher_R=FIG7_TEACHER_R)}
+
+
+#: The R = 0.002 learner's cells, the ones the figure shows (the first, alone, is the Fig. 8 cell).
+FIG7 = fig7(0.002)
 FIG8_CELLS = tuple(fig8(R, imitation) for R in PAPER_R_VALUES for imitation in (False, True))
 
 
@@ -135,24 +144,26 @@ def _faster(evidence: Evidence) -> dict:
     return {"holds": all(counted), "margin": float(np.mean(counted)), "per_R": faster, "mean_times": times}
 
 
-def _fig7_flags(evidence: Evidence):
-    """Per trial of Fig. 7's two cells: a full turn of link 2 (an excursion of θ2 of 2π or more) and
+def _fig7_flags(evidence: Evidence, R: float = 0.002):
+    """Per trial of Fig. 7's two cells at R: a full turn of link 2 (an excursion of θ2 of 2π or more) and
     whether it reached the goal; and whether the teacher turned link 2 a full turn."""
-    runs = {imitation: evidence.results(cell) for imitation, cell in FIG7.items()}
+    runs = {imitation: evidence.results(cell) for imitation, cell in fig7(R).items()}
     turned = {k: [r.excursion[1] >= 2 * math.pi for r in v] for k, v in runs.items()}
     reached = {k: [bool(r.success) for r in v] for k, v in runs.items()}
     teacher_turned = bool(np.ptp(evidence.teacher(FIG7_TEACHER_R).x[:, 1]) >= 2 * math.pi)
     return turned, reached, teacher_turned
 
 
-def _fig7(evidence: Evidence) -> dict:
-    turned, reached, teacher_turned = _fig7_flags(evidence)
-    imitating, alone = fig7_fractions(turned, reached)
-    margin = 0.0 if teacher_turned else (min(1.0, imitating / 0.5) + min(1.0, alone / 0.5)) / 2
-    return {"holds": stops_without_turning(turned, reached, teacher_turned), "margin": margin,
-            "teacher_turns": teacher_turned,
-            "trials_per_cell": evidence.trials, "reached_without_turn_imitating": imitating,
-            "reached_after_turn_alone": alone}
+def _fig7(R: float = 0.002):
+    def score(evidence: Evidence) -> dict:
+        turned, reached, teacher_turned = _fig7_flags(evidence, R)
+        imitating, alone = fig7_fractions(turned, reached)
+        margin = 0.0 if teacher_turned else (min(1.0, imitating / 0.5) + min(1.0, alone / 0.5)) / 2
+        return {"holds": stops_without_turning(turned, reached, teacher_turned), "margin": margin,
+                "teacher_turns": teacher_turned,
+                "trials_per_cell": evidence.trials, "reached_without_turn_imitating": imitating,
+                "reached_after_turn_alone": alone}
+    return score
 
 
 def _fig7_loose(evidence: Evidence) -> dict:
@@ -182,30 +193,36 @@ def _register(claim: Claim) -> Claim:
 
 for _R in (0.01, 0.005):
     _register(Claim(f"fails-alone-{_R:g}", f"no success without imitation at R = {_R:g}",
-                         (fig8(_R, False),), _fails_alone(_R)))
+                    (fig8(_R, False),), _fails_alone(_R)))
 _register(Claim("imitation-rescues", "with imitation, R = 0.005 and 0.01 succeed (rate ≥ 0.5 at both)",
-                     (fig8(0.005, True), fig8(0.01, True)), _rescues))
+                (fig8(0.005, True), fig8(0.01, True)), _rescues))
 _register(Claim(
     "imitation-raises-rate", "at every other R where the rate alone is below 1, imitation raises it "
     "significantly (one-sided two-proportion z > 1.645; at least one such R)", FIG8_CELLS, _raises_rate,
     sentence="The success rate rises for any other parameter, meaning that imitation can provide more "
              "robust swing-up."))
 _register(Claim("imitation-raises-rate-loose",
-                     "at every R the rate with imitation is not significantly below the rate alone",
-                     FIG8_CELLS, _raises_rate_loose, scored=False))
+                "at every R the rate with imitation is not significantly below the rate alone",
+                FIG8_CELLS, _raises_rate_loose, scored=False))
 _register(Claim("imitation-faster", "mean time to goal shorter with imitation at every R but 0.0001 "
-                     "(the paper's exception)", FIG8_CELLS, _faster))
+                "(the paper's exception)", FIG8_CELLS, _faster))
 _register(Claim(
     "fig7-no-rotation", "the teacher does not turn link 2 a full turn; most of Fig. 7's imitating learners "
     "(R = 0.002 from π/12) reach the goal without a full turn; most alone reach it after one",
-    tuple(FIG7.values()), _fig7,
+    tuple(FIG7.values()), _fig7(0.002),
     sentence="When started from an initial value of θ1 = π/12 without using imitation, link 2 slowly "
              "decreased its speed while rotating and came to rest at the inversion point after link 1 swung "
              "up. When observing and imitating the movement pattern …, link 2 came to rest at the inversion "
              "point without rotating after link 1 swung up."))
+_register(Claim(
+    "fig7-no-rotation-0.0035", "as fig7-no-rotation, for the paper's \"slightly different\" learner, R = 0.0035 "
+    "from π/12 imitating the R = 0.002 teacher (the paper runs it and shows only R = 0.002)",
+    tuple(fig7(0.0035).values()), _fig7(0.0035), scored=False,
+    sentence="the authors then had the acrobot perform the swing-up task for R = 0.002 (equivalent) and "
+             "R = 0.0035 (slightly different)."))
 _register(Claim("fig7-no-rotation-loose",
-                     "most imitating Fig. 7 learners do not turn link 2 a full turn; most alone do",
-                     tuple(FIG7.values()), _fig7_loose, scored=False))
+                "most imitating Fig. 7 learners do not turn link 2 a full turn; most alone do",
+                tuple(FIG7.values()), _fig7_loose, scored=False))
 _register(Claim(
     "fig6-pumping", "at R = 0.0009, 0.001, 0.002 from π/6, most runs alternate the postures of modules 1 "
     "and 2 before the first 3: only 1s and 2s before it, starting 1-2, at least two 2s",
@@ -215,5 +232,5 @@ _register(Claim(
              "0.001, and then a posture in which only the upper body is lifted (θ1 = π, θ2 = π) is "
              "implemented; the transition is 1-2-1-2-1-3-4-… (and 1-2-1-2-1-2-1-3-4-1-3-4 at R = 0.002)"))
 _register(Claim("fig6-pumping-loose",
-                     "at R = 0.0009, 0.001, 0.002, most runs have a 2 anywhere before the first 3",
-                     tuple(fig6(R) for R in FIG6_R), _pumping(has_a_2_before_the_first_3, False), scored=False))
+                "at R = 0.0009, 0.001, 0.002, most runs have a 2 anywhere before the first 3",
+                tuple(fig6(R) for R in FIG6_R), _pumping(has_a_2_before_the_first_3, False), scored=False))
