@@ -51,16 +51,18 @@ class Cell:
     def imitation(self) -> bool:
         return self.teacher_R is not None
 
-    def on(self, spec) -> "Cell":
+    def on(self, spec, default: Optional[tuple] = None) -> "Cell":
         """This cell with its start made explicit for the plant ``spec`` (a
-        :class:`~mosaic_drake.plants.base.PlantSpec`)."""
-        if self.start is not None:
-            if len(self.start) != spec.num_states:
-                raise InvalidParameterError("start", f"a cell's start needs the {spec.name}'s {spec.num_states} "
-                                                     f"states, got {self.start!r}.")
-            return self
-        start = spec.imitation_start if spec.imitation_start is not None else spec.default_initial_state
-        return replace(self, start=tuple(float(v) for v in start))
+        :class:`~mosaic_drake.plants.base.PlantSpec`): its own, else ``default``, else the plant's
+        imitation start, else its default start."""
+        start = self.start if self.start is not None else default
+        if start is None:
+            start = spec.imitation_start if spec.imitation_start is not None else spec.default_initial_state
+        start = tuple(float(v) for v in start)
+        if len(start) != spec.num_states:
+            raise InvalidParameterError("start", f"a cell's start needs the {spec.name}'s {spec.num_states} "
+                                                 f"states, got {start!r}.")
+        return self if start == self.start else replace(self, start=start)
 
     def label(self) -> str:
         """e.g. ``R=0.002 from 0.2618`` or ``R=0.01 from 0.2618 imitating R=0.001``."""
@@ -80,12 +82,13 @@ def two_proportion_z(a: dict, b: dict) -> float:
 class Evidence:
     """What a claim scores: the trials of every cell run, the teachers, the trials per cell."""
 
-    def __init__(self, results: dict, teachers: dict, trials: int, spec=None):
-        self._results, self._teachers, self.trials, self._spec = results, teachers, trials, spec
+    def __init__(self, results: dict, teachers: dict, trials: int, resolve: Optional[Callable] = None):
+        self._results, self._teachers, self.trials = results, teachers, trials
+        self._resolve = resolve or (lambda cell: cell)  # a claim's cell → the cell that was run
 
     def results(self, cell: Cell) -> list:
         """The cell's trials (:class:`~mosaic_drake.experiments.batch.BatchResult`, seed order)."""
-        cell = cell if self._spec is None else cell.on(self._spec)
+        cell = self._resolve(cell)
         if cell not in self._results:
             raise InvalidParameterError("cell", f"{cell.label()} was not run: a claim reads only the cells it declares.")
         return self._results[cell]

@@ -32,7 +32,9 @@ FIG6_R = (0.0009, 0.001, 0.002)
 
 
 def fig8(R: float, imitation: bool) -> Cell:
-    return Cell(R=R, start=LEARNER_START, teacher_R=FIG8_TEACHER_R if imitation else None)
+    # No start: the reading's learner start (the paper states none for Fig. 8), by default the
+    # acrobot's imitation start, LEARNER_START.
+    return Cell(R=R, teacher_R=FIG8_TEACHER_R if imitation else None)
 
 
 def fig6(R: float) -> Cell:

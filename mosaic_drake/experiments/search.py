@@ -21,6 +21,7 @@ Optuna is an optional dependency (``pip install 'mosaic_drake[search]'``).
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -39,6 +40,9 @@ SPACE = {
     "integrator": ("runge_kutta3", "runge_kutta5"),
     "success": ("default", "tight"),
     "teacher": ("first", "median"),
+    "learner_start": (None, math.pi / 6),  # None: the plant's imitation start (the acrobot's π/12)
+    "teacher_start": (None, math.pi / 12),  # None: the plant's default start (the acrobot's π/6)
+    "noise": ("sqrt_dt", "dt", "unit"),
 }
 
 STORAGE_NAME = "search.db"

@@ -25,6 +25,7 @@ import hashlib
 import importlib.metadata
 import itertools
 import json
+import math
 import os
 import types
 import warnings
@@ -34,8 +35,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..core.errors import (MAX_SEED, IncompleteRunError, InvalidParameterError, MosaicError, check_int,
-                           check_positive, check_seed, check_ticks, limit)
+from ..core.errors import (MAX_SEED, STATE_RANGE, IncompleteRunError, InvalidParameterError, MosaicError,
+                           check_int, check_positive, check_seed, check_ticks, limit)
 from ..storage.files import atomic_write, output_lock
 from ..storage.teacher import Teacher
 from ..plants import plant_spec
@@ -53,9 +54,20 @@ from .teachers import select_teacher
 TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 
 
+#: The torque noise's standard deviation per tick [N·m] by name, as a function of dt: the paper's
+#: "N(0, dt)" read as variance dt (``sqrt_dt``, the package's default), as standard deviation dt
+#: (``dt``), one N·m (``unit``), or none.
+NOISES = {"sqrt_dt": math.sqrt, "dt": lambda dt: dt, "unit": lambda dt: 1.0, "none": lambda dt: 0.0}
+
+
 @dataclass(frozen=True)
 class Reading:
-    """One reading of the paper's unstated parameters (the config's own field names)."""
+    """One reading of the paper's unstated parameters (the config's own field names where there is one).
+
+    ``learner_start`` and ``teacher_start``: θ1 [rad] (the first state entry, the others at rest) of the
+    learners whose cells name no start (the Fig. 8 grid's) and of the teachers; None: the plant's
+    imitation start and default start (for the acrobot π/12 and π/6). ``noise``: a name of
+    :data:`NOISES`."""
 
     torque_limit: Optional[float] = None
     epsilon: float = 0.0
@@ -64,9 +76,31 @@ class Reading:
     integrator: str = "runge_kutta3"
     success: str = "default"
     teacher: str = "first"
+    learner_start: Optional[float] = None
+    teacher_start: Optional[float] = None
+    noise: str = "sqrt_dt"
+
+    def __post_init__(self):
+        for name in ("learner_start", "teacher_start"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)
+                                          and abs(value) <= STATE_RANGE):
+                raise InvalidParameterError(name, f"{name} must be None or an angle within ±{STATE_RANGE:g} "
+                                                  f"rad, got {value!r}.")
+        if self.noise not in NOISES:
+            raise InvalidParameterError("noise", f"noise must be one of {', '.join(NOISES)}, got {self.noise!r}.")
 
     def region(self) -> SuccessRegion:
         return TIGHT if self.success == "tight" else SuccessRegion()
+
+    def noise_std(self, dt: float) -> float:
+        """The torque noise's standard deviation per tick [N·m]."""
+        return float(NOISES[self.noise](dt))
+
+    def start(self, base, theta1: Optional[float]) -> tuple:
+        """``base`` (a plant's start) with its first entry set to ``theta1`` (None: ``base`` itself)."""
+        base = tuple(float(v) for v in base)
+        return base if theta1 is None else (float(theta1),) + base[1:]
 
 
 #: The paper read literally: no torque limit, no averaging in control, σ = 1, today's loop break.
@@ -129,7 +163,7 @@ class StudySettings:
 def _trial(modules, x0, seed, reading: Reading, **prior) -> BatchTrial:
     """A trial; ``prior``: its prior's fields (``prior=`` a table's index or ``schedule=``), none alone."""
     return BatchTrial(modules=modules, x0=x0, seed=seed, sigma=reading.sigma, epsilon=reading.epsilon,
-                      torque_limit=reading.torque_limit, **prior)
+                      torque_limit=reading.torque_limit, noise_std=reading.noise_std(PAPER_DT), **prior)
 
 
 def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
@@ -138,9 +172,13 @@ def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> l
 
 
 def _teacher_config(reading: Reading, settings: StudySettings, R: float) -> SwingUpConfig:
-    """The teacher candidates' swing-up under the reading: torque cost R from the plant's start."""
+    """The teacher candidates' swing-up under the reading: torque cost R from the reading's teacher start."""
+    spec = plant_spec(settings.plant)
     return SwingUpConfig(plant=settings.plant, R=R, sigma=reading.sigma, epsilon=reading.epsilon,
                          torque_limit=reading.torque_limit, duration=settings.duration,
+                         initial_state=list(reading.start(spec.default_initial_state, reading.teacher_start)),
+                         noise=reading.noise != "none",
+                         noise_std=reading.noise_std(PAPER_DT) if reading.noise != "none" else None,
                          simulator=default_simulator(scheme=reading.integrator), success=reading.region())
 
 
@@ -166,7 +204,10 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
             raise InvalidParameterError("plant", f"no registered claim is the {spec.name}'s or any "
                                                  "plant's; register one (experiments.claims.register_claim).")
     claims = list(claims)
-    cells = list(dict.fromkeys(cell.on(spec) for claim in claims for cell in claim.cells))  # each once, in order
+    learner_start = reading.start(spec.imitation_start if spec.imitation_start is not None
+                                  else spec.default_initial_state, reading.learner_start)
+    resolve = lambda cell: cell.on(spec, learner_start)  # noqa: E731
+    cells = list(dict.fromkeys(resolve(cell) for claim in claims for cell in claim.cells))  # each once, in order
     imitated = sorted({(cell.teacher_R, cell.R) for cell in cells if cell.imitation})
     costs = sorted({cell.R for cell in cells} | {teacher_R for teacher_R, _ in imitated})
     modules = {R: tuple(spec.modules(R)) for R in costs}
@@ -189,7 +230,7 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
         trials += [_trial(modules[cell.R], cell.start, s, reading, **prior_fields) for s in seeds]
     results = _batch(trials, tables, reading, settings, symbols=True)
     evidence = Evidence({cell: results[k * len(seeds):(k + 1) * len(seeds)] for k, cell in enumerate(cells)},
-                        {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials, spec)
+                        {R: teacher for R, (teacher, _) in teachers.items()}, settings.trials, resolve)
     scored = []
     for claim in claims:
         numbers = dict(claim.score(evidence))
