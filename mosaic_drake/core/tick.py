@@ -6,7 +6,8 @@ is straight-line code, one statement per quantity, generated once at constructio
 and ``namedtuple`` generate theirs), so a tick does no loop, slice or temporary list. The array
 functions below it are the same equations for N trials at once, in numpy, modules (or positions) on
 axis 0 and the trials on the last axis, as the batched engine lays them out; the responsibility
-reference (:mod:`mosaic_drake.core.responsibility`) calls them with N = 1.
+reference (:mod:`mosaic_drake.core.responsibility`) calls them with N = 1, and the batched engine's
+compiled path (:mod:`mosaic_drake.systems.compiled`) compiles these same functions with numba.
 
 The equations, in the order a tick computes them:
 
@@ -113,6 +114,25 @@ def _ordered_sum(terms):
     return total
 
 
+def _min0(a):
+    """The smallest entry over axis 0 (exact in any order). The compiled path
+    (:mod:`mosaic_drake.systems.compiled`) swaps in a loop for this primitive: numba's min takes no axis."""
+    return a.min(axis=0)
+
+
+def _max0(a):
+    """The largest entry over axis 0 (exact in any order; compiled as :func:`_min0`)."""
+    return a.max(axis=0)
+
+
+def _per_input(lam, torques):
+    """λ (n, N) shaped to multiply the torques u_i: (n, N) as it is, (n, 1, N) for (n, nu, N)
+    (compiled for one input only: the batched engine drives one)."""
+    if torques.ndim > lam.ndim:
+        return lam.reshape(lam.shape[:1] + (1,) * (torques.ndim - lam.ndim) + lam.shape[1:])
+    return lam
+
+
 def squared_errors(residuals: np.ndarray) -> np.ndarray:
     """e_i = Σ_j r_ij² (Eq. 2): residuals (n, nx, N) → errors (n, N), j summed left to right."""
     r = residuals[:, 0]
@@ -141,10 +161,10 @@ def logits(E: np.ndarray, c, log_prior: Optional[np.ndarray] = None) -> np.ndarr
     the largest z is 0 where the numbers are finite.
     """
     if log_prior is None:
-        return -(E - E.min(axis=0)) * c
-    best = np.where(np.isfinite(log_prior), E, np.inf).min(axis=0)
+        return -(E - _min0(E)) * c
+    best = _min0(np.where(np.isfinite(log_prior), E, np.inf))
     z = log_prior - (E - best) * c
-    z -= z.max(axis=0)
+    z -= _max0(z)
     return z
 
 
@@ -156,7 +176,7 @@ def softmax(z: np.ndarray) -> np.ndarray:
 
 def log_softmax(z: np.ndarray) -> np.ndarray:
     """log λ_i = z_i − max z − log Σ_j exp(z_j − max z) over axis 0: finite wherever z is."""
-    shifted = z - z.max(axis=0)
+    shifted = z - _max0(z)
     return shifted - np.log(_ordered_sum(np.exp(shifted)))
 
 
@@ -166,9 +186,7 @@ def mixed_torque(lam: np.ndarray, torques: np.ndarray, limit=None) -> np.ndarray
     ``lam`` is (n, N); ``torques`` the modules' u_i, (n, N) for one input or (n, nu, N); ``limit`` a
     number or one per trial (inf: none for that trial), None: no clip. Returns (N,) or (nu, N).
     """
-    if torques.ndim > lam.ndim:
-        lam = lam.reshape(lam.shape[:1] + (1,) * (torques.ndim - lam.ndim) + lam.shape[1:])
-    u = _ordered_sum(lam * torques)
+    u = _ordered_sum(_per_input(lam, torques) * torques)
     return u if limit is None else clip_torque(u, limit)
 
 

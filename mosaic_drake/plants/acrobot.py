@@ -155,12 +155,17 @@ def acrobot_modules(R: float = 0.002, params: AcrobotParameters = PAPER_ACROBOT)
 def acrobot_derivative(X: np.ndarray, U: np.ndarray, params: AcrobotParameters = PAPER_ACROBOT) -> np.ndarray:
     """ẋ of Appendix 1's Eqs. A.1–A.10 for states X (4, N) and torques U (1, N), trial axis last.
 
-    Elementwise numpy only (the 2×2 mass matrix is inverted in closed form), so each trial's result does
-    not depend on the others: the batched engine's derivative. Tested against ``AcrobotPlant``.
+    Elementwise numpy only (the 2×2 mass matrix is inverted in closed form, :func:`acrobot_accelerations`),
+    so each trial's result does not depend on the others: the batched engine's derivative. Tested against
+    ``AcrobotPlant``.
     """
-    p = params
-    th1, th2, w1, w2 = X[0], X[1], X[2], X[3]
-    tau = U[0]
+    a1, a2 = acrobot_accelerations(X[0], X[1], X[2], X[3], U[0], params)
+    return np.stack([X[2], X[3], a1, a2])
+
+
+def acrobot_accelerations(th1, th2, w1, w2, tau, p):
+    """(θ̈1, θ̈2) of Eqs. A.1–A.10, elementwise: arrays (numpy) or numbers (the compiled derivative
+    :func:`acrobot_rates`). ``p`` has :class:`AcrobotParameters`' fields."""
     c2, s2 = np.cos(th2), np.sin(th2)
     s1, s12 = np.sin(th1), np.sin(th1 + th2)
     I1 = p.Ic1 + p.m1 * p.lc1 * p.lc1
@@ -179,7 +184,25 @@ def acrobot_derivative(X: np.ndarray, U: np.ndarray, params: AcrobotParameters =
     det = d11 * d22 - d12 * d12
     a1 = (d22 * r1 - d12 * r2) / det
     a2 = (d11 * r2 - d12 * r1) / det
-    return np.stack([w1, w2, a1, a2])
+    return a1, a2
+
+
+def acrobot_rates(X, U, p, out):
+    """:func:`acrobot_derivative` trial by trial into ``out`` (4, N), ``p`` the parameters as a named
+    tuple: the compiled path's derivative (:mod:`mosaic_drake.systems.compiled` compiles this source and
+    :func:`acrobot_accelerations`'); U is (N,)."""
+    for t in range(X.shape[1]):
+        a1, a2 = acrobot_accelerations(X[0, t], X[1, t], X[2, t], X[3, t], U[t], p)
+        out[0, t] = X[2, t]
+        out[1, t] = X[3, t]
+        out[2, t] = a1
+        out[3, t] = a2
+
+
+#: How the compiled path computes ẋ: (the loop, the elementwise equations it calls, a function giving
+#: the parameters).
+acrobot_derivative.compiled = (acrobot_rates, {"acrobot_accelerations": acrobot_accelerations},
+                               lambda: PAPER_ACROBOT)
 
 
 def tip_height(x: np.ndarray, params: AcrobotParameters = PAPER_ACROBOT) -> np.ndarray:

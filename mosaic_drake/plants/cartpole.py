@@ -209,8 +209,16 @@ def cartpole_derivative(X, U, params: Optional[CartPoleParameters] = None) -> np
     p = cartpole_parameters() if params is None else params
     X = np.asarray(X, dtype=float)
     U = np.asarray(U, dtype=float)
-    th, xd, thd = X[1], X[2], X[3]
-    F = U[0]
+    out = np.empty_like(X)
+    out[0] = X[2]
+    out[1] = X[3]
+    out[2], out[3] = cartpole_accelerations(X[1], X[2], X[3], U[0], p)
+    return out
+
+
+def cartpole_accelerations(th, xd, thd, F, p):
+    """(ẍ, θ̈) by Cramer's rule, elementwise: arrays (numpy) or numbers (the compiled derivative
+    :func:`cartpole_rates`). ``p`` has :class:`CartPoleParameters`' fields."""
     s, c = np.sin(th), np.cos(th)
     mL = p.m * p.L
     a11 = p.M + p.m
@@ -219,12 +227,24 @@ def cartpole_derivative(X, U, params: Optional[CartPoleParameters] = None) -> np
     r1 = F + mL * s * thd * thd - p.b_x * xd
     r2 = -mL * p.g * s - p.b_theta * thd
     det = a11 * a22 - a12 * a12
-    out = np.empty_like(X)
-    out[0] = xd
-    out[1] = thd
-    out[2] = (a22 * r1 - a12 * r2) / det
-    out[3] = (a11 * r2 - a12 * r1) / det
-    return out
+    return (a22 * r1 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det
+
+
+def cartpole_rates(X, U, p, out):
+    """:func:`cartpole_derivative` trial by trial into ``out`` (4, N), U (N,), ``p`` the parameters as
+    a named tuple: the compiled path's derivative."""
+    for t in range(X.shape[1]):
+        a1, a2 = cartpole_accelerations(X[1, t], X[2, t], X[3, t], U[t], p)
+        out[0, t] = X[2, t]
+        out[1, t] = X[3, t]
+        out[2, t] = a1
+        out[3, t] = a2
+
+
+#: How the compiled path computes ẋ: (the loop, the elementwise equations it calls, a function giving
+#: the parameters; the SDF is parsed when first needed).
+cartpole_derivative.compiled = (cartpole_rates, {"cartpole_accelerations": cartpole_accelerations},
+                                cartpole_parameters)
 
 
 def cartpole_pole_height(x: np.ndarray) -> np.ndarray:

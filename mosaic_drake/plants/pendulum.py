@@ -50,10 +50,28 @@ def pendulum_modules(R: float = 0.01):
 
 def pendulum_derivative(X: np.ndarray, U: np.ndarray) -> np.ndarray:
     """ẋ of Drake's ``PendulumPlant`` (default parameters) for X (2, N), U (1, N), trial axis last:
-    m·l²·θ̈ = τ − b·θ̇ − m·g·l·sin θ."""
+    m·l²·θ̈ = τ − b·θ̇ − m·g·l·sin θ (:func:`pendulum_acceleration`)."""
+    return np.stack([X[1], pendulum_acceleration(X[0], X[1], U[0])])
+
+
+def pendulum_acceleration(theta, omega, tau):
+    """θ̈ = (τ − b·θ̇ − m·g·l·sin θ) / (m·l²), elementwise: arrays (numpy) or numbers (the compiled
+    derivative :func:`pendulum_rates`)."""
     m, l, b, g = MASS, LENGTH, DAMPING, GRAVITY
-    theta, omega = X[0], X[1]
-    return np.stack([omega, (U[0] - b * omega - m * g * l * np.sin(theta)) / (m * l * l)])
+    return (tau - b * omega - m * g * l * np.sin(theta)) / (m * l * l)
+
+
+def pendulum_rates(X, U, p, out):
+    """:func:`pendulum_derivative` trial by trial into ``out`` (2, N), U (N,); ``p`` unused (the
+    parameters are Drake's defaults): the compiled path's derivative."""
+    for t in range(X.shape[1]):
+        out[0, t] = X[1, t]
+        out[1, t] = pendulum_acceleration(X[0, t], X[1, t], U[t])
+
+
+#: How the compiled path computes ẋ: (the loop, the elementwise equations it calls, a function giving
+#: the parameters; None: none).
+pendulum_derivative.compiled = (pendulum_rates, {"pendulum_acceleration": pendulum_acceleration}, None)
 
 
 def pendulum_height(x: np.ndarray) -> np.ndarray:
