@@ -28,12 +28,19 @@ statistics.) Two shortcuts keep that exact: a term whose coefficient is 0.0 in e
 is skipped (c + 0·d == c for finite d), and a wrap(x_j − v) shared by modules with the same v is
 computed once.
 
+**Two paths run the same tick.** :class:`_Tick` is the numpy reference; with ``kernel="compiled"``
+(or ``"auto"`` where numba imports) :class:`_CompiledTick` runs the same tick and the plant's derivative
+compiled by numba (:mod:`mosaic_drake.systems.compiled`), in this same system with the same state, ports
+and results. Within either path the independence above holds bitwise; between them the numbers agree
+to floating-point tolerance. :attr:`BatchedMosaic.kernel` says which path a system runs.
+
 **A trial that goes non-finite** (or whose state exceeds ``state_limit``) is marked failed at that tick
 with its reason, its state is frozen at its last finite value (derivative zero) and its torque zeroed;
 no other trial changes by a bit.
 """
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
@@ -376,6 +383,76 @@ class _Tick:
                     states=None if self.states is None else np.transpose(self.states, (2, 0, 1)).copy())
 
 
+class _CompiledTick(_Tick):
+    """:class:`_Tick` with its tick and the plant's derivative compiled (:mod:`.compiled`): the same
+    set-up, layout of S, noise and final statistics; the numbers agree with :class:`_Tick`'s to
+    floating-point tolerance."""
+
+    def __init__(self, spec: BatchSpec, plant, success, dt: float, ticks: int, state_limit: float,
+                 record_dominant: bool, record_states: bool = False, loop_break: str = "midpoint"):
+        super().__init__(spec, plant, success, dt, ticks, state_limit, record_dominant, record_states, loop_break)
+        from . import compiled
+
+        self._kernels = compiled.kernels()
+        self._rates, self._parameters = compiled.plant_rates(plant)
+        nx = spec.nx
+        angle = np.zeros(nx, dtype=bool)
+        angle[list(spec.angle_indices)] = True
+        self._model = (spec.xi, spec.A, spec.B, spec.c, spec.K, angle)
+        self._layout = (self.UPREV, self.UAPP, self.E, self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE,
+                        self.EXCURSION)
+        self._settings = (self.decay, self.use_decay, self.inv2s2, spec.torque_limit, self.has_limit,
+                          np.ascontiguousarray(spec.x0), np.array(spec.angle_indices, dtype=np.intp))
+        self._prior_arrays = (self.prior, spec.prior_index, self.use_prior)
+        nq = plant.num_positions
+        counted = np.zeros(nx, dtype=bool)
+        counted[list(range(nq)) if plant.success_positions is None else list(plant.success_positions)] = True
+        velocity = np.zeros(nx, dtype=bool)
+        velocity[nq:2 * nq] = True
+        plant_angle = np.zeros(nx, dtype=bool)
+        plant_angle[list(plant.angle_indices)] = True
+        self._region = (np.asarray(plant.goal, dtype=float), plant_angle, counted, velocity,
+                        float(success.angle), float(success.velocity))
+        self._dominant = self.dominant if self.dominant is not None else np.zeros((0, spec.N), dtype=np.int8)
+        self._states = self.states if self.states is not None else np.zeros((0, nx, spec.N))
+        self._no_xdot = np.zeros((nx, spec.N))
+
+    def derivative(self, x, u):
+        out = np.empty(x.shape)
+        self._rates(x, np.ascontiguousarray(u, dtype=float), self._parameters, out)
+        return out
+
+    def derivative_into(self, x, S, out) -> None:
+        """ẋ of every trial into ``out`` under its applied torque, 0 for the failed ones."""
+        self._rates(x, S[self.UAPP], self._parameters, out)
+        self._kernels["_zero_frozen"](out, S, self.FCODE)
+
+    def tick(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray):
+        xk, newly, frozen = self._kernels["_freeze"](x, S, self.FCODE, self.state_limit)
+        xdot = self.derivative(xk, S[self.UAPP]) if self.exact else self._no_xdot
+        self._kernels["_tick_kernel"](k, xk, newly, frozen, S, S_new, xdot, self.dt, self.exact, self._model,
+                                      self._layout, self._settings, self._prior_arrays, self.noise,
+                                      self._region, self._dominant, self._states)
+        return xk, bool(newly.any())
+
+
+def _why_not_compiled(spec: BatchSpec, plant, success) -> Optional[str]:
+    """Why the compiled path cannot run this batch (None: it can)."""
+    from . import compiled
+
+    if not compiled.available():
+        return "numba does not import (install the fast extra: pip install 'mosaic_drake[fast]')"
+    if getattr(plant.derivative, "compiled", None) is None:
+        return f"the {plant.name} declares no compiled derivative"
+    if spec.beliefs:
+        return "the symbolic prior runs on the numpy path only"
+    from ..experiments.config import SuccessRegion  # here: the experiments import this module
+
+    if type(success).inside is not SuccessRegion.inside:
+        return "the success region's own inside() runs on the numpy path only"
+    return None
+
+
 class BatchedMosaic(LeafSystem):
     """N MOSAIC trials of one plant in one system (see the module docstring).
 
@@ -403,12 +480,26 @@ class BatchedMosaic(LeafSystem):
         progress: called as ``progress(k, ticks)`` after tick k's update, about ``reports`` times a
             run (every ``ceil(ticks / reports)`` ticks), to say how far the batch has got; it sees no
             state and changes none. None: no calls.
+        kernel: which path runs the ticks and the derivative: ``"numpy"`` (:class:`_Tick`, the
+            reference), ``"compiled"`` (numba, :mod:`.compiled`: needs the ``fast`` extra, a plant whose
+            derivative declares a compiled form, no symbolic prior and the stock success region; refused
+            otherwise) or ``"auto"`` (compiled where it can run, else numpy). None: the environment
+            variable ``MOSAIC_DRAKE_KERNEL``, else ``"numpy"``. :attr:`kernel` says which path ran.
     """
 
     def __init__(self, trials: Sequence[BatchTrial], prior_tables: Sequence[np.ndarray], *, plant,
                  success, dt: float, ticks: int, record_dominant: bool = False, record_states: bool = False,
-                 loop_break: str = "midpoint", state_limit: float = 1e6, progress=None, reports: int = 100):
+                 loop_break: str = "midpoint", state_limit: float = 1e6, progress=None, reports: int = 100,
+                 kernel: Optional[str] = None):
         super().__init__()
+        from . import compiled
+
+        name = "kernel"
+        if kernel is None:
+            name, kernel = compiled.KERNEL_VARIABLE, os.environ.get(compiled.KERNEL_VARIABLE, "numpy")
+        if not isinstance(kernel, str) or kernel not in compiled.KERNELS:
+            raise InvalidParameterError(
+                name, f"{name} must be one of {', '.join(compiled.KERNELS)}, got {kernel!r}.")
         if progress is not None and not callable(progress):
             raise InvalidParameterError("progress", f"progress must be callable, got {type(progress).__name__}.")
         self._progress = progress
@@ -424,8 +515,14 @@ class BatchedMosaic(LeafSystem):
         if loop_break not in LOOP_BREAKS:
             raise InvalidParameterError(
                 "loop_break", f"loop_break must be one of {', '.join(LOOP_BREAKS)}, got {loop_break!r}.")
-        self.core = _Tick(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant,
-                          record_states, loop_break)
+        why_not = _why_not_compiled(self.spec, plant, success)
+        if kernel == "compiled" and why_not:
+            raise InvalidParameterError("kernel", f"kernel='compiled' is not available here: {why_not}.")
+        #: Which path runs the ticks: "compiled" (numba, :mod:`.compiled`) or "numpy" (:class:`_Tick`).
+        self.kernel = "numpy" if kernel == "numpy" or why_not else "compiled"
+        core = _CompiledTick if self.kernel == "compiled" else _Tick
+        self.core = core(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant,
+                         record_states, loop_break)
         nx, N = self.spec.nx, self.spec.N
         self._shape = (nx, N)
         self.DeclareContinuousState(nx * N)
@@ -440,6 +537,9 @@ class BatchedMosaic(LeafSystem):
         x = context.get_continuous_state_vector().get_value().reshape(self._shape)
         S = self._statistics(context)
         out = derivatives.get_mutable_vector().get_mutable_value().reshape(self._shape)
+        if self.kernel == "compiled":
+            self.core.derivative_into(x, S, out)
+            return
         frozen = S[self.core.FCODE] != 0
         with np.errstate(all="ignore"):
             out[:] = self.core.derivative(x, S[self.core.UAPP])

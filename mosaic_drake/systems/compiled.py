@@ -1,0 +1,328 @@
+"""The batched engine's tick compiled by numba (the optional ``fast`` extra): the compiled path of
+:class:`~mosaic_drake.systems.batched.BatchedMosaic` (``kernel="compiled"``, or ``"auto"``).
+
+:mod:`mosaic_drake.core.tick`'s equations are not restated here: its array functions are compiled from
+their own code objects (:func:`compile_source`), each with a namespace in which the functions it calls
+are their compiled forms and the three array primitives numba lacks (``_min0``, ``_max0``: a reduction
+over axis 0; ``_per_input``: λ shaped for one input) are loops. The plant's ẋ is its file's elementwise
+equations (e.g. :func:`~mosaic_drake.plants.acrobot.acrobot_accelerations`, which its numpy derivative
+calls too), run trial by trial by the loop the plant file declares beside its numpy derivative
+(``derivative.compiled``). What this module writes out again, as loops, is what
+:class:`~mosaic_drake.systems.batched._Tick` computes besides core.tick: the wrapped differences, the
+modules' residuals r_i = c_i + A_i·d_i + B_i·u − ẋ and torques u_i = −K_i·d_i, the frozen trials and
+the statistics' rows.
+
+Within the compiled path a trial's numbers depend only on its own parameters and seed: every loop runs
+over one trial's numbers in a fixed order and numba contracts no multiply-add (no ``fastmath``), so a
+trial is bitwise the same alone and anywhere in any batch. Between the paths the numbers agree to
+floating-point tolerance: numpy's and the C library's sin, cos and exp may round differently, and the
+compiled residuals add the coefficients that are 0.0 in every trial, where the numpy path skips them.
+
+Compiled code is cached next to the sources (``cache=True``), so only the first run after an edit
+compiles. numba checks a cached function against its own source file only: after editing this module's
+primitives, delete the ``*.nbi``/``*.nbc`` files of ``mosaic_drake/core/__pycache__`` too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+from collections import namedtuple
+
+import numpy as np
+
+try:  # the optional extra: without it the numpy path runs
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    numba = None
+
+from ..core import tick as _tick_module
+
+#: BatchedMosaic's ``kernel`` choices: "auto" (compiled where it can run, else numpy), or one forced.
+KERNELS = ("auto", "compiled", "numpy")
+#: The environment variable that gives ``kernel`` when a caller passes none (e.g. a sweep's batches).
+KERNEL_VARIABLE = "MOSAIC_DRAKE_KERNEL"
+_TWO_PI = 2.0 * np.pi
+
+
+def available() -> bool:
+    """Whether numba imports here (the ``fast`` extra), so that ``kernel="auto"`` compiles."""
+    return numba is not None
+
+
+def compile_source(function, namespace: dict):
+    """``function``'s own code compiled by numba, with its globals looked up in ``namespace`` (where the
+    functions it calls are compiled ones)."""
+    rebound = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
+                                 function.__closure__)
+    return numba.njit(cache=True, error_model="numpy")(rebound)
+
+
+def _min0_loop(a):
+    m = a[0].copy()
+    for i in range(1, a.shape[0]):
+        m = np.minimum(m, a[i])
+    return m
+
+
+def _max0_loop(a):
+    m = a[0].copy()
+    for i in range(1, a.shape[0]):
+        m = np.maximum(m, a[i])
+    return m
+
+
+def _per_input_one(lam, torques):
+    return lam
+
+
+_TICK = None
+
+
+def tick_functions() -> dict:
+    """The compiled :mod:`mosaic_drake.core.tick` functions (compiled lazily, on first call)."""
+    global _TICK
+    if _TICK is None:
+        namespace = dict(vars(_tick_module))
+        namespace["_min0"] = compile_source(_min0_loop, namespace)
+        namespace["_max0"] = compile_source(_max0_loop, namespace)
+        namespace["_per_input"] = compile_source(_per_input_one, namespace)
+        for name in ("_ordered_sum", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
+                     "clip_torque"):
+            namespace[name] = compile_source(getattr(_tick_module, name), namespace)
+        _TICK = namespace
+    return _TICK
+
+
+_RATES = {}
+
+
+def plant_rates(plant):
+    """(rates, parameters): the plant's compiled ``rates(X, U, parameters, out)`` and the numbers it
+    takes, or None when its derivative declares none (``derivative.compiled``). Compiled once per
+    process (and cached on disk)."""
+    declared = getattr(plant.derivative, "compiled", None)
+    if declared is None:
+        return None
+    key = id(plant.derivative)
+    if key not in _RATES:
+        loop, equations, parameters = declared
+        namespace = dict(loop.__globals__)
+        for name, fn in equations.items():
+            namespace[name] = compile_source(fn, dict(fn.__globals__))
+        _RATES[key] = (plant.derivative, compile_source(loop, namespace), _numbers(parameters))
+    return _RATES[key][1:]
+
+
+def _numbers(parameters):
+    """A plant's parameters (a dataclass) as a named tuple of floats, which numba types (0.0: none).
+    The tuple's class lives in this module, so that numba's cache can name it."""
+    p = None if parameters is None else parameters()
+    if p is None:
+        return 0.0
+    fields = dataclasses.asdict(p)
+    name = type(p).__name__ + "Numbers"
+    if name not in globals():
+        cls = namedtuple(name, list(fields))
+        cls.__module__ = __name__
+        globals()[name] = cls
+    return globals()[name](*(float(v) for v in fields.values()))
+
+
+# --- The engine's bookkeeping (what _Tick.tick does besides core.tick's equations) ----------------
+
+
+def _freeze(x, S, FCODE, state_limit):
+    """(the state to tick from, newly failed, frozen): a trial non-finite or beyond the limit now is
+    newly failed; a failed one keeps its last finite state (rows 0..nx−1 of S)."""
+    nx, N = x.shape
+    xk = x.copy()
+    newly = np.zeros(N, dtype=np.bool_)
+    frozen = np.zeros(N, dtype=np.bool_)
+    for t in range(N):
+        failed = S[FCODE, t] != 0
+        bad = False
+        for j in range(nx):
+            v = x[j, t]
+            if not np.isfinite(v) or abs(v) > state_limit:
+                bad = True
+        newly[t] = bad and not failed
+        frozen[t] = failed or newly[t]
+        if frozen[t]:
+            for j in range(nx):
+                xk[j, t] = S[j, t]
+    return xk, newly, frozen
+
+
+def _wrap(w):
+    """w wrapped into (−π, π] as :func:`batched._wrap`, π − mod(π − w, 2π), with numpy's mod; the mod of
+    a number in [−2π, 2π) taken without the C library's fmod, to the same bits."""
+    a = np.pi - w
+    if 0.0 <= a < _TWO_PI:
+        r = a
+    elif -_TWO_PI <= a < 0.0:
+        r = a + _TWO_PI
+    else:
+        r = np.mod(a, _TWO_PI)
+    return np.pi - r
+
+
+def _differences(m, xi, angle):
+    """wrap(m − x_i) per module (n, nx, N), the angle rows wrapped (:func:`_wrap`); a trial's modules
+    with the same x_ij share one wrap (the same numbers give the same bits)."""
+    n, nx, N = xi.shape
+    d = np.empty((n, nx, N))
+    for j in range(nx):
+        for i in range(n):
+            if not angle[j]:
+                for t in range(N):
+                    d[i, j, t] = m[j, t] - xi[i, j, t]
+                continue
+            for t in range(N):
+                v = xi[i, j, t]
+                shared = -1
+                for q in range(i):
+                    if xi[q, j, t] == v:
+                        shared = q
+                        break
+                d[i, j, t] = d[shared, j, t] if shared >= 0 else _wrap(m[j, t] - v)
+    return d
+
+
+def _inside(x, frozen, goal, angle, counted, velocity, angle_limit, velocity_limit):
+    """SuccessRegion.inside per trial: every counted position's wrapped distance to the goal below the
+    angle limit and every velocity below the velocity limit; a frozen trial is never inside."""
+    nx, N = x.shape
+    out = np.zeros(N, dtype=np.bool_)
+    for t in range(N):
+        ok = not frozen[t]
+        for j in range(nx):
+            if counted[j] or velocity[j]:
+                w = x[j, t] - goal[j]
+                if angle[j]:
+                    w = _wrap(w)
+                if counted[j] and not abs(w) < angle_limit:
+                    ok = False
+                if velocity[j] and not abs(w) < velocity_limit:
+                    ok = False
+        out[t] = ok
+    return out
+
+
+def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, layout, settings, prior,
+                 noise, region, dominant, states):
+    """Tick k as :meth:`batched._Tick.tick`, from the state :func:`_freeze` gave; writes S_new."""
+    xi, A, B, c, K, angle = model
+    UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION = layout
+    decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows = settings
+    table, prior_index, use_prior = prior
+    goal, region_angle, counted, velocity, angle_limit, velocity_limit = region
+    n, nx, N = xi.shape
+    x_prev = S[:nx]
+    u_prev = S[UPREV]
+    if exact:
+        xdot = xdot_exact
+        d = _differences(xk, xi, angle)
+    else:
+        xdot = (xk - x_prev) / dt
+        d = _differences(0.5 * (xk + x_prev), xi, angle)
+    residuals = np.empty((n, nx, N))
+    for i in range(n):  # r_i = c + A·d + B·u − ẋ, row r, its terms in order (each trial's alone)
+        for r in range(nx):
+            p = residuals[i, r]
+            p[:] = c[i, r]
+            for j in range(nx):
+                a, dj = A[i, r, j], d[i, j]
+                for t in range(N):
+                    p[t] += a[t] * dj[t]
+            b, x_r = B[i, r], xdot[r]
+            for t in range(N):
+                p[t] = (p[t] + b[t] * u_prev[t]) - x_r[t]
+    e = squared_errors(residuals)
+    if use_decay:
+        e = brief_average(S[E:E + n], e, decay)
+    if use_prior:
+        row = min(k, table.shape[0] - 1)
+        log_prior = np.empty((n, N))
+        for i in range(n):
+            for t in range(N):
+                log_prior[i, t] = table[row, i, prior_index[t]]
+        lam = softmax(logits(e, inv2s2, log_prior))
+    else:
+        lam = softmax(logits(e, inv2s2))
+    dk = d if exact else _differences(xk, xi, angle)
+    ui = np.empty((n, N))
+    for i in range(n):  # u_i = −K_i·wrap(x − x_i) (Eq. 13), j in order
+        s = ui[i]
+        s[:] = K[i, 0] * dk[i, 0]
+        for j in range(1, nx):
+            kj, dj = K[i, j], dk[i, j]
+            for t in range(N):
+                s[t] += kj[t] * dj[t]
+        for t in range(N):
+            s[t] = -s[t]
+    u = mixed_torque(lam, ui)
+    bad_u = np.zeros(N, dtype=np.bool_)
+    for t in range(N):  # before the clip, which would make an infinite torque ±limit
+        bad_u[t] = not np.isfinite(u[t]) and not frozen[t]
+    if has_limit:
+        u = clip_torque(u, limit)
+    S_new[FIRST:] = S[FIRST:]
+    for t in range(N):
+        if frozen[t] or bad_u[t]:
+            if newly[t] or bad_u[t]:
+                S_new[FTICK, t] = k
+            S_new[FCODE, t] = 1.0 if newly[t] else (2.0 if bad_u[t] else S[FCODE, t])
+            frozen[t] = True
+            u[t] = 0.0
+            for i in range(n):
+                e[i, t] = S[E + i, t]
+    inside = _inside(xk, frozen, goal, region_angle, counted, velocity, angle_limit, velocity_limit)
+    for t in range(N):
+        for j in range(nx):
+            S_new[j, t] = xk[j, t]
+        S_new[UPREV, t] = u[t]
+        S_new[UAPP, t] = 0.0 if frozen[t] else u[t] + noise[k, t]
+        for i in range(n):
+            S_new[E + i, t] = e[i, t]
+        first = S[FIRST, t]
+        S_new[FIRST, t] = k if inside[t] and first < 0 else first
+        S_new[RUN, t] = S[RUN, t] + 1.0 if inside[t] else 0.0
+        S_new[PEAK, t] = max(S[PEAK, t], 0.0 if frozen[t] else abs(u[t]))
+        for a in range(angle_rows.shape[0]):
+            j = angle_rows[a]
+            S_new[EXCURSION + a, t] = max(S[EXCURSION + a, t], 0.0 if frozen[t] else abs(xk[j, t] - x0[j, t]))
+        if dominant.shape[0]:
+            best = 0
+            for i in range(1, n):  # argmax, ties to the lowest module
+                if lam[i, t] > lam[best, t]:
+                    best = i
+            dominant[k, t] = best + 1
+        if states.shape[0]:
+            for j in range(nx):
+                states[k, j, t] = xk[j, t]
+
+
+def _zero_frozen(out, S, FCODE):
+    """ẋ = 0 for the failed trials (their state is frozen)."""
+    for t in range(out.shape[1]):
+        if S[FCODE, t] != 0:
+            for j in range(out.shape[0]):
+                out[j, t] = 0.0
+
+
+_KERNELS = None
+
+
+def kernels() -> dict:
+    """The compiled engine functions (compiled lazily, on first call)."""
+    global _KERNELS
+    if _KERNELS is None:
+        namespace = dict(globals())
+        namespace.update({name: tick_functions()[name] for name in (
+            "squared_errors", "brief_average", "logits", "softmax", "mixed_torque", "clip_torque")})
+        for name in ("_wrap", "_freeze", "_differences", "_inside", "_zero_frozen"):
+            namespace[name] = compile_source(globals()[name], namespace)
+        namespace["_tick_kernel"] = compile_source(_tick_kernel, namespace)
+        _KERNELS = namespace
+    return _KERNELS

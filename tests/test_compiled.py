@@ -1,0 +1,161 @@
+"""The batched engine's compiled path (numba, ``kernel="compiled"``) against its numpy reference.
+
+Between the paths a trial's numbers agree to floating-point tolerance (numpy's and the C library's
+sin, cos and exp may round differently, and the compiled residuals add the zero coefficients the numpy
+path skips), so the acrobot, which is chaotic, is compared over its first second only; the pendulum over
+whole runs. Within the compiled path a trial is bitwise the same alone and anywhere in a batch, and a
+diverging trial fails alone, as on the numpy path (test_batched.py).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mosaic_drake import plant_spec
+from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.experiments.batch import run_batch
+from mosaic_drake.experiments.config import SuccessRegion
+from mosaic_drake.systems import compiled
+from mosaic_drake.systems.batched import BatchedMosaic, BatchTrial
+
+ACROBOT = plant_spec("acrobot")
+MODULES = {R: tuple(ACROBOT.modules(R)) for R in (0.0005, 0.002, 0.01)}
+needs_numba = pytest.mark.skipif(not compiled.available(), reason="numba (the fast extra) is not installed")
+
+
+@pytest.fixture(scope="module")
+def table():
+    rng = np.random.default_rng(0)
+    logits = rng.normal(size=(300, 4)) * 30
+    top = logits.max(1, keepdims=True)
+    return logits - top - np.log(np.exp(logits - top).sum(1, keepdims=True))
+
+
+def _trials(count, seed):
+    rng = np.random.default_rng(seed)
+    return [BatchTrial(
+        modules=MODULES[(0.0005, 0.002, 0.01)[j % 3]],
+        x0=(math.pi / 12 + rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 0.0, 0.0),
+        seed=int(rng.integers(2**31)), sigma=float(rng.choice([0.5, 1.0, 2.0])),
+        epsilon=float(rng.choice([0.0, 0.02])), torque_limit=[None, 50.0][j % 2], prior=[None, 0][j % 2])
+        for j in range(count)]
+
+
+def _run(monkeypatch, kernel, *args, **kwargs):
+    monkeypatch.setenv(compiled.KERNEL_VARIABLE, kernel)
+    return run_batch(*args, **kwargs)
+
+
+def _system(trials, kernel=None, tables=()):
+    return BatchedMosaic(trials, list(tables), plant=ACROBOT, success=SuccessRegion(), dt=0.01, ticks=10,
+                         kernel=kernel)
+
+
+def test_a_bad_kernel_is_refused_naming_it(monkeypatch):
+    trials = _trials(1, 0)
+    for bad in ("fast", "", 3, "NUMPY"):
+        with pytest.raises(InvalidParameterError) as error:
+            _system(trials, bad)
+        assert error.value.parameter == "kernel"
+    monkeypatch.setenv(compiled.KERNEL_VARIABLE, "jax")
+    with pytest.raises(InvalidParameterError) as error:
+        _system(trials)
+    assert error.value.parameter == compiled.KERNEL_VARIABLE and "jax" in str(error.value)
+
+
+def test_the_numpy_path_is_the_default_and_can_be_forced(monkeypatch):
+    monkeypatch.delenv(compiled.KERNEL_VARIABLE, raising=False)
+    trials = _trials(2, 1)
+    assert _system(trials).kernel == "numpy"
+    assert _system(trials, "numpy").kernel == "numpy"
+    monkeypatch.setenv(compiled.KERNEL_VARIABLE, "numpy")
+    assert _system(trials, "auto").kernel == ("compiled" if compiled.available() else "numpy")  # the argument wins
+    assert all(r.error is None for r in run_batch(trials, duration=0.5))
+
+
+def test_what_the_compiled_path_cannot_run_is_refused_or_left_to_numpy():
+    symbolic = [BatchTrial(modules=MODULES[0.002], x0=(0.3, 0.0, 0.0, 0.0), seed=0, schedule=((1, 4), (0.5, 1.0)))]
+    with pytest.raises(InvalidParameterError) as error:
+        _system(symbolic, "compiled")
+    assert error.value.parameter == "kernel"
+    assert _system(symbolic, "auto").kernel == "numpy"
+
+
+@needs_numba
+def test_auto_compiles_where_numba_imports():
+    assert _system(_trials(1, 2), "auto").kernel == "compiled"
+
+
+@needs_numba
+@pytest.mark.parametrize("loop_break", ["midpoint", "exact"])
+def test_the_paths_agree_on_the_acrobot_over_its_first_second(monkeypatch, table, loop_break):
+    trials = _trials(24, 3)  # noise on, priors, brief averages, torque limits
+    kwargs = dict(duration=1.0, states=True, symbols=True, loop_break=loop_break)
+    reference = _run(monkeypatch, "numpy", trials, [table], **kwargs)
+    ours = _run(monkeypatch, "compiled", trials, [table], **kwargs)
+    for a, b in zip(reference, ours):
+        assert np.abs(a.states - b.states).max() < 1e-9
+        assert b.peak_torque == pytest.approx(a.peak_torque, rel=1e-9)
+        assert np.allclose(b.excursion, a.excursion, rtol=1e-9, atol=1e-12)
+        assert (a.success, a.time_to_goal, a.symbols, a.error) == (b.success, b.time_to_goal, b.symbols, b.error)
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["pendulum", "cartpole"])
+def test_the_paths_agree_on_whole_runs_of_the_other_plants(monkeypatch, name):
+    spec = plant_spec(name)
+    trials = [BatchTrial(modules=tuple(spec.modules(spec.default_R)), x0=spec.default_initial_state, seed=s)
+              for s in range(4)]
+    duration = 20.0 if name == "pendulum" else 4.0  # the cart-pole's 30 s swing-up: its first 4 s
+    reference = _run(monkeypatch, "numpy", trials, plant=name, duration=duration)
+    ours = _run(monkeypatch, "compiled", trials, plant=name, duration=duration)
+    for a, b in zip(reference, ours):
+        assert (a.success, a.stays, a.time_to_goal, a.settle_time, a.error) == (
+            b.success, b.stays, b.time_to_goal, b.settle_time, b.error)
+        np.testing.assert_allclose(b.final_state, a.final_state, rtol=1e-7, atol=1e-9)
+        assert b.peak_torque == pytest.approx(a.peak_torque, rel=1e-7)
+    if name == "pendulum":
+        assert sum(r.success and r.stays for r in ours) >= 3  # runs that swing up
+
+
+@needs_numba
+def test_on_the_compiled_path_a_trial_is_bitwise_the_same_alone_and_anywhere_in_a_batch(monkeypatch, table):
+    trials = _trials(30, 4)
+    full = _run(monkeypatch, "compiled", trials, [table], duration=4.0)
+    for j in (0, 7, 18, 29):
+        assert _run(monkeypatch, "compiled", [trials[j]], [table], duration=4.0)[0] == full[j]
+    order = np.random.default_rng(5).permutation(30)[:11]
+    part = _run(monkeypatch, "compiled", [trials[j] for j in order], [table], duration=4.0)
+    assert all(part[q] == full[p] for q, p in enumerate(order))
+    assert len({r.final_state for r in full}) == 30
+
+
+@needs_numba
+def test_on_the_compiled_path_a_diverging_trial_fails_alone(monkeypatch, table):
+    trials = _trials(12, 6)
+    blowing = BatchTrial(modules=MODULES[0.002], x0=(0.1, 0.0, 999.0, -999.0), seed=3)
+    poisoned_table = np.vstack([table[:5], np.full((5, 4), -np.inf)])  # every module excluded from tick 5
+    poisoned = BatchTrial(modules=MODULES[0.002], x0=(0.3, 0.0, 0.0, 0.0), seed=4, prior=1)
+    with_bad = _run(monkeypatch, "compiled", trials[:6] + [blowing, poisoned] + trials[6:],
+                    [table, poisoned_table], duration=3.0)
+    clean = _run(monkeypatch, "compiled", trials, [table, poisoned_table], duration=3.0)
+    assert with_bad[:6] + with_bad[8:] == clean
+    assert with_bad[6].error and "state" in with_bad[6].error and not with_bad[6].success
+    assert with_bad[7].error and "torque" in with_bad[7].error and "t = 0.05 s" in with_bad[7].error
+    assert all(np.isfinite(with_bad[k].final_state).all() for k in (6, 7))
+    reference = _run(monkeypatch, "numpy", [blowing, poisoned], [table, poisoned_table], duration=3.0)
+    assert [r.error for r in reference] == [with_bad[6].error, with_bad[7].error]
+
+
+@needs_numba
+@pytest.mark.parametrize("limit", [None, 100.0])
+def test_on_the_compiled_path_an_infinite_torque_fails_the_trial_at_once(monkeypatch, limit):
+    import dataclasses
+
+    K = np.zeros_like(MODULES[0.002][0].K)
+    K[0, 0] = 1.7e308  # module 1's torque overflows to -inf at θ1 = 1.2 (test_batched.py)
+    huge = tuple(dataclasses.replace(m, K=K) if m.index == 1 else m for m in MODULES[0.002])
+    trial = BatchTrial(modules=huge, x0=(1.2, 0.0, 0.0, 0.0), seed=0, torque_limit=limit)
+    result, = _run(monkeypatch, "compiled", [trial], duration=1.0)
+    assert result.error and "torque became non-finite at t = 0.00 s" in result.error, result
