@@ -53,6 +53,10 @@ def test_a_search_draws_from_the_space_scores_each_reading_once_and_re_runs_the_
     report = search_report(search)
     assert "# Reading search" in report and "re-run at 40 trials per cell" in report
     assert "No reading searched reproduces:" in report
+    # Each claim's best reading anywhere, with its numbers at the search's trials per cell.
+    for claim in {c["id"] for r in search["readings"] for c in r["claims"]}:
+        line = next(line for line in report.splitlines() if line.startswith(f"- `{claim}`: holds in"))
+        assert "best margin" in line and "at 5 trials per cell" in line and "'rate'" in line
 
 
 def test_an_interrupted_search_resumes_with_the_readings_of_an_uninterrupted_one(tmp_path, counted, monkeypatch):

@@ -169,7 +169,8 @@ def search_report(search: dict) -> str:
         holds = sum(c["holds"] for c, _ in cells)
         if not holds:
             never.append(i)
+        numbers = {k: v for k, v in c.items() if k not in ("id", "holds", "scored", "margin")}
         lines.append(f"- `{i}`: holds in {holds} of {len(cells)} readings; best margin {c['margin']:.2f} "
-                     f"under {name(r['params'])}")
+                     f"under {name(r['params'])} (at {search['settings']['trials']} trials per cell: {numbers})")
     lines += ["", "No reading searched reproduces: " + (", ".join(f"`{i}`" for i in never) or "(none)") + "."]
     return "\n".join(lines) + "\n"
