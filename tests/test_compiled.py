@@ -83,6 +83,18 @@ def test_what_the_compiled_path_cannot_run_is_refused_or_left_to_numpy():
 
 
 @needs_numba
+def test_a_success_region_with_its_own_inside_stays_on_numpy():
+    class Wider(SuccessRegion):
+        def inside(self, x, plant):
+            return super().inside(x, plant) | True
+
+    kwargs = dict(plant=ACROBOT, success=Wider(), dt=0.01, ticks=10)
+    with pytest.raises(InvalidParameterError, match="inside"):
+        BatchedMosaic(_trials(1, 7), [], kernel="compiled", **kwargs)
+    assert BatchedMosaic(_trials(1, 7), [], kernel="auto", **kwargs).kernel == "numpy"
+
+
+@needs_numba
 def test_auto_compiles_where_numba_imports():
     assert _system(_trials(1, 2), "auto").kernel == "compiled"
 

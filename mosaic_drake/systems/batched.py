@@ -446,10 +446,12 @@ def _why_not_compiled(spec: BatchSpec, plant, success) -> Optional[str]:
         return f"the {plant.name} declares no compiled derivative"
     if spec.beliefs:
         return "the symbolic prior runs on the numpy path only"
-    from ..experiments.config import SuccessRegion  # here: the experiments import this module
-
-    if type(success).inside is not SuccessRegion.inside:
-        return "the success region's own inside() runs on the numpy path only"
+    # The stock SuccessRegion's inside() is what the kernel computes (found by name: this layer does
+    # not import the experiments').
+    stock = next((c for c in type(success).__mro__ if c.__name__ == "SuccessRegion"
+                  and c.__module__.endswith(".experiments.config")), None)
+    if stock is None or type(success).inside is not stock.inside:
+        return "a success region with its own inside() runs on the numpy path only"
     return None
 
 
