@@ -5,17 +5,21 @@ Prints, in one run:
 * ``mosaic-drake sweep`` end to end from the shell (start-up, the teacher, the 7 observations, 700
   trials of 30 s on 2 workers), the issue's figure;
 * the batched engine (:func:`mosaic_drake.experiments.batch.run_batch`) on the same 700 trials in this
-  process, one core;
+  process, one core, on each of its paths: numpy (the reference) and, where numba imports, compiled
+  (``MOSAIC_DRAKE_KERNEL``);
 * :func:`numpy_sweep`, the fair baseline a user would write: the same method (ticks, the midpoint
   prediction with the previous torque, N(0, dt) noise per tick, the log prior, fixed-step RK3) as one
   numpy array program over all 700 trials, with broadcasting and ``einsum``, no Drake;
-* the ratio engine / numpy (the target is ≤ 1.0) and both engines' success counts per cell.
+* the ratios engine / numpy script for both paths and the success counts per cell.
+
+The timings alternate (numpy engine, compiled engine, script) and each is the best of ``--repeats``.
 
 Usage: ``python benchmarks/bench_batched.py [--trials 50] [--repeats 3] [--no-cli]``.
 """
 
 import argparse
 import math
+import os
 import subprocess
 import sys
 import time
@@ -25,6 +29,7 @@ import numpy as np
 from mosaic_drake import ObserveConfig, SwingUpConfig, SwingUpRunner, Teacher, observe, plant_spec
 from mosaic_drake.experiments.batch import run_batch
 from mosaic_drake.experiments.config import PAPER_R_VALUES
+from mosaic_drake.systems import compiled
 from mosaic_drake.systems.batched import BatchTrial
 
 DT, DURATION = 0.01, 30.0
@@ -115,17 +120,40 @@ def main():
         assert proc.returncode == 0, proc.stderr
         print(f"mosaic-drake sweep ({14 * args.trials} trials, 2 workers), end to end: {wall:6.2f} s")
     cells, batch, tables = workload(args.trials)
-    engine, results = best(args.repeats, lambda: run_batch(batch, tables))
-    baseline, (success, stays) = best(args.repeats, lambda: numpy_sweep(batch, tables))
-    print(f"batched engine, {len(batch)} trials, 1 process:      {engine:6.2f} s")
-    print(f"numpy script of the same method, 1 process:  {baseline:6.2f} s")
-    print(f"ratio engine / numpy:                        {engine / baseline:6.2f}")
-    print(f"{'R':>8} {'imitation':>9}  engine success (stays)  numpy success (stays)")
+    kernels = ["numpy"] + (["compiled"] if compiled.available() else [])
+
+    def engine(kernel):
+        os.environ[compiled.KERNEL_VARIABLE] = kernel
+        try:
+            return run_batch(batch, tables)
+        finally:
+            del os.environ[compiled.KERNEL_VARIABLE]
+
+    if "compiled" in kernels:
+        engine("compiled")  # compiled, or loaded from numba's cache, before the timings
+    times, results = {k: [] for k in kernels + ["script"]}, {}
+    for _ in range(args.repeats):
+        for kernel in kernels:
+            t, results[kernel] = best(1, lambda: engine(kernel))
+            times[kernel].append(t)
+        t, results["script"] = best(1, lambda: numpy_sweep(batch, tables))
+        times["script"].append(t)
+    baseline = min(times["script"])
+    for kernel in kernels:
+        print(f"batched engine ({kernel + ')':9s} {len(batch)} trials, 1 process: {min(times[kernel]):6.2f} s")
+    print(f"numpy script of the same method, 1 process:      {baseline:6.2f} s")
+    for kernel in kernels:
+        print(f"ratio engine ({kernel}) / numpy script:{' ' * (12 - len(kernel))}{min(times[kernel]) / baseline:6.2f}")
+    success, stays = results["script"]
+    print(f"{'R':>8} {'imitation':>9}  " + "  ".join(f"{k:>8} success (stays)" for k in kernels)
+          + "   script success (stays)")
     for c, (i, R, imitation) in enumerate(cells):
         part = slice(c * args.trials, (c + 1) * args.trials)
-        ours = results[part]
-        print(f"{R:8g} {str(imitation):>9}  {sum(r.success for r in ours):6d} ({sum(r.stays for r in ours):3d})"
-              f"          {int(success[part].sum()):6d} ({int(stays[part].sum()):3d})")
+        line = f"{R:8g} {str(imitation):>9}  "
+        for kernel in kernels:
+            ours = results[kernel][part]
+            line += f"{sum(r.success for r in ours):16d} ({sum(r.stays for r in ours):3d})  "
+        print(line + f"{int(success[part].sum()):16d} ({int(stays[part].sum()):3d})")
 
 
 if __name__ == "__main__":
