@@ -126,8 +126,8 @@ def _max0(a):
 
 
 def _per_input(lam, torques):
-    """λ (n, N) shaped to multiply the torques u_i: (n, N) as it is, (n, 1, N) for (n, nu, N)
-    (compiled for one input only: the batched engine drives one)."""
+    """λ (n, N) shaped to multiply the torques u_i: (n, N) as it is, (n, 1, N) for (n, nu, N) (a
+    function of its own, so that numba, which fixes ndim when it compiles, drops the branch not taken)."""
     if torques.ndim > lam.ndim:
         return lam.reshape(lam.shape[:1] + (1,) * (torques.ndim - lam.ndim) + lam.shape[1:])
     return lam

@@ -3,8 +3,8 @@
 
 :mod:`mosaic_drake.core.tick`'s equations are not restated here: its array functions are compiled from
 their own code objects (:func:`compile_source`), each with a namespace in which the functions it calls
-are their compiled forms and the three array primitives numba lacks (``_min0``, ``_max0``: a reduction
-over axis 0; ``_per_input``: λ shaped for one input) are loops. The plant's ẋ is its file's elementwise
+are their compiled forms, except the two array primitives numba lacks (``_min0``, ``_max0``: a
+reduction over axis 0), which are loops here. The plant's ẋ is its file's elementwise
 equations (e.g. :func:`~mosaic_drake.plants.acrobot.acrobot_accelerations`, which its numpy derivative
 calls too), run trial by trial by the loop the plant file declares beside its numpy derivative
 (``derivative.compiled``). What this module writes out again, as loops, is what
@@ -72,10 +72,6 @@ def _max0_loop(a):
     return m
 
 
-def _per_input_one(lam, torques):
-    return lam
-
-
 _TICK = None
 
 
@@ -86,8 +82,7 @@ def tick_functions() -> dict:
         namespace = dict(vars(_tick_module))
         namespace["_min0"] = compile_source(_min0_loop, namespace)
         namespace["_max0"] = compile_source(_max0_loop, namespace)
-        namespace["_per_input"] = compile_source(_per_input_one, namespace)
-        for name in ("_ordered_sum", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
+        for name in ("_per_input", "_ordered_sum", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
                      "clip_torque"):
             namespace[name] = compile_source(getattr(_tick_module, name), namespace)
         _TICK = namespace
