@@ -125,6 +125,7 @@ def main():
             del os.environ["MOSAIC_DRAKE_KERNEL"]
 
     engine("compiled")  # compiled (or loaded from the cache) before the timings
+    without_drake(batch[:2], tables, duration=0.05)
     times = {"numpy engine": [], "numpy script": [], "compiled engine": [], "kernels, no Drake": []}
     outcomes = {}
     for _ in range(args.repeats):
