@@ -157,6 +157,20 @@ def test_the_real_mixer_fed_by_the_prior_forms_the_filtered_posterior():
         logits = EXPECTED[k] - E / (2 * SIGMA**2)
         want = np.exp(logits - logits.max())
         np.testing.assert_allclose(lam, want / want.sum(), rtol=1e-9, atol=1e-300)
+        # The mixer holds the prior it used (what a run's log records), the hand-computed one.
+        used = mixer.GetOutputPort("log_prior_used").Eval(mixer.GetMyContextFromRoot(context))
+        np.testing.assert_allclose(used, EXPECTED[k], rtol=1e-12, atol=1e-9)
+
+
+def test_a_swing_up_logs_the_prior_each_tick_used_and_its_log_lambda_is_lambdas():
+    # Imitation by symbols for 3 s: the result's log λ comes from the logged errors and the logged
+    # prior, and exp of it is the λ the mixer held, tick by tick.
+    from mosaic_drake import SwingUpConfig, SwingUpRunner
+
+    belief = SymbolicBelief([1, 3, 4], [0.5, 0.5, 2.0], 4, dt=0.01, sigma=1.0)
+    result = SwingUpRunner(SwingUpConfig(R=0.002, duration=3.0), prior=belief).run(seed=0)
+    np.testing.assert_allclose(np.exp(result.log_lam), result.lam, rtol=1e-9, atol=1e-12)
+    assert np.all(np.isfinite(result.log_lam))
 
 
 def test_a_module_never_in_the_sequence_gets_the_1e300_floor_not_minus_infinity():

@@ -145,7 +145,7 @@ class SwingUpDiagram:
         config, spec, modules: what it was built from.
         plant: the plant system. controller: the modules, mixer and state hold.
         noise: the torque noise (None without noise). prior_source: the prior's ``TrajectorySource``.
-        logger: one ``VectorLogSink`` on [x; λ; u; E; u_applied]; ``slices`` says which columns are which.
+        logger: one ``VectorLogSink`` on [x; λ; u; E; u_applied] (and, with a prior, the log λ̂ the mixer used); ``slices`` says which columns are which.
         learner: the online :class:`~mosaic_drake.systems.learner.ModuleLearner`, or None.
         visualizer, ghost: the ``meshcat`` view and the teacher's ghost there, or None.
         recorder, recorder_ghost: the same drawn into ``recording``, or None.
@@ -260,14 +260,20 @@ def MakeSwingUpDiagram(
     elif prior is not None:  # the prior at the same t as the teacher (the paper's)
         prior_source = builder.AddNamedSystem("prior_responsibility", TrajectorySource(prior))
         builder.Connect(prior_source.get_output_port(), controller.get_log_prior_input_port())
-    # One logger on [x; λ; u; E; u_applied]: each VectorLogSink costs a publish event per tick.
+    # One logger on [x; λ; u; E; u_applied; log λ̂ used]: each VectorLogSink costs a publish event per tick.
     n, nx, nu = len(modules), spec.num_states, modules[0].num_inputs
     sizes = {"x": nx, "lam": n, "u": nu, "errors": n, "u_applied": nu}
+    logged = [state, responsibility, torque, errors]
+    if prior is not None:  # the prior the mixer used, as it used it
+        sizes["log_prior"] = n
     ends = np.cumsum(list(sizes.values()))
     slices = {k: slice(e - s, e) for (k, s), e in zip(sizes.items(), ends)}
     applied = noise.adder.get_output_port() if noise else torque
     stack = builder.AddNamedSystem("stack_logged_signals", Multiplexer(list(sizes.values())))
-    for i, port in enumerate((state, responsibility, torque, errors, applied)):
+    logged.append(applied)
+    if prior is not None:
+        logged.append(controller.system.GetOutputPort("log_prior_used"))
+    for i, port in enumerate(logged):
         builder.Connect(port, stack.get_input_port(i))
     learner_system = learner_hold = None
     if learner is not None:
@@ -440,11 +446,8 @@ class SwingUpRunner:
         u_applied = data["u_applied"][1:ticks + 1, 0]
         config = replace(config, initial_state=[float(v) for v in x0], seed=int(seed))
         errors = data["errors"][1:ticks + 1]
-        log_prior = None
-        if isinstance(self._prior, SymbolicBelief):  # the prior each tick had, before its E entered
-            log_prior = self._prior.run(errors)[0] if ticks else None
-        elif self._prior is not None:
-            log_prior = np.array([self._prior.value(k * config.dt)[:, 0] for k in range(ticks)])
+        # The prior each tick used, as the mixer logged it (the symbolic one: before that tick's E).
+        log_prior = data["log_prior"][1:ticks + 1] if "log_prior" in data else None
         peak = float(np.max(np.abs(u))) if u.size else 0.0
         return SwingUpResult(
             config=config,

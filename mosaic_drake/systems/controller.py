@@ -148,6 +148,7 @@ def MakeMosaicController(
         - torque
         - responsibility
         - prediction_errors
+        - log_prior_used (optional)
 
     Inside: ``state_hold`` (x_{k−1}), ``module_inputs``, ``module_1`` … ``module_n``,
     ``module_predictions`` and ``responsibility_mixer`` (see the module docstring). Its torque is a held
@@ -159,7 +160,8 @@ def MakeMosaicController(
         sigma: the softmax width σ (Eq. 4). epsilon: the brief-average time constant ε [s] (Eq. 7).
             Both, and ``torque_limit``, are defaults of the mixer's numeric parameter: a context can
             change them per run (:meth:`MosaicController.SetParameters`).
-        use_prior: export the ``log_prior`` input, log λ̂ (Eq. 4 in the log domain).
+        use_prior: export the ``log_prior`` input, log λ̂ (Eq. 4 in the log domain), and the
+            ``log_prior_used`` output, the log λ̂ the last tick used (held, as λ is).
         torque_limit: optional |u| limit [N·m] (the paper has none).
         name: the diagram's name; two controllers in one builder need two names.
         convertible: build the modules with a scalar-convertible wrap (see
@@ -188,7 +190,7 @@ def MakeMosaicController(
     builder.Connect(mixer.GetOutputPort("torque"), stack.get_input_port(2))
     if use_prior:
         builder.ExportInput(mixer.GetInputPort("log_prior"), "log_prior")
-    for port in ("torque", "responsibility", "prediction_errors"):
+    for port in ("torque", "responsibility", "prediction_errors") + (("log_prior_used",) if use_prior else ()):
         builder.ExportOutput(mixer.GetOutputPort(port), port)
     diagram = builder.Build()
     diagram.set_name(name)

@@ -69,6 +69,7 @@ def ResponsibilityMixer_(T):
             - torque
             - prediction_errors
             - log_responsibility (without a prior)
+            - log_prior_used (with a prior)
 
         ``module_predictions`` is the n modules' [r_i; u_i] stacked (n·(nx + nu), see
         :func:`~mosaic_drake.systems.module.AddMosaicModule`); ``log_prior`` (n, only when ``use_prior``)
@@ -76,7 +77,9 @@ def ResponsibilityMixer_(T):
         purpose only). The outputs λ (n), u = clip(Σ λ_i u_i) (nu, Eq. 18) and E (n) are discrete
         states, held between ticks, so none feeds through an input. Without a prior, ``log_responsibility``
         is log λ from the held errors (finite where λ_i underflows to 0; what observation hands to
-        imitation), computed when asked for.
+        imitation), computed when asked for. With a prior, ``log_prior_used`` holds the log λ̂ the last
+        tick used (as the state outputs hold its λ, u and E), so a log of the run has the prior each tick
+        had without running the prior again.
 
         At each tick k, e_i = ‖ẋ̂_i − ẋ‖² (Eq. 2, on derivatives as in Eq. 7); E_i follows Eq. 7's brief
         average (exactly discretized, E = 0 before the first tick; ε = 0 means E = e); λ = Eq. 4 as a
@@ -112,6 +115,9 @@ def ResponsibilityMixer_(T):
             self.DeclareStateOutputPort("responsibility", self._lam_state)
             self.DeclareStateOutputPort("torque", self._u_state)
             self.DeclareStateOutputPort("prediction_errors", self._err_state)
+            if self.use_prior:
+                self._prior_state = self.DeclareDiscreteState(self.n)
+                self.DeclareStateOutputPort("log_prior_used", self._prior_state)
             if not self.use_prior:
                 self.DeclareVectorOutputPort("log_responsibility", self.n, self._calc_log_responsibility,
                                              prerequisites_of_calc={self.xd_ticket(), self.all_parameters_ticket()})
@@ -185,6 +191,7 @@ def ResponsibilityMixer_(T):
                     except InvalidParameterError as exc:
                         self._fail(context, str(exc))
                 u, lam, e, finite = self._tick(v, E, a, c, limit, log_prior)
+                discrete_state.set_value(self._prior_state, log_prior)
             if not finite:
                 self._fail(context, f"the prediction errors or torque are not finite: {e + u!r}.")
             discrete_state.set_value(self._u_state, u)
@@ -209,7 +216,9 @@ def ResponsibilityMixer_(T):
             c = 1.0 / (2.0 * sigma * sigma)
             logits = [-x * c for x in e]
             if self._prior is not None:
-                logits = [lp + z for lp, z in zip(self._prior.Eval(context), logits)]
+                log_prior = self._prior.Eval(context)
+                logits = [lp + z for lp, z in zip(log_prior, logits)]
+                discrete_state.set_value(self._prior_state, np.array(list(log_prior), dtype=object))
             if T != Expression:
                 top = max(logits, key=_value)
                 logits = [z - top for z in logits]
