@@ -70,3 +70,50 @@ def test_properties(sequence, min_duration):
 def test_bad_input_raises(lam, dt, name):
     with pytest.raises(InvalidParameterError, match=name):
         symbol_sequence(lam, dt)
+
+
+def _rule_as_written(dominant, min_ticks):
+    """The merge rule step by step, as the docstring states it: while some run is short and more than one
+    remains, merge the shortest (the earliest on a tie) into the longer neighbour (the earlier on a tie),
+    then join neighbours that name the same module. Returns (module, first tick, ticks) per run."""
+    runs = []
+    for k, m in enumerate(dominant):
+        if runs and runs[-1][0] == m:
+            runs[-1][2] += 1
+        else:
+            runs.append([m, k, 1])
+    while len(runs) > 1:
+        short = [i for i, r in enumerate(runs) if r[2] < min_ticks]
+        if not short:
+            break
+        i = min(short, key=lambda j: (runs[j][2], j))
+        left = runs[i - 1] if i > 0 else None
+        right = runs[i + 1] if i + 1 < len(runs) else None
+        target = left if right is None or (left is not None and left[2] >= right[2]) else right
+        target[2] += runs[i][2]
+        if target is right:
+            right[1] = runs[i][1]
+        del runs[i]
+        joined = [runs[0]]
+        for r in runs[1:]:
+            if r[0] == joined[-1][0]:
+                joined[-1][2] += r[2]
+            else:
+                joined.append(r)
+        runs = joined
+    return [tuple(r) for r in runs]
+
+
+@given(st.lists(st.integers(1, 4), min_size=1, max_size=400), st.integers(0, 30))
+def test_the_runs_are_the_rule_as_written(sequence, min_ticks):
+    runs = symbol_runs(one_hot(sequence), 0.01, min_ticks * 0.01)
+    got = [(r.module, round(r.start / 0.01), round(r.duration / 0.01)) for r in runs]
+    assert got == _rule_as_written(sequence, min_ticks - 1e-9)
+
+
+def test_a_long_chattering_run_merges_as_the_rule_says():
+    # 3,000 ticks alternating every tick: 3,000 runs of one tick each, merged pairwise over many rounds.
+    chatter = np.tile([1, 2, 3, 4], 750)
+    runs = symbol_runs(one_hot(chatter), 0.01, 0.1)
+    assert [(r.module, round(r.start / 0.01), round(r.duration / 0.01)) for r in runs] == \
+        _rule_as_written(chatter.tolist(), 10 - 1e-9)

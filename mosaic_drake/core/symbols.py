@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,28 +54,43 @@ def runs_of_dominant(dominant, dt: float, min_duration: float = 0.1) -> list[Sym
     change = np.flatnonzero(np.diff(dominant)) + 1
     starts = np.concatenate([[0], change])
     lengths = np.diff(np.concatenate([starts, [dominant.size]]))
-    runs = [[int(dominant[s]), int(s), int(n)] for s, n in zip(starts, lengths)]
+    module, start, length = dominant[starts].tolist(), starts.tolist(), lengths.tolist()
+    count = len(module)
+    prev, after = list(range(-1, count - 1)), list(range(1, count + 1))  # neighbours (-1, len(module): none)
+    alive = [True] * count
     min_ticks = min_duration / dt - 1e-9
-    while len(runs) > 1:
-        short = [i for i, r in enumerate(runs) if r[2] < min_ticks]
-        if not short:
-            break
-        i = min(short, key=lambda j: (runs[j][2], j))
-        left = runs[i - 1] if i > 0 else None
-        right = runs[i + 1] if i + 1 < len(runs) else None
-        target = left if right is None or (left is not None and left[2] >= right[2]) else right
-        target[2] += runs[i][2]
-        if target is right:
-            right[1] = runs[i][1]
-        del runs[i]
-        merged = [runs[0]]
-        for r in runs[1:]:
-            if r[0] == merged[-1][0]:
-                merged[-1][2] += r[2]
-            else:
-                merged.append(r)
-        runs = merged
-    return [SymbolRun(module=m, start=s * dt, duration=n * dt) for m, s, n in runs]
+    # The short runs by (length, start): the shortest first, the earliest on a tie. A run's entry is
+    # stale once it has grown or gone (checked when it comes up); a run that grows pushes a new one.
+    heap = [(n, s, i) for i, (s, n) in enumerate(zip(start, length)) if n < min_ticks]
+    heapq.heapify(heap)
+    while heap and count > 1:
+        n, s, i = heapq.heappop(heap)
+        if not alive[i] or length[i] != n or start[i] != s:
+            continue
+        left = prev[i] if prev[i] >= 0 else None
+        right = after[i] if after[i] < len(module) else None
+        target = left if right is None or (left is not None and length[left] >= length[right]) else right
+        length[target] += n
+        if target == right:
+            start[right] = s
+        alive[i] = False
+        count -= 1
+        if left is not None:
+            after[left] = after[i]
+        if right is not None:
+            prev[right] = prev[i]
+        if left is not None and right is not None and module[left] == module[right]:  # they now touch
+            length[left] += length[right]
+            alive[right] = False
+            count -= 1
+            after[left] = after[right]
+            if after[right] < len(module):
+                prev[after[right]] = left
+            target = left
+        if length[target] < min_ticks:
+            heapq.heappush(heap, (length[target], start[target], target))
+    return [SymbolRun(module=module[i], start=start[i] * dt, duration=length[i] * dt)
+            for i in range(len(module)) if alive[i]]
 
 
 def symbol_sequence(lam, dt: float, min_duration: float = 0.1) -> str:
