@@ -22,6 +22,8 @@ from mosaic_drake.systems.batched import BatchedMosaic, BatchTrial
 ACROBOT = plant_spec("acrobot")
 MODULES = {R: tuple(ACROBOT.modules(R)) for R in (0.0005, 0.002, 0.01)}
 needs_numba = pytest.mark.skipif(not compiled.available(), reason="numba (the fast extra) is not installed")
+# The tests that run the compiled kernel pay numba's first compile (about half a minute on a cold cache),
+# so they are in the slow tier, on one worker (the cache it writes serves the others).
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +101,8 @@ def test_auto_compiles_where_numba_imports():
     assert _system(_trials(1, 2), "auto").kernel == "compiled"
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
 @needs_numba
 @pytest.mark.parametrize("loop_break", ["midpoint", "exact"])
 def test_the_paths_agree_on_the_acrobot_over_its_first_second(monkeypatch, table, loop_break):
@@ -113,6 +117,8 @@ def test_the_paths_agree_on_the_acrobot_over_its_first_second(monkeypatch, table
         assert (a.success, a.time_to_goal, a.symbols, a.error) == (b.success, b.time_to_goal, b.symbols, b.error)
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
 @needs_numba
 @pytest.mark.parametrize("name", ["pendulum", "cartpole"])
 def test_the_paths_agree_on_whole_runs_of_the_other_plants(monkeypatch, name):
@@ -131,6 +137,8 @@ def test_the_paths_agree_on_whole_runs_of_the_other_plants(monkeypatch, name):
         assert sum(r.success and r.stays for r in ours) >= 3  # runs that swing up
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
 @needs_numba
 def test_on_the_compiled_path_a_trial_is_bitwise_the_same_alone_and_anywhere_in_a_batch(monkeypatch, table):
     trials = _trials(30, 4)
@@ -143,6 +151,8 @@ def test_on_the_compiled_path_a_trial_is_bitwise_the_same_alone_and_anywhere_in_
     assert len({r.final_state for r in full}) == 30
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
 @needs_numba
 def test_on_the_compiled_path_a_diverging_trial_fails_alone(monkeypatch, table):
     trials = _trials(12, 6)
@@ -160,6 +170,8 @@ def test_on_the_compiled_path_a_diverging_trial_fails_alone(monkeypatch, table):
     assert [r.error for r in reference] == [with_bad[6].error, with_bad[7].error]
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
 @needs_numba
 @pytest.mark.parametrize("limit", [None, 100.0])
 def test_on_the_compiled_path_an_infinite_torque_fails_the_trial_at_once(monkeypatch, limit):
