@@ -125,7 +125,7 @@ def main():
     def engine(kernel):
         os.environ[compiled.KERNEL_VARIABLE] = kernel
         try:
-            return run_batch(batch, tables)
+            return run_batch(batch, tables, plant="acrobot")
         finally:
             del os.environ[compiled.KERNEL_VARIABLE]
 

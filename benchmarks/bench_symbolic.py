@@ -191,7 +191,7 @@ def run_cells(teachers: dict, starts: Sequence[float] = STARTS, R_values: Sequen
                               for s in range(trials)]
         if not batch:
             continue
-        results = run_batch(batch, tables, dt=DT)
+        results = run_batch(batch, tables, plant="acrobot", dt=DT)
         for i, key in enumerate(keys):
             cells[key] = results[i * trials:(i + 1) * trials]
     order = {c: i for i, c in enumerate(CONDITIONS)}

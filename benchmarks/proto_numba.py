@@ -43,7 +43,7 @@ from mosaic_drake import plant_spec
 loaded = time.perf_counter()
 trial = BatchTrial(modules=tuple(plant_spec("acrobot").modules(0.002)), x0=(math.pi / 12, 0, 0, 0), seed=0)
 begin = time.perf_counter()
-run_batch([trial], [], duration=0.02)
+run_batch([trial], [], plant="acrobot", duration=0.02)
 print(imported - start, time.perf_counter() - begin)
 """
 
@@ -120,7 +120,7 @@ def main():
     def engine(kernel):
         os.environ["MOSAIC_DRAKE_KERNEL"] = kernel
         try:
-            return run_batch(batch, tables)
+            return run_batch(batch, tables, plant="acrobot")
         finally:
             del os.environ["MOSAIC_DRAKE_KERNEL"]
 

@@ -335,6 +335,8 @@ def _build_parser() -> argparse.ArgumentParser:
     st.add_argument("--trials", type=int, default=None,
                     help="trials per cell; default 50 (quick) or 200 (full)")
     st.add_argument("--seed", type=int, default=0, help="trial j uses seed SEED + j; default 0")
+    st.add_argument("--duration", type=float, default=None,
+                    help=f"each trial's and teacher's run [s]; default {StudySettings.duration:g} (the paper's)")
     st.add_argument("--prior", choices=list(PRIORS), default="time",
                     help="how imitation feeds the observation back; default time (the paper's)")
     st.add_argument("--plant", type=_plant_name, default=None, metavar="PLANT",
@@ -728,7 +730,8 @@ def _cmd_study(args) -> int:
     readings = grid(args.grid)
     trials = args.trials if args.trials is not None else (50 if args.grid == "quick" else 200)
     settings = StudySettings(trials=trials, seed=args.seed, prior=args.prior,
-                             **({"plant": args.plant} if args.plant else {}))
+                             **({"plant": args.plant} if args.plant else {}),
+                             **({"duration": args.duration} if args.duration is not None else {}))
     out = Path(_explicit("--out", args.out))
     if args.search is not None:
         check_int("--search", args.search, minimum=1, maximum=100_000)

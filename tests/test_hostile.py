@@ -766,11 +766,11 @@ API_CASES = [
      "mode"),
     ("AddTorqueNoise-std-negative", lambda tmp: _noise(-1.0), "std"),
     ("AddTorqueNoise-std-1e300", lambda tmp: _noise(1e300), "std"),
-    ("run_batch-duration-1e9", lambda tmp: run_batch([_trial()], duration=1e9), "duration"),
-    ("run_batch-dt-1e-9", lambda tmp: run_batch([_trial()], dt=1e-9, duration=1.0), ("dt", "tick")),
-    ("run_batch-sigma-1e-300", lambda tmp: run_batch([_trial(sigma=1e-300)], duration=0.5), "sigma"),
-    ("run_batch-x0-1e20", lambda tmp: run_batch([_trial(x0=(1e20, 0, 0, 0))], duration=0.5), "x0"),
-    ("run_batch-no-trials", lambda tmp: run_batch([], duration=0.5), "trials"),
+    ("run_batch-duration-1e9", lambda tmp: run_batch([_trial()], plant="acrobot", duration=1e9), "duration"),
+    ("run_batch-dt-1e-9", lambda tmp: run_batch([_trial()], dt=1e-9, plant="acrobot", duration=1.0), ("dt", "tick")),
+    ("run_batch-sigma-1e-300", lambda tmp: run_batch([_trial(sigma=1e-300)], plant="acrobot", duration=0.5), "sigma"),
+    ("run_batch-x0-1e20", lambda tmp: run_batch([_trial(x0=(1e20, 0, 0, 0))], plant="acrobot", duration=0.5), "x0"),
+    ("run_batch-no-trials", lambda tmp: run_batch([], plant="acrobot", duration=0.5), "trials"),
     ("save_teacher-empty-path", lambda tmp: save_teacher("", Teacher(t=np.arange(3.0), x=np.zeros((3, 4)))),
      ("path", "teacher")),
     # A regression that opened the FIFO to write would block: the watchdog turns that into a failure.
@@ -1252,11 +1252,11 @@ def test_modules_of_another_plant_do_not_fit():
 
 
 def test_a_truncated_stored_reading_is_run_again_through_the_cli(work, monkeypatch):
-    """The study's store (see tests/test_study.py for every kind of damage): a truncated reading file is
+    """The study's store (see tests/experiments/test_study.py for every kind of damage): a truncated reading file is
     run again, said so, and study.json is the clean run's."""
     from mosaic_drake.experiments import study as study_module
 
-    from .test_study import _stand_in_reading
+    from .experiments.test_study import _stand_in_reading
 
     monkeypatch.setattr(study_module, "run_reading", _stand_in_reading)
     argv = ["study", "--trials", "2", "--workers", "1", "--no-progress", "--out", "s"]
@@ -1296,7 +1296,7 @@ def test_an_observer_or_diagram_of_another_plants_modules_is_refused(work):
 
 
 def test_run_batch_without_a_success_region_is_refused_by_name(work):
-    assert_api_refused(api(lambda: run_batch([_trial()], duration=0.5, success=None), work), "success")
+    assert_api_refused(api(lambda: run_batch([_trial()], plant="acrobot", duration=0.5, success=None), work), "success")
 
 
 def test_a_stay_longer_than_the_run_is_never_shown():

@@ -4,7 +4,7 @@ Each test here runs pytest on one of the Dask tests in a subprocess, with a uniq
 environment (every process it starts inherits it: the test process, an xdist worker, `dask scheduler`,
 `dask worker`, anything they spawn). Once the Dask processes are up, pytest is killed with SIGKILL, so
 nothing of it runs after (no fixture teardown, no atexit); then no process carrying the marker may
-remain. The Dask processes die with the test process by PR_SET_PDEATHSIG (tests/test_lost_work.py's
+remain. The Dask processes die with the test process by PR_SET_PDEATHSIG (tests/storage/test_lost_work.py's
 _start; workers without a nanny, whose worker process and resource tracker would not), and an xdist
 worker (the test process under `-n`) ends when its pytest's pipe closes. Run both ways.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from .test_lost_work import _start
+from .storage.test_lost_work import _start
 
 ROOT = Path(__file__).resolve().parents[1]
 MARKER = "MOSAIC_DRAKE_TEST_MARKER"
@@ -52,10 +52,10 @@ def _dask(processes: dict[int, str], role: str) -> list[int]:
     return [pid for pid, cmd in processes.items() if f"/dask {role}" in cmd]
 
 
-BATCHED = "tests/test_batched.py::test_a_sweep_on_a_dask_cluster_equals_the_local_sweep_even_when_a_worker_dies"
-LOST_WORK = ("tests/test_lost_work.py::test_a_sweep_that_loses_a_dask_worker_then_the_scheduler_counts_no_lost_"
+BATCHED = "tests/systems/test_batched.py::test_a_sweep_on_a_dask_cluster_equals_the_local_sweep_even_when_a_worker_dies"
+LOST_WORK = ("tests/storage/test_lost_work.py::test_a_sweep_that_loses_a_dask_worker_then_the_scheduler_counts_no_lost_"
              "trial_and_a_rerun_completes_it")
-NO_WORKERS = "tests/test_lost_work.py::test_a_scheduler_without_workers_is_refused_within_the_stated_time"
+NO_WORKERS = "tests/storage/test_lost_work.py::test_a_scheduler_without_workers_is_refused_within_the_stated_time"
 
 
 @pytest.mark.slow

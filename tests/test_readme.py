@@ -36,7 +36,7 @@ from pathlib import Path
 
 import pytest
 
-from .test_lost_work import _start
+from .storage.test_lost_work import _start
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

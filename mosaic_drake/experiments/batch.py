@@ -45,7 +45,7 @@ def run_batch(
     trials: Sequence[BatchTrial],
     prior_tables: Sequence[np.ndarray] = (),
     *,
-    plant: str = "acrobot",
+    plant,
     success: SuccessRegion = SuccessRegion(),
     dt: float = 0.01,
     duration: float = 30.0,
@@ -61,7 +61,8 @@ def run_batch(
 
     Args:
         trials: the trials. prior_tables: the log-prior tables (T, n) they index.
-        plant: the plant's name (its ``derivative`` steps the trials).
+        plant: the plant (a name or a :class:`~mosaic_drake.plants.base.PlantSpec`; its ``derivative``
+            steps the trials). Required: the trials' modules do not say which plant they linearize.
         success: the success region; a trial *stays* when inside at every tick of its last
             ``success.stay`` seconds. dt, duration: the tick and the run's length [s] (whole ticks).
         simulator: Drake's ``SimulatorConfig`` (default: fixed-step RK3, one step per tick).

@@ -1,6 +1,6 @@
 """Test-only: marks the moment a phase of a command begins, so a test can signal inside that phase.
 
-On this folder's ``PYTHONPATH`` (tests/test_signals.py puts it there for the command it starts only),
+On this folder's ``PYTHONPATH`` (tests/cli/test_signals.py puts it there for the command it starts only),
 Python imports this module at start-up. With ``MOSAIC_TEST_PHASE=module:function`` and
 ``MOSAIC_TEST_MARKER=path`` set, it wraps that function wherever the package has bound it: the first
 call, in any of the command's processes, creates the marker file, waits ``MOSAIC_TEST_HOLD`` seconds

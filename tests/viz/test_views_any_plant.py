@@ -197,7 +197,7 @@ def test_the_guard_passes_the_state_through_and_depends_on_its_input_only():
 
 def _in_a_subprocess(code: str) -> subprocess.CompletedProcess:
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
-                          timeout=300, cwd=Path(__file__).resolve().parents[1])
+                          timeout=300, cwd=Path(__file__).resolve().parents[2])
     assert proc.returncode != -signal.SIGABRT, f"the process aborted: {proc.stderr[-2000:]}"  # (Drake's demand
     # failures have also been seen to end it with 1: the line "alive" is the test)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -241,7 +241,7 @@ def test_a_multibody_scene_that_stops_being_finite_is_refused_before_it_is_drawn
 
         from mosaic_drake.core.errors import SimulationFailedError
         from mosaic_drake.viz.recording import HtmlRecording
-        from tests.test_views_any_plant import run, urdf_acrobot_diagram
+        from tests.viz.test_views_any_plant import run, urdf_acrobot_diagram
 
         for targets in ([], [HtmlRecording()], [Meshcat(), HtmlRecording()]):
             diagram, plant, _ = urdf_acrobot_diagram(targets, lam=[0.5, 0.5])

@@ -101,7 +101,7 @@ def test_batched_engine_agrees_with_the_per_trial_engine(runs):
     schedule = tuple(tuple(v.tolist()) for v in symbolic_schedule(log_lam, 0.01))
     batch = [BatchTrial(modules=modules, x0=(THETA1, 0.0, 0.0, 0.0), seed=s, schedule=schedule)
              for s in range(trials)]
-    k_batch, n_batch = sum(r.success for r in run_batch(batch)), trials
+    k_batch, n_batch = sum(r.success for r in run_batch(batch, plant="acrobot")), trials
     k_single, n_single = _successes(runs, 1.0, "symbolic", (R,)), len(SEEDS)
     pooled = (k_batch + k_single) / (n_batch + n_single)
     se = math.sqrt(pooled * (1 - pooled) * (1 / n_batch + 1 / n_single))

@@ -34,7 +34,7 @@ from mosaic_drake.plants.acrobot import (
     acrobot_reward_model,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FURUTA = "tests.plants.furuta:PLANT"
 SCRIPT = Path(sys.executable).with_name("mosaic-drake")  # the console script: no cwd on its sys.path
 

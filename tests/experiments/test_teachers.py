@@ -14,7 +14,7 @@ SEEDS = list(range(100, 107))
 
 def test_median_picks_the_good_candidate_of_median_time_and_first_the_first():
     modules = tuple(CONFIG.plant_spec().modules(CONFIG.R))
-    runs = run_batch([trial_from_config(CONFIG, modules, s) for s in SEEDS], duration=CONFIG.duration)
+    runs = run_batch([trial_from_config(CONFIG, modules, s) for s in SEEDS], plant="acrobot", duration=CONFIG.duration)
     good = [(r.time_to_goal, s) for s, r in zip(SEEDS, runs) if r.success and r.stays]
     assert len(good) >= 3, runs  # the R = 0.001 controller from π/6 mostly swings up and stays
     median = select_teacher(CONFIG, SEEDS, engine="batched", rule="median")

@@ -17,7 +17,7 @@ from mosaic_drake.experiments.batch import run_batch
 from mosaic_drake.experiments.config import SuccessRegion
 from mosaic_drake.systems.batched import BatchedMosaic, BatchTrial
 
-from .paper_equations import paper_dynamics
+from ..paper_equations import paper_dynamics
 
 ACROBOT = plant_spec("acrobot")
 MODULES = {R: tuple(ACROBOT.modules(R)) for R in (0.0005, 0.002, 0.01)}
@@ -49,11 +49,11 @@ def test_a_trial_is_bitwise_the_same_alone_anywhere_in_any_batch(table):
         trials[j] = BatchTrial(modules=trials[j].modules, x0=trials[j].x0, seed=trials[j].seed,
                                schedule=((1, 3, 4), (0.2, 0.3, 1.0)) if j == 3 else
                                ((1,), (1.0,)) if j == 17 else ((1, 2, 1, 3, 4), (0.2, 0.2, 0.2, 0.3, 1.0)))
-    full = run_batch(trials, [table], duration=6.0)
+    full = run_batch(trials, [table], plant="acrobot", duration=6.0)
     for j in (0, 3, 7, 17, 31, 40, 59):
-        assert run_batch([trials[j]], [table], duration=6.0)[0] == full[j]
+        assert run_batch([trials[j]], [table], plant="acrobot", duration=6.0)[0] == full[j]
     order = rng.permutation(60)[:25]
-    part = run_batch([trials[j] for j in order], [table], duration=6.0)
+    part = run_batch([trials[j] for j in order], [table], plant="acrobot", duration=6.0)
     assert all(part[q] == full[p] for q, p in enumerate(order))
     assert len({r.final_state for r in full}) == 60  # they are 60 different runs
 
@@ -64,8 +64,8 @@ def test_a_diverging_trial_fails_alone_and_changes_no_other_by_a_bit(table):
     blowing = BatchTrial(modules=MODULES[0.002], x0=(0.1, 0.0, 999.0, -999.0), seed=3)
     nan_prior = np.vstack([table[:5], np.full((5, 4), -np.inf)])  # every module excluded from tick 5
     poisoned = BatchTrial(modules=MODULES[0.002], x0=(0.3, 0.0, 0.0, 0.0), seed=4, prior=1)
-    with_bad = run_batch(trials[:10] + [blowing, poisoned] + trials[10:], [table, nan_prior], duration=4.0)
-    clean = run_batch(trials, [table, nan_prior], duration=4.0)
+    with_bad = run_batch(trials[:10] + [blowing, poisoned] + trials[10:], [table, nan_prior], plant="acrobot", duration=4.0)
+    clean = run_batch(trials, [table, nan_prior], plant="acrobot", duration=4.0)
     assert with_bad[:10] + with_bad[12:] == clean
     assert with_bad[10].error and "state" in with_bad[10].error and not with_bad[10].success
     assert with_bad[11].error and "torque" in with_bad[11].error and "t = 0.05 s" in with_bad[11].error
@@ -86,7 +86,7 @@ def test_an_infinite_torque_fails_the_trial_at_once_on_both_engines_even_under_a
     K[0, 0] = 1.7e308
     huge = tuple(dataclasses.replace(m, K=K) if m.index == 1 else m for m in MODULES[0.002])
     start = (1.2, 0.0, 0.0, 0.0)
-    result, = run_batch([BatchTrial(modules=huge, x0=start, seed=0, torque_limit=limit)], duration=1.0)
+    result, = run_batch([BatchTrial(modules=huge, x0=start, seed=0, torque_limit=limit)], plant="acrobot", duration=1.0)
     assert result.error and "torque became non-finite at t = 0.00 s" in result.error, result
     with pytest.raises(SimulationFailedError, match="t = 0.00 s.*not finite"):
         SwingUpRunner(SwingUpConfig(duration=1.0, torque_limit=limit, initial_state=start), modules=huge).run()
@@ -155,7 +155,7 @@ def test_every_plant_with_a_derivative_runs_batched():
 def _start(args, log):
     # Its own process group, and it dies with the test process even if pytest is killed (PR_SET_PDEATHSIG:
     # tests/test_no_survivors.py).
-    from .test_lost_work import _start as start_dying_with_us
+    from ..storage.test_lost_work import _start as start_dying_with_us
 
     return start_dying_with_us(args, stdout=log, stderr=subprocess.STDOUT)
 

@@ -8,7 +8,7 @@ import pytest
 from mosaic_drake.experiments.diagrams import package_diagrams
 from mosaic_drake.viz.diagrams import dot_digest, normalized_dot, render_svg, svg_digest
 
-DIAGRAMS = Path(__file__).resolve().parent.parent / "diagrams"
+DIAGRAMS = Path(__file__).resolve().parents[2] / "diagrams"
 
 
 @pytest.fixture(scope="module")

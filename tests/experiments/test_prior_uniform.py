@@ -9,7 +9,7 @@ from mosaic_drake import SwingUpConfig, SwingUpRunner, Teacher
 from mosaic_drake.experiments.priors import PRIORS
 from mosaic_drake.storage.teacher import save_teacher
 
-from .test_cli import cli
+from ..cli.test_cli import cli
 
 
 def test_the_uniform_prior_is_registered_and_offered_by_every_command(capsys):

@@ -6,7 +6,7 @@ import pytest
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.core.symbols import symbol_sequence
 
-from .paper_equations import wrap
+from ..paper_equations import wrap
 
 
 @pytest.fixture(scope="module")

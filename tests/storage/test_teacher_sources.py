@@ -13,7 +13,7 @@ from mosaic_drake.storage.teacher import (
     Teacher, TeacherFileError, TeacherResolutionWarning, load_teacher, resample_to_tick, save_teacher_csv,
 )
 
-SCRIPT = Path(__file__).parent.parent / "benchmarks" / "make_trajopt_teacher.py"
+SCRIPT = Path(__file__).parents[2] / "benchmarks" / "make_trajopt_teacher.py"
 HEADER = "t,theta1,theta2,theta1dot,theta2dot"
 DT = 0.01
 

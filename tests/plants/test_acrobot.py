@@ -11,7 +11,7 @@ from mosaic_drake.plants.acrobot import (
 )
 from mosaic_drake.core.errors import InvalidParameterError
 
-from .paper_equations import paper_dynamics
+from ..paper_equations import paper_dynamics
 
 
 def test_drake_plant_matches_appendix_1():

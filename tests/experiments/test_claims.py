@@ -227,7 +227,8 @@ def test_study_plant_scores_the_claims_an_outside_plants_module_registers(tmp_pa
     (tmp_path / "my_pendulum.py").write_text(OUTSIDE_PLANT_WITH_A_CLAIM)
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
     proc = subprocess.run([sys.executable, "-m", "mosaic_drake", "study", "--plant", "my_pendulum:PLANT",
-                           "--trials", "2", "--workers", "1", "--no-progress", "--json", "--out", str(tmp_path / "o")],
+                           "--trials", "2", "--duration", "3", "--workers", "1", "--no-progress", "--json",
+                           "--out", str(tmp_path / "o")],
                           capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
     assert proc.returncode == 0, proc.stderr
     study = json.loads((tmp_path / "o" / "study.json").read_text())

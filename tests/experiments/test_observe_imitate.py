@@ -13,7 +13,7 @@ from mosaic_drake.experiments.observe import ObserveConfig, observe
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.storage.teacher import Teacher
 
-from .paper_equations import wrap_state as _wrap_state
+from ..paper_equations import wrap_state as _wrap_state
 
 
 @pytest.fixture(scope="module")

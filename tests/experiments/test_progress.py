@@ -45,11 +45,11 @@ def test_the_batched_engine_reports_its_ticks_and_changes_no_number():
     modules = tuple(spec.modules(0.002))
     trials = [BatchTrial(modules=modules, x0=(0.5 + 0.01 * j, 0.0, 0.0, 0.0), seed=j) for j in range(5)]
     fractions = []
-    reported = run_batch(trials, duration=3.0, progress=fractions.append)
-    assert reported == run_batch(trials, duration=3.0)  # bitwise: BatchResult compares every field
+    reported = run_batch(trials, plant="acrobot", duration=3.0, progress=fractions.append)
+    assert reported == run_batch(trials, plant="acrobot", duration=3.0)  # bitwise: BatchResult compares every field
     assert fractions == sorted(fractions) and fractions[-1] == 1.0 and 90 <= len(fractions) <= 300
     with pytest.raises(InvalidParameterError) as info:
-        run_batch(trials, duration=1.0, progress=3)
+        run_batch(trials, plant="acrobot", duration=1.0, progress=3)
     assert info.value.parameter == "progress"
 
 

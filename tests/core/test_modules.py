@@ -8,7 +8,7 @@ from mosaic_drake.plants.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acr
 from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.core.modules import ControllerSynthesisError, build_modules, synthesize_controller
 
-from .paper_equations import paper_dynamics
+from ..paper_equations import paper_dynamics
 
 
 def _build(**overrides):

@@ -8,8 +8,8 @@ from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.systems.mixer import ResponsibilityMixer
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
-from .paper_equations import paper_dynamics
-from .paper_equations import wrap_state as _wrap_state
+from ..paper_equations import paper_dynamics
+from ..paper_equations import wrap_state as _wrap_state
 
 
 @pytest.fixture(scope="module")

@@ -203,7 +203,7 @@ def test_a_multibody_acrobot_recording_draws_the_plant_and_its_bars(chromium, tm
     from mosaic_drake.viz.meshcat import legend_html, write_recording
     from mosaic_drake.viz.recording import HtmlRecording
     from mosaic_drake.viz.style import LEARNER_COLORS, module_color
-    from tests.test_views_any_plant import run, urdf_acrobot_diagram
+    from tests.viz.test_views_any_plant import run, urdf_acrobot_diagram
 
     lam = [0.1, 0.2, 0.3, 0.4]
     recording = HtmlRecording()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-HOOK = Path(__file__).parent / "_signal_hook"
+HOOK = Path(__file__).parents[1] / "_signal_hook"
 STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 SWEEP = ["sweep", "--engine", "per-trial", "--trials", "6", "--workers", "2", "--no-progress"]

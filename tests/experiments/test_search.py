@@ -89,7 +89,7 @@ def test_a_search_folder_of_other_settings_is_refused(tmp_path, counted):
 
 
 def test_the_command_line_refuses_a_bad_search_count():
-    from .test_cli import cli
+    from ..cli.test_cli import cli
 
     proc = cli("study", "--search", "0")
     assert proc.returncode != 0 and "--search" in proc.stderr, proc.stderr

@@ -42,7 +42,7 @@ from mosaic_drake.storage.files import LOCK_NAME, output_lock
 from mosaic_drake.storage.teacher import TeacherFileError
 from mosaic_drake.plants import plant_spec
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 HANG = 600.0  # seconds: only catches a hang
 
 

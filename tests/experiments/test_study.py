@@ -109,7 +109,7 @@ def _rows(path: Path) -> int:
         return 0
 
 
-@pytest.mark.slow  # a 40-trial sweep on two workers, twice (tests/test_signals.py signals every phase)
+@pytest.mark.slow  # a 40-trial sweep on two workers, twice (tests/cli/test_signals.py signals every phase)
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_sweep_stops_at_once_on_a_signal_and_leaves_no_worker(sig, status, tmp_path):
     marker = f"out-{sig}-{os.getpid()}"
@@ -186,7 +186,7 @@ def test_a_damaged_stored_reading_is_run_again_and_the_study_is_a_clean_runs(tmp
     clean run (the CLI, in this process: the readings are a stand-in, the store is the real one)."""
     from mosaic_drake.experiments import study as study_module
 
-    from ._inprocess import run_main
+    from .._inprocess import run_main
 
     ran = []
 

@@ -46,7 +46,7 @@ def _trials(count, seed):
 
 def _run(monkeypatch, kernel, *args, **kwargs):
     monkeypatch.setenv(compiled.KERNEL_VARIABLE, kernel)
-    return run_batch(*args, **kwargs)
+    return run_batch(*args, plant="acrobot", **kwargs)
 
 
 def _system(trials, kernel=None, tables=()):
@@ -73,7 +73,7 @@ def test_the_numpy_path_is_the_default_and_can_be_forced(monkeypatch):
     assert _system(trials, "numpy").kernel == "numpy"
     monkeypatch.setenv(compiled.KERNEL_VARIABLE, "numpy")
     assert _system(trials, "auto").kernel == ("compiled" if compiled.available() else "numpy")  # the argument wins
-    assert all(r.error is None for r in run_batch(trials, duration=0.5))
+    assert all(r.error is None for r in run_batch(trials, plant="acrobot", duration=0.5))
 
 
 def test_what_the_compiled_path_cannot_run_is_refused_or_left_to_numpy():

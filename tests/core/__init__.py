@@ -1,0 +1,1 @@
+"""Tests of core/ (modules, tick, symbols, the symbolic prior, learning)."""

@@ -1,0 +1,1 @@
+"""Tests of experiments/ (swing-up, observe, imitate, sweep, study, search, claims, priors)."""

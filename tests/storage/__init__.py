@@ -1,0 +1,1 @@
+"""Tests of storage/ (teacher files, outputs that lose nothing)."""

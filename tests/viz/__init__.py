@@ -1,0 +1,1 @@
+"""Tests of viz/ (Meshcat views, recordings, figures, diagram pictures)."""
