@@ -574,11 +574,12 @@ def _cmd_sweep(args) -> int:
                 if rows.done:
                     print(f"sweep: {len(rows.done)} of {total} trials already ran ({rows.partial}); running "
                           f"the {total - len(rows.done)} missing", file=sys.stderr, flush=True)
-                _INTERRUPT.update(done=len(rows.done), total=total, what="trials", kept=rows.partial)
+                # Counted from the file's own count when a stop is reported (a signal may come at any point).
+                _INTERRUPT.update(done=lambda: len(rows.done) + rows.written, total=total, what="trials",
+                                  kept=rows.partial)
 
                 def stream(outcomes):
                     rows.write(outcomes)
-                    _INTERRUPT["done"] += len(outcomes)
 
                 result = run_sweep(config, progress=not args.no_progress, scheduler=args.scheduler,
                                    on_trials=stream, done=rows.done)
@@ -688,8 +689,9 @@ def _on_signal(signum, frame):
 def _interrupted(status: int) -> int:
     note = ""
     if _INTERRUPT:
-        note = f"; {_INTERRUPT['done']} of {_INTERRUPT['total']} {_INTERRUPT['what']} done"
-        if _INTERRUPT["done"] and Path(_INTERRUPT["kept"]).exists():
+        done = _INTERRUPT["done"]() if callable(_INTERRUPT["done"]) else _INTERRUPT["done"]
+        note = f"; {done} of {_INTERRUPT['total']} {_INTERRUPT['what']} done"
+        if done and Path(_INTERRUPT["kept"]).exists():
             note += f", results kept in {_INTERRUPT['kept']}"
     print(f"mosaic-drake: interrupted{note}", file=sys.stderr)
     return status

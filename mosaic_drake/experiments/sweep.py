@@ -30,9 +30,11 @@ import json
 import math
 import os
 import pickle
+import signal
 import stat
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -595,8 +597,18 @@ class TrialsFile:
 
     def write(self, outcomes) -> None:
         outcomes = list(outcomes)
-        self._append(_row(o) for o in outcomes)
-        self.written += len(outcomes)
+        rows = [_row(o) for o in outcomes]
+        # Ctrl-C and SIGTERM wait until the rows are in the file and counted: a signal between the two
+        # would leave rows on disk that the count (and so the stop's message and the file's keeping) missed.
+        blocked = threading.current_thread() is threading.main_thread()
+        if blocked:
+            previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            self._append(rows)
+            self.written += len(outcomes)
+        finally:
+            if blocked:
+                signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
     def __exit__(self, kind, value, traceback):
         try:

@@ -46,7 +46,7 @@ def _trials(count, seed):
 
 def _run(monkeypatch, kernel, *args, **kwargs):
     monkeypatch.setenv(compiled.KERNEL_VARIABLE, kernel)
-    return run_batch(*args, plant="acrobot", **kwargs)
+    return run_batch(*args, **{"plant": "acrobot", **kwargs})
 
 
 def _system(trials, kernel=None, tables=()):
