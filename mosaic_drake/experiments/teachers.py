@@ -50,12 +50,6 @@ class TeacherChoice:
     skipped: list = field(default_factory=list)
     result: Any = field(default=None, compare=False, repr=False)
 
-    def info(self) -> dict:
-        """What a result file says of the teacher (JSON-ready)."""
-        return {"R": self.teacher.config.get("R") if self.teacher.config else None, "seed": self.seed,
-                "time_to_goal": self.time_to_goal, "successful_candidates": self.successful,
-                "skipped": list(self.skipped)}
-
 
 def _per_trial(config: SwingUpConfig, seeds: Sequence[int]) -> Iterator[tuple[int, Any, Optional[str]]]:
     runner = SwingUpRunner(config)
