@@ -517,11 +517,11 @@ class BatchedMosaic(LeafSystem):
         if loop_break not in LOOP_BREAKS:
             raise InvalidParameterError(
                 "loop_break", f"loop_break must be one of {', '.join(LOOP_BREAKS)}, got {loop_break!r}.")
-        why_not = _why_not_compiled(self.spec, plant, success)
+        why_not = "asked for" if kernel == "numpy" else _why_not_compiled(self.spec, plant, success)
         if kernel == "compiled" and why_not:
             raise InvalidParameterError("kernel", f"kernel='compiled' is not available here: {why_not}.")
         #: Which path runs the ticks: "compiled" (numba, :mod:`.compiled`) or "numpy" (:class:`_Tick`).
-        self.kernel = "numpy" if kernel == "numpy" or why_not else "compiled"
+        self.kernel = "numpy" if why_not else "compiled"
         core = _CompiledTick if self.kernel == "compiled" else _Tick
         self.core = core(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant,
                          record_states, loop_break)

@@ -31,11 +31,6 @@ from collections import namedtuple
 
 import numpy as np
 
-try:  # the optional extra: without it the numpy path runs
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    numba = None
-
 from ..core import tick as _tick_module
 
 #: BatchedMosaic's ``kernel`` choices: "auto" (compiled where it can run, else numpy), or one forced.
@@ -45,9 +40,22 @@ KERNEL_VARIABLE = "MOSAIC_DRAKE_KERNEL"
 _TWO_PI = 2.0 * np.pi
 
 
+_NUMBA = []  # numba, or None where it does not import; imported on first use, never by the numpy path
+
+
+def _numba():
+    if not _NUMBA:
+        try:  # the optional extra: without it the numpy path runs
+            import numba
+        except ImportError:  # pragma: no cover - exercised where numba is missing
+            numba = None
+        _NUMBA.append(numba)
+    return _NUMBA[0]
+
+
 def available() -> bool:
     """Whether numba imports here (the ``fast`` extra), so that ``kernel="auto"`` compiles."""
-    return numba is not None
+    return _numba() is not None
 
 
 def compile_source(function, namespace: dict):
@@ -55,7 +63,7 @@ def compile_source(function, namespace: dict):
     functions it calls are compiled ones)."""
     rebound = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
                                  function.__closure__)
-    return numba.njit(cache=True, error_model="numpy")(rebound)
+    return _numba().njit(cache=True, error_model="numpy")(rebound)
 
 
 def _min0_loop(a):
