@@ -245,7 +245,7 @@ def symbolic_log_prior(predicted: np.ndarray, tables: SymbolicTables, num_module
                        floor: float) -> np.ndarray:
     """Step 2: log λ̂ (n, N) from ℓ⁻ (M, N): λ̂_i = max(Σ_j softmax(ℓ⁻)_j·[s_j = i], floor), renormalized;
     the sums over positions and modules left to right."""
-    w = np.exp(predicted - predicted.max(axis=0))
+    w = np.exp(predicted - _max0(predicted))
     total = _ordered_sum(w)
     mass = np.zeros((num_modules,) + predicted.shape[1:])
     for j in range(len(predicted)):  # Σ_j softmax(ℓ⁻)_j·[s_j = i], j in order
@@ -265,9 +265,9 @@ def symbolic_update(predicted: np.ndarray, E: np.ndarray, c, tables: SymbolicTab
     (ℓ, position, ticks).
     """
     err = np.take_along_axis(E, np.maximum(tables.module, 0), axis=0)  # E_{s_j}
-    smallest = np.where(np.isfinite(predicted), err, np.inf).min(axis=0)  # over the live positions
+    smallest = _min0(np.where(np.isfinite(predicted), err, np.inf))  # over the live positions
     ell = predicted - (err - smallest) * c
-    top = ell.max(axis=0)
+    top = _max0(ell)
     return symbolic_fallback(ell - (top + np.log(_ordered_sum(np.exp(ell - top)))), tables, position, ticks)
 
 

@@ -56,9 +56,7 @@ class Cell:
         :class:`~mosaic_drake.plants.base.PlantSpec`): its own, else ``default``, else the plant's
         imitation start, else its default start."""
         start = self.start if self.start is not None else default
-        if start is None:
-            start = spec.imitation_start if spec.imitation_start is not None else spec.default_initial_state
-        start = tuple(float(v) for v in start)
+        start = tuple(float(v) for v in (spec.learner_initial_state if start is None else start))
         if len(start) != spec.num_states:
             raise InvalidParameterError("start", f"a cell's start needs the {spec.name}'s {spec.num_states} "
                                                  f"states, got {start!r}.")

@@ -204,8 +204,7 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
             raise InvalidParameterError("plant", f"no registered claim is the {spec.name}'s or any "
                                                  "plant's; register one (experiments.claims.register_claim).")
     claims = list(claims)
-    learner_start = reading.start(spec.imitation_start if spec.imitation_start is not None
-                                  else spec.default_initial_state, reading.learner_start)
+    learner_start = reading.start(spec.learner_initial_state, reading.learner_start)
     resolve = lambda cell: cell.on(spec, learner_start)  # noqa: E731
     cells = list(dict.fromkeys(resolve(cell) for claim in claims for cell in claim.cells))  # each once, in order
     imitated = sorted({(cell.teacher_R, cell.R) for cell in cells if cell.imitation})
