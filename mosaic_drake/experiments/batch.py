@@ -7,6 +7,7 @@ one small record per trial. No trajectories are kept unless symbols are asked fo
 trial's dominant module per tick, one byte each).
 """
 
+import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -78,11 +79,14 @@ def run_batch(
     ticks = check_ticks("duration", check_positive("duration", duration), dt)
     if progress is not None and not callable(progress):
         raise InvalidParameterError("progress", f"progress must be callable, got {type(progress).__name__}.")
+    config = default_simulator(dt) if simulator is None else simulator
+    one_step = math.isclose(config.max_step_size, dt, rel_tol=1e-12)  # the integrator's step is the tick
     system = BatchedMosaic(trials, prior_tables, plant=spec, success=success, dt=dt, ticks=ticks,
                            record_dominant=symbols, record_states=states, loop_break=loop_break,
-                           progress=None if progress is None else (lambda k, total: progress(k / total)))
+                           progress=None if progress is None else (lambda k, total: progress(k / total)),
+                           scheme=config.integration_scheme if one_step else None)
     sim = Simulator(system)
-    ApplySimulatorConfig(default_simulator(dt) if simulator is None else simulator, sim)
+    ApplySimulatorConfig(config, sim)
     sim.get_mutable_integrator().set_fixed_step_mode(True)
     context = sim.get_mutable_context()
     system.SetInitialState(context)

@@ -395,10 +395,13 @@ class _CompiledTick(_Tick):
 
         self._kernels = compiled.kernels()
         self._rates, self._parameters = compiled.plant_rates(plant)
+        self._step = compiled.plant_step(plant)
         nx = spec.nx
         angle = np.zeros(nx, dtype=bool)
         angle[list(spec.angle_indices)] = True
-        self._model = (spec.xi, spec.A, spec.B, spec.c, spec.K, angle)
+        used = lambda a, axis: np.any(a != 0, axis=axis)  # the terms _Tick keeps (nonzero in some trial)
+        self._model = (spec.xi, spec.A, spec.B, spec.c, spec.K, angle, compiled.shared_wraps(spec.xi),
+                       used(spec.A, (0, 3)), used(spec.B, (0, 2)), used(spec.c, (0, 2)), used(spec.K, (0, 2)))
         self._layout = (self.UPREV, self.UAPP, self.E, self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE,
                         self.EXCURSION)
         self._settings = (self.decay, self.use_decay, self.inv2s2, spec.torque_limit, self.has_limit,
@@ -416,6 +419,9 @@ class _CompiledTick(_Tick):
         self._dominant = self.dominant if self.dominant is not None else np.zeros((0, spec.N), dtype=np.int8)
         self._states = self.states if self.states is not None else np.zeros((0, nx, spec.N))
         self._no_xdot = np.zeros((nx, spec.N))
+        self._step_arguments = (self.dt, self.exact, self._model, self._layout, self._settings, self._prior_arrays,
+                                self.noise, self._region, self._dominant, self._states, self.state_limit,
+                                self._parameters)
 
     def derivative(self, x, u):
         out = np.empty(x.shape)
@@ -426,6 +432,11 @@ class _CompiledTick(_Tick):
         """ẋ of every trial into ``out`` under its applied torque, 0 for the failed ones."""
         self._rates(x, S[self.UAPP], self._parameters, out)
         self._kernels["_zero_frozen"](out, S, self.FCODE)
+
+    def step(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray, x_next: np.ndarray) -> None:
+        """Tick k from x, then the trials' states one tick on into ``x_next`` (:func:`.compiled._step_kernel`:
+        Drake's fixed-step RK3 taken inside the kernel)."""
+        self._step(k, x, S, S_new, x_next, *self._step_arguments)
 
     def tick(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray):
         xk, newly, frozen = self._kernels["_freeze"](x, S, self.FCODE, self.state_limit)
@@ -464,7 +475,8 @@ class BatchedMosaic(LeafSystem):
         output_ports:
         - statistics
 
-    Continuous state: the N trials' states, (nx, N) flattened (entry j of every trial, then j + 1).
+    Continuous state: the N trials' states, (nx, N) flattened (entry j of every trial, then j + 1); a
+    discrete group of the same layout instead when the kernel takes the steps (``scheme``, below).
     Discrete state: one group (F, N) flattened: x_{k−1}, u_{k−1}, the applied torque, E, and the
     statistics. ``statistics`` is that group (a state output port: no direct feedthrough).
 
@@ -487,12 +499,17 @@ class BatchedMosaic(LeafSystem):
             derivative declares a compiled form, no symbolic prior and the stock success region; refused
             otherwise) or ``"auto"`` (compiled where it can run, else numpy). None: the environment
             variable ``MOSAIC_DRAKE_KERNEL``, else ``"numpy"``. :attr:`kernel` says which path ran.
+        scheme: the fixed-step scheme the caller's ``Simulator`` takes one step per tick with (e.g.
+            ``"runge_kutta3"``), or None (unknown). When the compiled path runs and its kernel takes
+            that scheme's steps itself (:data:`.compiled.SCHEMES`), it does: the trials' states are then
+            a second discrete group instead of continuous state, and a tick is one call into compiled
+            code instead of one per stage. :attr:`stepping` says which (``"kernel"`` or ``"simulator"``).
     """
 
     def __init__(self, trials: Sequence[BatchTrial], prior_tables: Sequence[np.ndarray], *, plant,
                  success, dt: float, ticks: int, record_dominant: bool = False, record_states: bool = False,
                  loop_break: str = "midpoint", state_limit: float = 1e6, progress=None, reports: int = 100,
-                 kernel: Optional[str] = None):
+                 kernel: Optional[str] = None, scheme: Optional[str] = None):
         super().__init__()
         from . import compiled
 
@@ -525,9 +542,17 @@ class BatchedMosaic(LeafSystem):
         core = _CompiledTick if self.kernel == "compiled" else _Tick
         self.core = core(self.spec, plant, success, self.dt, self.ticks, state_limit, record_dominant,
                          record_states, loop_break)
+        if scheme is not None and not isinstance(scheme, str):
+            raise InvalidParameterError("scheme", f"scheme must be a scheme's name or None, got {scheme!r}.")
+        #: Who steps the trials' states: "kernel" (the compiled kernel, one call a tick) or "simulator"
+        #: (the Simulator's integrator, on continuous state).
+        self.stepping = "kernel" if self.kernel == "compiled" and scheme in compiled.SCHEMES else "simulator"
         nx, N = self.spec.nx, self.spec.N
         self._shape = (nx, N)
-        self.DeclareContinuousState(nx * N)
+        if self.stepping == "kernel":
+            self._X = self.DeclareDiscreteState(nx * N)
+        else:
+            self.DeclareContinuousState(nx * N)
         self._S = self.DeclareDiscreteState(self.core.F * N)
         self.DeclareStateOutputPort("statistics", self._S)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.dt, 0.0, self._update)
@@ -550,18 +575,34 @@ class BatchedMosaic(LeafSystem):
 
     def _update(self, context, state):
         k = int(round(context.get_time() / self.dt))
-        x = context.get_continuous_state_vector().get_value().reshape(self._shape)
         S_new = state.get_mutable_discrete_state(self._S).get_mutable_value().reshape(self.core.F, self.spec.N)
-        x_new, reset = self.core.tick(k, x, self._statistics(context), S_new)
-        if reset:  # a trial just failed: it carries on, frozen, from its last finite state
-            state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(x_new.ravel())
+        if self.stepping == "kernel":
+            x_next = state.get_mutable_discrete_state(self._X).get_mutable_value().reshape(self._shape)
+            self.core.step(k, self._states(context), self._statistics(context), S_new, x_next)
+        else:
+            self._tick(k, context, state, S_new)
         if self._progress is not None and (k + 1) % self._every == 0:
             self._progress(k + 1, self.ticks)
+
+    def _states(self, context) -> np.ndarray:
+        """The trials' states x (nx, N) in ``context``."""
+        if self.stepping == "kernel":
+            return context.get_discrete_state(self._X).get_value().reshape(self._shape)
+        return context.get_continuous_state_vector().get_value().reshape(self._shape)
+
+    def _tick(self, k, context, state, S_new) -> None:
+        """Tick k, the Simulator's integrator stepping the continuous state."""
+        x_new, reset = self.core.tick(k, self._states(context), self._statistics(context), S_new)
+        if reset:  # a trial just failed: it carries on, frozen, from its last finite state
+            state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(x_new.ravel())
 
     def SetInitialState(self, context) -> None:
         """x_0 of every trial, x_{−1} = x_0 − dt·f(x_0, 0), u_{−1} = 0, empty statistics."""
         context.SetTime(0.0)
-        context.SetContinuousState(self.spec.x0.ravel())
+        if self.stepping == "kernel":
+            context.get_mutable_discrete_state(self._X).SetFromVector(self.spec.x0.ravel())
+        else:
+            context.SetContinuousState(self.spec.x0.ravel())
         context.get_mutable_discrete_state(self._S).SetFromVector(self.core.initial().ravel())
 
     def results(self, context) -> dict:
@@ -570,5 +611,4 @@ class BatchedMosaic(LeafSystem):
         which it was inside to the end, −1: outside at the end), peak_torque, failure_tick,
         failure (a :data:`FAILURES` code), excursion (N, angles: the largest |x_j − x0_j| of each angle)
         and, when recorded, dominant (N, ticks) and states (N, ticks, nx)."""
-        x = context.get_continuous_state_vector().CopyToVector().reshape(self._shape)
-        return self.core.final(x, self._statistics(context))
+        return self.core.final(self._states(context).copy(), self._statistics(context))

@@ -9,14 +9,22 @@ equations (e.g. :func:`~mosaic_drake.plants.acrobot.acrobot_accelerations`, whic
 calls too), run trial by trial by the loop the plant file declares beside its numpy derivative
 (``derivative.compiled``). What this module writes out again, as loops, is what
 :class:`~mosaic_drake.systems.batched._Tick` computes besides core.tick: the wrapped differences, the
-modules' residuals r_i = c_i + A_i·d_i + B_i·u − ẋ and torques u_i = −K_i·d_i, the frozen trials and
+modules' residuals r_i = c_i + A_i·d_i + B_i·u − ẋ and torques u_i = −K_i·d_i (the same terms in the
+same order, skipping those that are 0.0 in every trial as the numpy path does), the frozen trials and
 the statistics' rows.
+
+**Steps inside the kernel.** Where the caller's ``Simulator`` takes one fixed step of a scheme in
+:data:`SCHEMES` per tick, the kernel takes that step itself (:func:`_step_kernel`, one variant per
+plant, :func:`plant_step`): the trials' states are discrete state, and a tick is one call into compiled
+code where Drake's integrator would call back three times per tick (one per stage) and do its own vector
+work. Otherwise Drake's integrator steps continuous state, calling the compiled derivative.
 
 Within the compiled path a trial's numbers depend only on its own parameters and seed: every loop runs
 over one trial's numbers in a fixed order and numba contracts no multiply-add (no ``fastmath``), so a
 trial is bitwise the same alone and anywhere in any batch. Between the paths the numbers agree to
 floating-point tolerance: numpy's and the C library's sin, cos and exp may round differently, and the
-compiled residuals add the coefficients that are 0.0 in every trial, where the numpy path skips them.
+kernel's Runge–Kutta stages group their sums as Drake's source writes them, not necessarily as its
+compiled vector code evaluates them.
 
 Compiled code is cached next to the sources (``cache=True``), so only the first run after an edit
 compiles. numba checks a cached function against its own source file only: after editing this module's
@@ -26,6 +34,8 @@ primitives, delete the ``*.nbi``/``*.nbc`` files of ``mosaic_drake/core/__pycach
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import inspect
 import types
 from collections import namedtuple
 
@@ -37,6 +47,9 @@ from ..core import tick as _tick_module
 KERNELS = ("auto", "compiled", "numpy")
 #: The environment variable that gives ``kernel`` when a caller passes none (e.g. a sweep's batches).
 KERNEL_VARIABLE = "MOSAIC_DRAKE_KERNEL"
+#: The fixed-step schemes the compiled path can take its steps with itself, one step per tick
+#: (:func:`_step_kernel`): Drake's ``RungeKutta3Integrator``'s stages, in its order of operations.
+SCHEMES = ("runge_kutta3",)
 _TWO_PI = 2.0 * np.pi
 
 
@@ -58,11 +71,14 @@ def available() -> bool:
     return _numba() is not None
 
 
-def compile_source(function, namespace: dict):
+def compile_source(function, namespace: dict, variant: str = ""):
     """``function``'s own code compiled by numba, with its globals looked up in ``namespace`` (where the
-    functions it calls are compiled ones)."""
+    functions it calls are compiled ones). ``variant`` names one namespace of several for the same code
+    (numba's disk cache tells compiled functions apart by name, not by the functions they call)."""
     rebound = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
                                  function.__closure__)
+    if variant:
+        rebound.__qualname__ = f"{function.__qualname__}__{variant}"
     return _numba().njit(cache=True, error_model="numpy")(rebound)
 
 
@@ -157,38 +173,69 @@ def _freeze(x, S, FCODE, state_limit):
     return xk, newly, frozen
 
 
+def _mod_two_pi(a):
+    """numpy's mod(a, 2π), to the same bits: C's fmod (exact), plus 2π when negative, +0.0 for a zero.
+
+    The fmod of |a| < 64·2π is taken by subtracting 32·2π, 16·2π, …, 2π where they fit: each
+    subtraction is exact (Sterbenz: b ∈ [k·2π, 2k·2π)), so the remainder is fmod's. A call to fmod
+    instead costs every wrap, even those that never reach this branch (the compiler evaluates it
+    ahead of the branch)."""
+    b = abs(a)
+    if b >= 64.0 * _TWO_PI:
+        m = np.fmod(a, _TWO_PI)
+    else:
+        k = 32.0
+        while k >= 1.0:
+            if b >= k * _TWO_PI:
+                b -= k * _TWO_PI
+            k *= 0.5
+        m = b if a >= 0.0 else -b
+    if m == 0.0:
+        return 0.0
+    return m + _TWO_PI if m < 0.0 else m
+
+
 def _wrap(w):
-    """w wrapped into (−π, π] as :func:`batched._wrap`, π − mod(π − w, 2π), with numpy's mod; the mod of
-    a number in [−2π, 2π) taken without the C library's fmod, to the same bits."""
+    """w wrapped into (−π, π] as :func:`batched._wrap`, π − mod(π − w, 2π), to the same bits; a number in
+    [−2π, 2π) is shifted at most once, the rest through :func:`_mod_two_pi`."""
     a = np.pi - w
     if 0.0 <= a < _TWO_PI:
         r = a
     elif -_TWO_PI <= a < 0.0:
         r = a + _TWO_PI
     else:
-        r = np.mod(a, _TWO_PI)
+        r = _mod_two_pi(a)
     return np.pi - r
 
 
-def _differences(m, xi, angle):
-    """wrap(m − x_i) per module (n, nx, N), the angle rows wrapped (:func:`_wrap`); a trial's modules
-    with the same x_ij share one wrap (the same numbers give the same bits)."""
+def shared_wraps(xi: np.ndarray) -> np.ndarray:
+    """(n, nx) ints: for module i and component j the first module q < i whose x_qj equals x_ij in every
+    trial of the batch (xi: (n, nx, N)), −1 for none: :func:`_differences` reuses that module's wrap (the
+    same numbers give the same bits, so sharing changes no number)."""
+    n, nx = xi.shape[:2]
+    shared = np.full((n, nx), -1, dtype=np.intp)
+    for i in range(n):
+        for j in range(nx):
+            shared[i, j] = next((q for q in range(i) if np.array_equal(xi[q, j], xi[i, j])), -1)
+    return shared
+
+
+def _differences(m, xi, angle, shared):
+    """wrap(m − x_i) per module (n, nx, N), the angle rows wrapped (:func:`_wrap`); a module whose x_ij
+    another shares in every trial (:func:`shared_wraps`) reuses that one's wrap."""
     n, nx, N = xi.shape
     d = np.empty((n, nx, N))
     for j in range(nx):
         for i in range(n):
-            if not angle[j]:
+            q = shared[i, j]
+            if q >= 0:
+                d[i, j] = d[q, j]
+            elif angle[j]:
+                for t in range(N):
+                    d[i, j, t] = _wrap(m[j, t] - xi[i, j, t])
+            else:
                 for t in range(N):
                     d[i, j, t] = m[j, t] - xi[i, j, t]
-                continue
-            for t in range(N):
-                v = xi[i, j, t]
-                shared = -1
-                for q in range(i):
-                    if xi[q, j, t] == v:
-                        shared = q
-                        break
-                d[i, j, t] = d[shared, j, t] if shared >= 0 else _wrap(m[j, t] - v)
     return d
 
 
@@ -196,26 +243,26 @@ def _inside(x, frozen, goal, angle, counted, velocity, angle_limit, velocity_lim
     """SuccessRegion.inside per trial: every counted position's wrapped distance to the goal below the
     angle limit and every velocity below the velocity limit; a frozen trial is never inside."""
     nx, N = x.shape
-    out = np.zeros(N, dtype=np.bool_)
+    out = np.empty(N, dtype=np.bool_)
     for t in range(N):
-        ok = not frozen[t]
-        for j in range(nx):
-            if counted[j] or velocity[j]:
-                w = x[j, t] - goal[j]
-                if angle[j]:
-                    w = _wrap(w)
-                if counted[j] and not abs(w) < angle_limit:
-                    ok = False
-                if velocity[j] and not abs(w) < velocity_limit:
-                    ok = False
-        out[t] = ok
+        out[t] = not frozen[t]
+    for j in range(nx):  # row by row: each row of x is contiguous over the trials
+        if not (counted[j] or velocity[j]):
+            continue
+        limit = angle_limit if counted[j] else np.inf
+        for t in range(N):
+            w = x[j, t] - goal[j]
+            if angle[j]:
+                w = _wrap(w)
+            if not abs(w) < limit or (velocity[j] and not abs(w) < velocity_limit):
+                out[t] = False
     return out
 
 
 def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, layout, settings, prior,
                  noise, region, dominant, states):
     """Tick k as :meth:`batched._Tick.tick`, from the state :func:`_freeze` gave; writes S_new."""
-    xi, A, B, c, K, angle = model
+    xi, A, B, c, K, angle, shared, A_used, B_used, c_used, K_used = model
     UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION = layout
     decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows = settings
     table, prior_index, use_prior = prior
@@ -225,22 +272,31 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     u_prev = S[UPREV]
     if exact:
         xdot = xdot_exact
-        d = _differences(xk, xi, angle)
+        d = _differences(xk, xi, angle, shared)
     else:
         xdot = (xk - x_prev) / dt
-        d = _differences(0.5 * (xk + x_prev), xi, angle)
+        d = _differences(0.5 * (xk + x_prev), xi, angle, shared)
     residuals = np.empty((n, nx, N))
-    for i in range(n):  # r_i = c + A·d + B·u − ẋ, row r, its terms in order (each trial's alone)
+    for i in range(n):  # r_i = c + A·d + B·u − ẋ, row r, its used terms in order (each trial's alone)
         for r in range(nx):
             p = residuals[i, r]
-            p[:] = c[i, r]
+            started = c_used[r]
+            if started:
+                p[:] = c[i, r]
             for j in range(nx):
-                a, dj = A[i, r, j], d[i, j]
+                if A_used[r, j]:
+                    a, dj = A[i, r, j], d[i, j]
+                    for t in range(N):
+                        p[t] = p[t] + a[t] * dj[t] if started else a[t] * dj[t]
+                    started = True
+            if B_used[r]:
+                b = B[i, r]
                 for t in range(N):
-                    p[t] += a[t] * dj[t]
-            b, x_r = B[i, r], xdot[r]
+                    p[t] = p[t] + b[t] * u_prev[t] if started else b[t] * u_prev[t]
+                started = True
+            x_r = xdot[r]
             for t in range(N):
-                p[t] = (p[t] + b[t] * u_prev[t]) - x_r[t]
+                p[t] = p[t] - x_r[t] if started else -x_r[t]
     e = squared_errors(residuals)
     if use_decay:
         e = brief_average(S[E:E + n], e, decay)
@@ -253,17 +309,20 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
         lam = softmax(logits(e, inv2s2, log_prior))
     else:
         lam = softmax(logits(e, inv2s2))
-    dk = d if exact else _differences(xk, xi, angle)
-    ui = np.empty((n, N))
-    for i in range(n):  # u_i = −K_i·wrap(x − x_i) (Eq. 13), j in order
+    dk = d if exact else _differences(xk, xi, angle, shared)
+    ui = np.zeros((n, N))
+    for i in range(n):  # u_i = −K_i·wrap(x − x_i) (Eq. 13), its used columns j in order
         s = ui[i]
-        s[:] = K[i, 0] * dk[i, 0]
-        for j in range(1, nx):
-            kj, dj = K[i, j], dk[i, j]
+        started = False
+        for j in range(nx):
+            if K_used[j]:
+                kj, dj = K[i, j], dk[i, j]
+                for t in range(N):
+                    s[t] = s[t] + kj[t] * dj[t] if started else kj[t] * dj[t]
+                started = True
+        if started:
             for t in range(N):
-                s[t] += kj[t] * dj[t]
-        for t in range(N):
-            s[t] = -s[t]
+                s[t] = -s[t]
     u = mixed_torque(lam, ui)
     bad_u = np.zeros(N, dtype=np.bool_)
     for t in range(N):  # before the clip, which would make an infinite torque ±limit
@@ -281,29 +340,28 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
             for i in range(n):
                 e[i, t] = S[E + i, t]
     inside = _inside(xk, frozen, goal, region_angle, counted, velocity, angle_limit, velocity_limit)
+    S_new[:nx] = xk  # row by row: each row of S is contiguous over the trials
+    S_new[UPREV] = u
+    S_new[E:E + n] = e
     for t in range(N):
-        for j in range(nx):
-            S_new[j, t] = xk[j, t]
-        S_new[UPREV, t] = u[t]
         S_new[UAPP, t] = 0.0 if frozen[t] else u[t] + noise[k, t]
-        for i in range(n):
-            S_new[E + i, t] = e[i, t]
         first = S[FIRST, t]
         S_new[FIRST, t] = k if inside[t] and first < 0 else first
         S_new[RUN, t] = S[RUN, t] + 1.0 if inside[t] else 0.0
         S_new[PEAK, t] = max(S[PEAK, t], 0.0 if frozen[t] else abs(u[t]))
-        for a in range(angle_rows.shape[0]):
-            j = angle_rows[a]
-            S_new[EXCURSION + a, t] = max(S[EXCURSION + a, t], 0.0 if frozen[t] else abs(xk[j, t] - x0[j, t]))
-        if dominant.shape[0]:
+    for a in range(angle_rows.shape[0]):
+        j, row = angle_rows[a], EXCURSION + a
+        for t in range(N):
+            S_new[row, t] = max(S[row, t], 0.0 if frozen[t] else abs(xk[j, t] - x0[j, t]))
+    if dominant.shape[0]:
+        for t in range(N):
             best = 0
             for i in range(1, n):  # argmax, ties to the lowest module
                 if lam[i, t] > lam[best, t]:
                     best = i
             dominant[k, t] = best + 1
-        if states.shape[0]:
-            for j in range(nx):
-                states[k, j, t] = xk[j, t]
+    if states.shape[0]:
+        states[k] = xk
 
 
 def _zero_frozen(out, S, FCODE):
@@ -312,6 +370,42 @@ def _zero_frozen(out, S, FCODE):
         if S[FCODE, t] != 0:
             for j in range(out.shape[0]):
                 out[j, t] = 0.0
+
+
+def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, prior, noise, region, dominant,
+                 states, state_limit, parameters):
+    """Tick k, then one step of the trials' states over the tick, as Drake's fixed-step
+    ``RungeKutta3Integrator`` takes it (k1 at x_0, ka at x_0 + h/2·k1, kb at x_0 − h·k1 + 2h·ka,
+    x_1 = x_0 + h/6·k1 + 4h/6·ka + h/6·kb) under the torque the tick applied, ẋ = 0 for the trials that
+    have failed. ``rates`` is the plant's compiled derivative (one compiled variant per plant). Writes
+    S_new and x_next; returns whether a trial failed at this tick."""
+    FCODE, UAPP = layout[7], layout[1]
+    xk, newly, frozen = _freeze(x, S, FCODE, state_limit)
+    nx, N = xk.shape
+    xdot = np.empty((nx, N))
+    if exact:
+        rates(xk, S[UAPP], parameters, xdot)
+    _tick_kernel(k, xk, newly, frozen, S, S_new, xdot, dt, exact, model, layout, settings, prior, noise, region,
+                 dominant, states)
+    u = S_new[UAPP]
+    h, h6 = dt, dt / 6.0
+    k1, ka, kb, xs = np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N))
+    rates(xk, u, parameters, k1)
+    _zero_frozen(k1, S_new, FCODE)
+    for j in range(nx):
+        for t in range(N):
+            xs[j, t] = xk[j, t] + (h / 2) * k1[j, t]
+    rates(xs, u, parameters, ka)
+    _zero_frozen(ka, S_new, FCODE)
+    for j in range(nx):
+        for t in range(N):
+            xs[j, t] = (xk[j, t] + (-h) * k1[j, t]) + (2 * h) * ka[j, t]
+    rates(xs, u, parameters, kb)
+    _zero_frozen(kb, S_new, FCODE)
+    for j in range(nx):
+        for t in range(N):
+            x_next[j, t] = xk[j, t] + ((h6 * k1[j, t] + (4 * h6) * ka[j, t]) + h6 * kb[j, t])
+    return newly.any()
 
 
 _KERNELS = None
@@ -324,8 +418,29 @@ def kernels() -> dict:
         namespace = dict(globals())
         namespace.update({name: tick_functions()[name] for name in (
             "squared_errors", "brief_average", "logits", "softmax", "mixed_torque", "clip_torque")})
-        for name in ("_wrap", "_freeze", "_differences", "_inside", "_zero_frozen"):
+        for name in ("_mod_two_pi", "_wrap", "_freeze", "_differences", "_inside", "_zero_frozen"):
             namespace[name] = compile_source(globals()[name], namespace)
         namespace["_tick_kernel"] = compile_source(_tick_kernel, namespace)
         _KERNELS = namespace
     return _KERNELS
+
+
+_STEPS = {}
+
+
+def plant_step(plant):
+    """The compiled :func:`_step_kernel` of this plant (its ``rates`` the plant's compiled derivative),
+    or None when the plant declares no compiled derivative. Its variant's name carries a digest of the
+    plant's equations' source, so that an edited plant file is compiled afresh, not read from the cache."""
+    compiled = plant_rates(plant)
+    if compiled is None:
+        return None
+    key = id(plant.derivative)
+    if key not in _STEPS:
+        loop, equations, _ = plant.derivative.compiled
+        source = "".join(inspect.getsource(f) for f in (loop, *equations.values()))
+        digest = hashlib.sha256(source.encode()).hexdigest()[:12]
+        namespace = dict(kernels())
+        namespace["rates"] = compiled[0]
+        _STEPS[key] = compile_source(_step_kernel, namespace, variant=f"{loop.__name__}_{digest}")
+    return _STEPS[key]

@@ -1,9 +1,10 @@
 """The batched engine's compiled path (numba, ``kernel="compiled"``) against its numpy reference.
 
 Between the paths a trial's numbers agree to floating-point tolerance (numpy's and the C library's
-sin, cos and exp may round differently, and the compiled residuals add the zero coefficients the numpy
-path skips), so the acrobot, which is chaotic, is compared over its first second only; the pendulum over
-whole runs. Within the compiled path a trial is bitwise the same alone and anywhere in a batch, and a
+sin, cos and exp may round differently, and the compiled path takes its Runge–Kutta steps inside its
+kernel where the numpy path's are Drake's integrator's), so the acrobot, which is chaotic, is compared
+over its first second only; the pendulum over whole runs. The kernel's steps are compared with Drake's
+RungeKutta3Integrator stepping the same compiled ticks. Within the compiled path a trial is bitwise the same alone and anywhere in a batch, and a
 diverging trial fails alone, as on the numpy path (test_batched.py).
 """
 
@@ -11,11 +12,12 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from mosaic_drake import plant_spec
 from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.experiments.batch import run_batch
-from mosaic_drake.experiments.config import SuccessRegion
+from mosaic_drake.experiments.config import SuccessRegion, default_simulator
 from mosaic_drake.systems import compiled
 from mosaic_drake.systems.batched import BatchedMosaic, BatchTrial
 
@@ -183,3 +185,69 @@ def test_on_the_compiled_path_an_infinite_torque_fails_the_trial_at_once(monkeyp
     trial = BatchTrial(modules=huge, x0=(1.2, 0.0, 0.0, 0.0), seed=0, torque_limit=limit)
     result, = _run(monkeypatch, "compiled", [trial], duration=1.0)
     assert result.error and "torque became non-finite at t = 0.00 s" in result.error, result
+
+
+def _simulate(system, ticks):
+    simulator = Simulator(system)
+    ApplySimulatorConfig(default_simulator(system.dt), simulator)
+    simulator.get_mutable_integrator().set_fixed_step_mode(True)
+    system.SetInitialState(simulator.get_mutable_context())
+    simulator.Initialize()
+    simulator.AdvanceTo(ticks * system.dt)
+    return system.results(simulator.get_context())
+
+
+def test_a_scheme_that_is_not_a_name_is_refused_naming_it():
+    for bad in (3, ("runge_kutta3",), b"runge_kutta3"):
+        with pytest.raises(InvalidParameterError) as error:
+            BatchedMosaic(_trials(1, 0), [], plant=ACROBOT, success=SuccessRegion(), dt=0.01, ticks=10, scheme=bad)
+        assert error.value.parameter == "scheme"
+
+
+@needs_numba
+def test_the_kernel_takes_the_steps_only_for_a_scheme_it_has():
+    def stepping(kernel, scheme):
+        return BatchedMosaic(_trials(1, 0), [], plant=ACROBOT, success=SuccessRegion(), dt=0.01, ticks=10,
+                             kernel=kernel, scheme=scheme).stepping
+
+    assert stepping("compiled", "runge_kutta3") == "kernel"
+    assert stepping("compiled", "runge_kutta5") == stepping("compiled", None) == "simulator"
+    assert stepping("numpy", "runge_kutta3") == "simulator"  # the reference keeps Drake's integrator
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
+@needs_numba
+@pytest.mark.parametrize("name", ["acrobot", "pendulum", "cartpole"])
+def test_the_kernels_steps_are_drakes_runge_kutta3(table, name):
+    """The same compiled ticks, stepped once by Drake's RungeKutta3Integrator on continuous state and once
+    inside the kernel: the same states to rounding over a second (the acrobot's chaos has not yet grown)."""
+    spec = plant_spec(name)
+    if name == "acrobot":
+        trials, tables = _trials(12, 8), [table]
+    else:
+        trials, tables = [BatchTrial(modules=tuple(spec.modules(spec.default_R)), x0=spec.default_initial_state,
+                                     seed=s) for s in range(3)], []
+    results = {}
+    for scheme in ("runge_kutta3", None):
+        system = BatchedMosaic(trials, tables, plant=spec, success=SuccessRegion(), dt=0.01, ticks=100,
+                               kernel="compiled", scheme=scheme, record_states=True)
+        results[system.stepping] = _simulate(system, 100)
+    ours, drakes = results["kernel"], results["simulator"]
+    scale = np.abs(drakes["states"]).max()
+    assert np.abs(ours["states"] - drakes["states"]).max() <= 1e-10 * scale
+    np.testing.assert_allclose(ours["final_state"], drakes["final_state"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(ours["first_tick"], drakes["first_tick"])
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
+@needs_numba
+def test_run_batch_leaves_other_schemes_and_steps_to_drakes_integrator(monkeypatch):
+    trials = _trials(3, 9)
+    for config in (SimulatorConfig(integration_scheme="runge_kutta5", max_step_size=0.01, use_error_control=False),
+                   SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.005, use_error_control=False)):
+        ours = _run(monkeypatch, "compiled", trials, duration=1.0, simulator=config, states=True)
+        reference = _run(monkeypatch, "numpy", trials, duration=1.0, simulator=config, states=True)
+        for a, b in zip(reference, ours):
+            assert np.abs(a.states - b.states).max() < 1e-9
