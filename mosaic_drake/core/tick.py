@@ -11,8 +11,11 @@ compiled path (:mod:`mosaic_drake.systems.compiled`) compiles these same functio
 
 The equations, in the order a tick computes them:
 
-* e_i = Σ_j r_ij² (Eq. 2 on the residuals r_i = ẋ̂_i − ẋ), summed over j left to right
-  (:func:`squared_errors`);
+* the forward models' residuals r_i = ẋ̂_i − ẋ = c_i + A_i·d_i + B_i·u − ẋ, d_i the wrapped difference
+  from module i's operating point (:func:`residuals`, on the modules' numbers laid out by
+  :func:`module_arrays`), and the controllers' torques u_i = −K_i·d_i (Eq. 13, :func:`module_torques`):
+  the batched engine's; a single run's modules are Drake's own affine systems;
+* e_i = Σ_j r_ij² (Eq. 2), summed over j left to right (:func:`squared_errors`);
 * E_i = a·E_i + (1 − a)·e_i with a = exp(−dt/ε) (Eq. 7 exactly discretized; a = 0: E = e, and the
   callers skip the step; :func:`brief_average`, a per trial by :func:`brief_average_decays`);
 * without a prior, z_i = (min_j E_j − E_i)·c with c = 1/2σ²; with log λ̂,
@@ -107,7 +110,7 @@ def scalar_tick(num_modules: int, num_states: int, num_inputs: int = 1, *, with_
 
 
 def _ordered_sum(terms):
-    """terms[0] + terms[1] + … over axis 0, left to right (a new array)."""
+    """terms[0] + terms[1] + … over axis 0, left to right (a new array; compiled as :func:`_add_product`)."""
     total = terms[0].copy()
     for i in range(1, len(terms)):
         total += terms[i]
@@ -125,12 +128,78 @@ def _max0(a):
     return a.max(axis=0)
 
 
+def _add_product(total, a, b):
+    """total += a·b in place, elementwise (b broadcast over total's first axis when it has one axis
+    less). The compiled path (:mod:`mosaic_drake.systems.compiled`) swaps in a loop for this primitive:
+    the same product and sum, without numba's temporary for a·b."""
+    total += a * b
+
+
 def _per_input(lam, torques):
     """λ (n, N) shaped to multiply the torques u_i: (n, N) as it is, (n, 1, N) for (n, nu, N) (a
     function of its own, so that numba, which fixes ndim when it compiles, drops the branch not taken)."""
     if torques.ndim > lam.ndim:
         return lam.reshape(lam.shape[:1] + (1,) * (torques.ndim - lam.ndim) + lam.shape[1:])
     return lam
+
+
+class ModuleArrays(NamedTuple):
+    """The n modules' numbers for N trials, laid out for :func:`residuals` and :func:`module_torques`:
+    the state components first, then the modules, the trials last, so that each term is one contiguous
+    (n, N) block. Made by :func:`module_arrays`.
+
+    Attributes:
+        A: (nx, nx, n, N), A[r, j] the modules' ∂ẋ_r/∂x_j. B: (nx, n, N), B[r] ∂ẋ_r/∂u.
+        c: (nx, n, N), the prediction at the operating point. K: (nx, n, N), K[j] the gains on d_j.
+        A_used, B_used, c_used, K_used: which terms are nonzero in some module of some trial ((nx, nx)
+            and (nx,) bools); the others are skipped (c + 0·d == c for finite d, so no number changes).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    c: np.ndarray
+    K: np.ndarray
+    A_used: np.ndarray
+    B_used: np.ndarray
+    c_used: np.ndarray
+    K_used: np.ndarray
+
+
+def module_arrays(A: np.ndarray, B: np.ndarray, c: np.ndarray, K: np.ndarray) -> ModuleArrays:
+    """:class:`ModuleArrays` from the modules' A (n, nx, nx, N), B, c and K (n, nx, N) (one input)."""
+    used = lambda a, axis: np.any(a != 0, axis=axis)  # noqa: E731
+    rows = lambda a: np.ascontiguousarray(np.moveaxis(a, 0, -2))  # noqa: E731  (n, …, N) → (…, n, N)
+    return ModuleArrays(A=rows(A), B=rows(B), c=rows(c), K=rows(K), A_used=used(A, (0, 3)),
+                        B_used=used(B, (0, 2)), c_used=used(c, (0, 2)), K_used=used(K, (0, 2)))
+
+
+def residuals(d: np.ndarray, xdot: np.ndarray, u: np.ndarray, m: ModuleArrays) -> np.ndarray:
+    """The forward models' residuals r_i = ẋ̂_i − ẋ = c_i + A_i·d_i + B_i·u − ẋ (the errors of Eq. 2
+    before squaring), (n, nx, N), from the modules' wrapped differences d (n, nx, N), ẋ (nx, N) and the
+    torque u (N,) they predict with. Row r adds its terms in order, c, A_r0·d_0, …, A_r,nx−1·d_nx−1, B·u,
+    skipping those ``m`` marks unused, then subtracts ẋ_r."""
+    n, nx, N = d.shape
+    out = np.empty((n, nx, N))
+    for r in range(nx):
+        p = m.c[r].copy() if m.c_used[r] else np.zeros((n, N))
+        for j in range(nx):
+            if m.A_used[r, j]:
+                _add_product(p, m.A[r, j], d[:, j])
+        if m.B_used[r]:
+            _add_product(p, m.B[r], u)
+        out[:, r] = p - xdot[r]
+    return out
+
+
+def module_torques(d: np.ndarray, m: ModuleArrays) -> np.ndarray:
+    """The controllers' torques u_i = −K_i·d_i (Eq. 13), (n, N), from the wrapped differences d
+    (n, nx, N); the columns j added in order, skipping those ``m`` marks unused."""
+    n, nx, N = d.shape
+    s = np.zeros((n, N))
+    for j in range(nx):
+        if m.K_used[j]:
+            _add_product(s, m.K[j], d[:, j])
+    return -s
 
 
 def squared_errors(residuals: np.ndarray) -> np.ndarray:

@@ -14,9 +14,9 @@ The semantics are a single run's (:mod:`mosaic_drake.systems.controller`): at ti
 λ = softmax(log λ̂ − E/2σ²) with the prior in the log domain (row k of the trial's table at tick k,
 the last row held after its end); u = Σ λ_i·u_i, clipped to the trial's torque limit; the applied
 torque adds the trial's noise, N(0, dt) by default. Before tick 0, x_{−1} = x_0 − dt·f(x_0, 0) and
-u_{−1} = 0. The equations from the residuals on (e, E, λ, u and the symbolic prior's belief) are
-:mod:`mosaic_drake.core.tick`'s array functions; this module evaluates the plant, the forward models and
-the controllers, and keeps the statistics.
+u_{−1} = 0. The equations from the residuals on (r, e, E, λ, the modules' torques, u and the symbolic
+prior's belief) are :mod:`mosaic_drake.core.tick`'s array functions; this module evaluates the plant and
+the wrapped differences, and keeps the statistics.
 
 **A trial's result depends only on its own parameters and seed.** Every array has the trial axis last;
 every reduction over modules or state components is a Python loop over the small axis in a fixed
@@ -66,6 +66,9 @@ from ..core.tick import (
     clip_torque,
     logits,
     mixed_torque,
+    module_arrays,
+    module_torques,
+    residuals,
     softmax,
     squared_errors,
     stack_symbolic_tables,
@@ -208,13 +211,7 @@ class _Tick:
         self.states = np.zeros((ticks, nx, N)) if record_states else None
         self.angles = frozenset(spec.angle_indices)
         self.success = success
-        nz = lambda a: bool(np.any(a != 0))
-        A, B, c, K = spec.A, spec.B, spec.c, spec.K
-        self.A_terms = [[(j, np.ascontiguousarray(A[:, r, j])) for j in range(nx) if nz(A[:, r, j])]
-                        for r in range(nx)]
-        self.c_rows = [np.ascontiguousarray(c[:, r]) if nz(c[:, r]) else None for r in range(nx)]
-        self.B_rows = [np.ascontiguousarray(B[:, r]) if nz(B[:, r]) else None for r in range(nx)]
-        self.K_cols = [(j, np.ascontiguousarray(K[:, j])) for j in range(nx) if nz(K[:, j])]
+        self.arrays = module_arrays(spec.A, spec.B, spec.c, spec.K)
         self.xi = [[float(spec.xi[i, j, 0]) if np.all(spec.xi[i, j] == spec.xi[i, j, 0])
                     else np.ascontiguousarray(spec.xi[i, j]) for j in range(nx)] for i in range(n)]
 
@@ -303,15 +300,7 @@ class _Tick:
             else:  # the backward difference over the tick just ended, predicted at its midpoint
                 xdot = (x - x_prev) / self.dt
                 d = self._differences(0.5 * (x + x_prev))
-            residuals = np.empty((n, nx, N))
-            for r in range(nx):  # r_i = c + A·d + B·u − ẋ, row r, its terms in order
-                p = self.c_rows[r]
-                for j, a in self.A_terms[r]:
-                    p = a * d[:, j] if p is None else p + a * d[:, j]
-                if self.B_rows[r] is not None:
-                    p = self.B_rows[r] * u_prev if p is None else p + self.B_rows[r] * u_prev
-                residuals[:, r] = -xdot[r] if p is None else p - xdot[r]
-            e = squared_errors(residuals)
+            e = squared_errors(residuals(d, xdot, u_prev, self.arrays))
             if self.use_decay:
                 e = brief_average(S[self.E:self.E + n], e, self.decay)
             if self.use_prior:
@@ -322,11 +311,7 @@ class _Tick:
             else:
                 lam = softmax(logits(e, self.inv2s2))
             dk = d if self.exact else self._differences(x)  # the exact break predicts at x_k too
-            ui = None
-            for j, kj in self.K_cols:  # K_i·wrap(x − x_i), j in order; u_i is its negative (Eq. 13)
-                ui = kj * dk[:, j] if ui is None else ui + kj * dk[:, j]
-            ui = np.zeros((n, N)) if ui is None else -ui
-            u = mixed_torque(lam, ui)
+            u = mixed_torque(lam, module_torques(dk, self.arrays))
             bad_u = ~np.isfinite(u) & ~frozen  # before the clip, which would make an infinite torque ±limit
             if self.has_limit:
                 u = clip_torque(u, spec.torque_limit)
@@ -399,9 +384,7 @@ class _CompiledTick(_Tick):
         nx = spec.nx
         angle = np.zeros(nx, dtype=bool)
         angle[list(spec.angle_indices)] = True
-        used = lambda a, axis: np.any(a != 0, axis=axis)  # the terms _Tick keeps (nonzero in some trial)
-        self._model = (spec.xi, spec.A, spec.B, spec.c, spec.K, angle, compiled.shared_wraps(spec.xi),
-                       used(spec.A, (0, 3)), used(spec.B, (0, 2)), used(spec.c, (0, 2)), used(spec.K, (0, 2)))
+        self._model = (spec.xi, self.arrays, angle, compiled.shared_wraps(spec.xi))
         self._layout = (self.UPREV, self.UAPP, self.E, self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE,
                         self.EXCURSION)
         self._settings = (self.decay, self.use_decay, self.inv2s2, spec.torque_limit, self.has_limit,

@@ -3,8 +3,9 @@
 
 :mod:`mosaic_drake.core.tick`'s equations are not restated here: its array functions are compiled from
 their own code objects (:func:`compile_source`), each with a namespace in which the functions it calls
-are their compiled forms, except the two array primitives numba lacks (``_min0``, ``_max0``: a
-reduction over axis 0), which are loops here. The plant's ẋ is its file's elementwise
+are their compiled forms, except four array primitives, which are loops here that give the same bits:
+``_min0`` and ``_max0`` (a reduction over axis 0, which numba lacks), ``_ordered_sum`` and
+``_add_product`` (which numba would run with a temporary array per step). The plant's ẋ is its file's elementwise
 equations (e.g. :func:`~mosaic_drake.plants.acrobot.acrobot_accelerations`, which its numpy derivative
 calls too), run trial by trial by the loop the plant file declares beside its numpy derivative
 (``derivative.compiled``). What this module writes out again, as loops, is what
@@ -83,17 +84,58 @@ def compile_source(function, namespace: dict, variant: str = ""):
 
 
 def _min0_loop(a):
-    m = a[0].copy()
-    for i in range(1, a.shape[0]):
-        m = np.minimum(m, a[i])
+    """a.min(axis=0) of an (n, N) array as numpy's sequential np.minimum gives it: a NaN propagates, and
+    of two equal entries (0.0 and −0.0) the later one is kept."""
+    n, N = a.shape
+    m = np.empty(N)
+    for t in range(N):
+        v = a[0, t]
+        for i in range(1, n):
+            w = a[i, t]
+            if not (v < w or np.isnan(v)):
+                v = w
+        m[t] = v
     return m
 
 
 def _max0_loop(a):
-    m = a[0].copy()
-    for i in range(1, a.shape[0]):
-        m = np.maximum(m, a[i])
+    """a.max(axis=0), as :func:`_min0_loop`."""
+    n, N = a.shape
+    m = np.empty(N)
+    for t in range(N):
+        v = a[0, t]
+        for i in range(1, n):
+            w = a[i, t]
+            if not (v > w or np.isnan(v)):
+                v = w
+        m[t] = v
     return m
+
+
+def _ordered_sum_loop(terms):
+    """terms[0] + terms[1] + … over axis 0, left to right, trial by trial (an (n, N) array; others as
+    core.tick's)."""
+    if terms.ndim == 2:
+        n, N = terms.shape
+        total = np.empty(N)
+        for t in range(N):
+            v = terms[0, t]
+            for i in range(1, n):
+                v += terms[i, t]
+            total[t] = v
+        return total
+    total = terms[0].copy()
+    for i in range(1, terms.shape[0]):
+        total += terms[i]
+    return total
+
+
+def _add_product_loop(total, a, b):
+    """total += a·b in place, as core.tick's, without the temporary."""
+    n, N = total.shape
+    for i in range(n):
+        for t in range(N):
+            total[i, t] += a[i, t] * (b[t] if b.ndim == 1 else b[i, t])
 
 
 _TICK = None
@@ -106,8 +148,10 @@ def tick_functions() -> dict:
         namespace = dict(vars(_tick_module))
         namespace["_min0"] = compile_source(_min0_loop, namespace)
         namespace["_max0"] = compile_source(_max0_loop, namespace)
-        for name in ("_per_input", "_ordered_sum", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
-                     "clip_torque"):
+        namespace["_add_product"] = compile_source(_add_product_loop, namespace)
+        namespace["_ordered_sum"] = compile_source(_ordered_sum_loop, namespace)
+        for name in ("_per_input", "residuals", "module_torques", "squared_errors", "brief_average",
+                     "logits", "softmax", "mixed_torque", "clip_torque"):
             namespace[name] = compile_source(getattr(_tick_module, name), namespace)
         _TICK = namespace
     return _TICK
@@ -262,7 +306,7 @@ def _inside(x, frozen, goal, angle, counted, velocity, angle_limit, velocity_lim
 def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, layout, settings, prior,
                  noise, region, dominant, states):
     """Tick k as :meth:`batched._Tick.tick`, from the state :func:`_freeze` gave; writes S_new."""
-    xi, A, B, c, K, angle, shared, A_used, B_used, c_used, K_used = model
+    xi, arrays, angle, shared = model
     UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION = layout
     decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows = settings
     table, prior_index, use_prior = prior
@@ -276,28 +320,7 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     else:
         xdot = (xk - x_prev) / dt
         d = _differences(0.5 * (xk + x_prev), xi, angle, shared)
-    residuals = np.empty((n, nx, N))
-    for i in range(n):  # r_i = c + A·d + B·u − ẋ, row r, its used terms in order (each trial's alone)
-        for r in range(nx):
-            p = residuals[i, r]
-            started = c_used[r]
-            if started:
-                p[:] = c[i, r]
-            for j in range(nx):
-                if A_used[r, j]:
-                    a, dj = A[i, r, j], d[i, j]
-                    for t in range(N):
-                        p[t] = p[t] + a[t] * dj[t] if started else a[t] * dj[t]
-                    started = True
-            if B_used[r]:
-                b = B[i, r]
-                for t in range(N):
-                    p[t] = p[t] + b[t] * u_prev[t] if started else b[t] * u_prev[t]
-                started = True
-            x_r = xdot[r]
-            for t in range(N):
-                p[t] = p[t] - x_r[t] if started else -x_r[t]
-    e = squared_errors(residuals)
+    e = squared_errors(residuals(d, xdot, u_prev, arrays))
     if use_decay:
         e = brief_average(S[E:E + n], e, decay)
     if use_prior:
@@ -310,20 +333,7 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     else:
         lam = softmax(logits(e, inv2s2))
     dk = d if exact else _differences(xk, xi, angle, shared)
-    ui = np.zeros((n, N))
-    for i in range(n):  # u_i = −K_i·wrap(x − x_i) (Eq. 13), its used columns j in order
-        s = ui[i]
-        started = False
-        for j in range(nx):
-            if K_used[j]:
-                kj, dj = K[i, j], dk[i, j]
-                for t in range(N):
-                    s[t] = s[t] + kj[t] * dj[t] if started else kj[t] * dj[t]
-                started = True
-        if started:
-            for t in range(N):
-                s[t] = -s[t]
-    u = mixed_torque(lam, ui)
+    u = mixed_torque(lam, module_torques(dk, arrays))
     bad_u = np.zeros(N, dtype=np.bool_)
     for t in range(N):  # before the clip, which would make an infinite torque ±limit
         bad_u[t] = not np.isfinite(u[t]) and not frozen[t]
@@ -417,7 +427,8 @@ def kernels() -> dict:
     if _KERNELS is None:
         namespace = dict(globals())
         namespace.update({name: tick_functions()[name] for name in (
-            "squared_errors", "brief_average", "logits", "softmax", "mixed_torque", "clip_torque")})
+            "residuals", "module_torques", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
+            "clip_torque")})
         for name in ("_mod_two_pi", "_wrap", "_freeze", "_differences", "_inside", "_zero_frozen"):
             namespace[name] = compile_source(globals()[name], namespace)
         namespace["_tick_kernel"] = compile_source(_tick_kernel, namespace)

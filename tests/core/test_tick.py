@@ -266,8 +266,8 @@ def test_both_engines_take_their_tick_from_core_tick():
 
     assert "scalar_tick" in _imports_from_core_tick(mixer) and mixer.scalar_tick is kernel.scalar_tick
     used = _imports_from_core_tick(batched)
-    assert {"squared_errors", "brief_average", "logits", "softmax", "mixed_torque", "symbolic_predict",
-            "symbolic_log_prior", "symbolic_update"} <= used
+    assert {"residuals", "module_torques", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
+            "symbolic_predict", "symbolic_log_prior", "symbolic_update"} <= used
     assert all(getattr(batched, name) is getattr(kernel, name) for name in used)
 
 
@@ -298,3 +298,44 @@ def test_core_imports_nothing_from_systems_or_experiments():
                 assert node.level <= 2 and not target.startswith(outside), (path.name, target)
             elif isinstance(node, ast.Import):
                 assert not any(alias.name.startswith(outside) for alias in node.names), path.name
+
+
+def _module_numbers(seed, n=4, nx=4, N=6):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, nx, nx, N))
+    A[:, 0, 1] = 0.0  # a term that is zero in every module and trial: skipped
+    B, c, K = (rng.normal(size=(n, nx, N)) for _ in range(3))
+    c[:, 2] = 0.0
+    K[:, 3] = 0.0
+    return rng, A, B, c, K
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_residuals_and_torques_are_the_modules_affine_maps(seed):
+    """residuals and module_torques against each trial's r_i = c_i + A_i·d_i + B_i·u − ẋ and u_i = −K_i·d_i
+    by numpy's matrix product (another summation order, hence the tolerance)."""
+    rng, A, B, c, K = _module_numbers(seed)
+    n, nx, _, N = A.shape
+    d, xdot, u = rng.normal(size=(n, nx, N)), rng.normal(size=(nx, N)), rng.normal(size=N)
+    arrays = kernel.module_arrays(A, B, c, K)
+    r, torques = kernel.residuals(d, xdot, u, arrays), kernel.module_torques(d, arrays)
+    for t in range(N):
+        for i in range(n):
+            expected = c[i, :, t] + A[i, :, :, t] @ d[i, :, t] + B[i, :, t] * u[t] - xdot[:, t]
+            np.testing.assert_allclose(r[i, :, t], expected, rtol=1e-12, atol=1e-12)
+            assert torques[i, t] == pytest.approx(-K[i, :, t] @ d[i, :, t], rel=1e-12, abs=1e-12)
+    assert not arrays.A_used[0, 1] and not arrays.c_used[2] and not arrays.K_used[3] and arrays.A_used.sum() == 15
+
+
+def test_a_trials_residuals_and_torques_are_the_same_alone_and_among_others():
+    rng, A, B, c, K = _module_numbers(7, N=9)
+    n, nx, _, N = A.shape
+    d, xdot, u = rng.normal(size=(n, nx, N)), rng.normal(size=(nx, N)), rng.normal(size=N)
+    arrays = kernel.module_arrays(A, B, c, K)
+    r, torques = kernel.residuals(d, xdot, u, arrays), kernel.module_torques(d, arrays)
+    for t in (0, 4, 8):
+        one = kernel.module_arrays(A[..., t:t + 1], B[..., t:t + 1], c[..., t:t + 1], K[..., t:t + 1])
+        one = one._replace(A_used=arrays.A_used, B_used=arrays.B_used, c_used=arrays.c_used, K_used=arrays.K_used)
+        alone = kernel.residuals(d[..., t:t + 1], xdot[:, t:t + 1], u[t:t + 1], one)
+        assert alone[..., 0].tobytes() == r[..., t].copy().tobytes()
+        assert kernel.module_torques(d[..., t:t + 1], one)[:, 0].tobytes() == torques[:, t].copy().tobytes()

@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from mosaic_drake import plant_spec
@@ -96,6 +98,19 @@ def test_a_success_region_with_its_own_inside_stays_on_numpy():
     with pytest.raises(InvalidParameterError, match="inside"):
         BatchedMosaic(_trials(1, 7), [], kernel="compiled", **kwargs)
     assert BatchedMosaic(_trials(1, 7), [], kernel="auto", **kwargs).kernel == "numpy"
+
+
+@needs_numba
+def test_the_compiled_path_compiles_core_ticks_own_functions():
+    """No fourth copy: each compiled tick function is core.tick's code object, and the engine's kernel
+    calls those compiled forms."""
+    from mosaic_drake.core import tick
+
+    ours = compiled.tick_functions()
+    for name in ("residuals", "module_torques", "squared_errors", "brief_average", "logits", "softmax",
+                 "mixed_torque", "clip_torque"):
+        assert ours[name].py_func.__code__ is getattr(tick, name).__code__, name
+        assert compiled.kernels()[name] is ours[name]
 
 
 @needs_numba
@@ -251,3 +266,49 @@ def test_run_batch_leaves_other_schemes_and_steps_to_drakes_integrator(monkeypat
         reference = _run(monkeypatch, "numpy", trials, duration=1.0, simulator=config, states=True)
         for a, b in zip(reference, ours):
             assert np.abs(a.states - b.states).max() < 1e-9
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
+@needs_numba
+@settings(max_examples=300, deadline=None)
+@given(st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_value=1e6)
+       | st.integers(-200, 200).map(lambda m: m * 2 * math.pi))
+def test_the_kernels_wrap_is_numpys_to_the_bit(w):
+    """The kernel's wrap (its mod by exact subtractions) against numpy's π − mod(π − w, 2π), which the numpy
+    path computes, on random angles, wound ones and multiples of 2π."""
+    ours = compiled.kernels()["_wrap"](w)
+    theirs = np.pi - np.mod(np.pi - np.float64(w), 2 * np.pi)
+    assert np.float64(ours).tobytes() == theirs.tobytes()
+
+
+def _with_specials(rng, shape):
+    a = rng.normal(size=shape) * 10.0 ** rng.integers(-3, 4, size=shape)
+    flat = a.reshape(-1)
+    picks = rng.choice(flat.size, size=max(1, flat.size // 5), replace=False)
+    flat[picks] = rng.choice([0.0, -0.0, np.inf, -np.inf, np.nan, 1.0], size=picks.size)
+    return a
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
+@needs_numba
+@pytest.mark.parametrize("seed", range(20))
+def test_the_primitives_the_compiled_path_swaps_give_core_ticks_bits(seed):
+    """_min0, _max0, _ordered_sum and _add_product, as loops in the compiled path, against core.tick's numpy
+    forms on random (n, N) arrays with ±0, ±inf and NaN among the entries."""
+    from mosaic_drake.core import tick
+
+    ours = compiled.tick_functions()
+    rng = np.random.default_rng(seed)
+    n, N = int(rng.integers(1, 6)), int(rng.integers(1, 40))
+    a, b = _with_specials(rng, (n, N)), _with_specials(rng, (n, N))
+    bits = lambda x: np.asarray(x).tobytes()  # noqa: E731
+    with np.errstate(all="ignore"):
+        for name in ("_min0", "_max0", "_ordered_sum"):
+            assert bits(ours[name](a)) == bits(getattr(tick, name)(a)), name
+        for other in (b, b[0]):  # (n, N), and (N,) broadcast over the modules
+            theirs, mine = a.copy(), a.copy()
+            tick._add_product(theirs, b, other)
+            ours["_add_product"](mine, b, other)
+            assert bits(mine) == bits(theirs)
