@@ -18,10 +18,20 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, TriggerType
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, VectorLogSink
 from pydrake.trajectories import PiecewisePolynomial
 
-from ..core.errors import InvalidParameterError, check_ticks
+from ..core.errors import InvalidParameterError, SimulationFailedError, check_ticks
 from ..core.modules import Module, check_modules
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
+from ..core.tick import (
+    brief_average,
+    brief_average_decays,
+    logits,
+    module_arrays,
+    module_torques,
+    residuals,
+    softmax,
+    squared_errors,
+)
 from ..storage.teacher import Teacher, TeacherFileError, as_teacher, resample_to_tick
 from ..systems.controller import AddMosaicObserver, MosaicObserver
 from ..systems.wiring import check_modules_fit
@@ -137,11 +147,8 @@ def MakeObserverDiagram(teacher: Teacher, config: ObserveConfig, modules: Sequen
     return ObserverDiagram(diagram=diagram, observer=observer, responsibility_log=lam_log, error_log=err_log)
 
 
-def observe(
-    teacher, *, config: Optional[ObserveConfig] = None, modules: Optional[list[Module]] = None
-) -> Observation:
-    """Recovers λ_obs of ``teacher`` (a :class:`Teacher` or a teacher file's path) with one's own
-    modules (default: ``config.plant``'s at ``config.R``)."""
+def _prepared(teacher, config: Optional[ObserveConfig], modules) -> tuple:
+    """(config, the teacher on the tick, the checked modules, ticks, x_{−1}) for an observation."""
     config = ObserveConfig() if config is None else config
     if not isinstance(config, ObserveConfig):
         raise InvalidParameterError("config", f"config must be an ObserveConfig, got {type(config).__name__}.")
@@ -152,22 +159,16 @@ def observe(
         raise TeacherFileError(
             f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample, but the modules "
             f"have {modules[0].num_states}.")
-    dt = config.dt
-    t0 = float(teacher.t[0])
-    ticks = int(np.floor(teacher.duration / dt + 1e-9)) + 1
-    parts = MakeObserverDiagram(teacher, config, modules)
-    simulator = Simulator(parts.diagram)
-    context = simulator.get_mutable_context()
+    ticks = int(np.floor(teacher.duration / config.dt + 1e-9)) + 1
     # x_{−1} extrapolated from the first two samples: the first measured derivative is then the
     # forward difference (x_1 − x_0)/Δt, whether the record starts at rest or mid-motion.
-    step = (teacher.x[1] - teacher.x[0]) * (dt / (teacher.t[1] - teacher.t[0]))
-    parts.observer.SetInitialState(context, teacher.x[0] - step)
-    simulator.Initialize()
-    simulator.AdvanceTo(ticks * dt)
-    # As in the swing-up, the sample at t_{k+1} holds what the mixer computed at tick k.
-    lam = np.array(parts.responsibility_log.FindLog(context).data().T)[1:ticks + 1]
-    errors = np.array(parts.error_log.FindLog(context).data().T)[1:ticks + 1]
-    times = t0 + np.arange(ticks) * dt
+    step = (teacher.x[1] - teacher.x[0]) * (config.dt / (teacher.t[1] - teacher.t[0]))
+    return config, teacher, modules, ticks, teacher.x[0] - step
+
+
+def _observation(config, teacher, lam, errors) -> Observation:
+    ticks = len(lam)
+    times = float(teacher.t[0]) + np.arange(ticks) * config.dt
     dominant = dominant_modules(lam)
     agreement = None
     if teacher.lam is not None and teacher.lam.shape[1] == lam.shape[1]:
@@ -175,7 +176,73 @@ def observe(
         agreement = float(np.mean(own == dominant))
     return Observation(
         config=config, t=times, lam=lam, errors=errors, dominant=dominant,
-        symbols=symbol_sequence(lam, dt, config.min_symbol_duration),
+        symbols=symbol_sequence(lam, config.dt, config.min_symbol_duration),
         agreement=agreement, duration=float(teacher.duration),
         log_lam=log_responsibility(errors, config.sigma),
     )
+
+
+def observe(
+    teacher, *, config: Optional[ObserveConfig] = None, modules: Optional[list[Module]] = None
+) -> Observation:
+    """Recovers λ_obs of ``teacher`` (a :class:`Teacher` or a teacher file's path) with one's own
+    modules (default: ``config.plant``'s at ``config.R``), by simulating :func:`MakeObserverDiagram`."""
+    config, teacher, modules, ticks, x_before = _prepared(teacher, config, modules)
+    parts = MakeObserverDiagram(teacher, config, modules)
+    simulator = Simulator(parts.diagram)
+    context = simulator.get_mutable_context()
+    parts.observer.SetInitialState(context, x_before)
+    simulator.Initialize()
+    simulator.AdvanceTo(ticks * config.dt)
+    # As in the swing-up, the sample at t_{k+1} holds what the mixer computed at tick k.
+    lam = np.array(parts.responsibility_log.FindLog(context).data().T)[1:ticks + 1]
+    errors = np.array(parts.error_log.FindLog(context).data().T)[1:ticks + 1]
+    return _observation(config, teacher, lam, errors)
+
+
+def observe_batched(
+    teacher, *, config: Optional[ObserveConfig] = None, modules: Optional[list[Module]] = None
+) -> Observation:
+    """:func:`observe`'s observation computed for every tick at once by :mod:`mosaic_drake.core.tick`'s
+    array functions, the batched engine's (the ticks on the trials axis), without a simulation.
+
+    The observer has no feedback (each module predicts with its own controller's torque from the
+    replayed state), so tick k needs only x_k and x_{k−1}: r_i = c_i + A_i·wrap(½(x_k + x_{k−1}) − x_i)
+    + B_i·u_i − (x_k − x_{k−1})/dt with u_i = −K_i·wrap(x_{k−1} − x_i); then e, Eq. 7's average (the one
+    recurrence, from E = 0) and λ_obs. The numbers agree with :func:`observe`'s to rounding (its modules
+    are Drake's affine systems, which add in their own order); the sweep's and the study's batched
+    engine use this one.
+
+    Raises:
+        SimulationFailedError: an error that is not finite, naming the tick (as the observer's mixer).
+    """
+    config, teacher, modules, ticks, x_before = _prepared(teacher, config, modules)
+    if modules[0].num_inputs != 1:
+        raise InvalidParameterError("modules", "the batched observation takes modules of one input (nu = 1).")
+    x = teacher.x[:ticks].T  # (nx, ticks): tick k on the trials axis
+    previous = np.concatenate([x_before[:, None], x[:, :-1]], axis=1)
+    angles = list(modules[0].angle_indices)
+
+    def wrapped(v):
+        d = v[None] - np.array([m.x for m in modules])[:, :, None]  # (n, nx, ticks)
+        d[:, angles] = np.pi - np.mod(np.pi - d[:, angles], 2.0 * np.pi)
+        return d
+
+    along = lambda a: np.broadcast_to(a[..., None], a.shape + (ticks,))  # noqa: E731  one module per tick
+    arrays = module_arrays(along(np.array([m.A for m in modules])), along(np.array([m.B[:, 0] for m in modules])),
+                           along(np.array([m.c for m in modules])), along(np.array([m.K[0] for m in modules])))
+    with np.errstate(all="ignore"):
+        torques = module_torques(wrapped(previous), arrays)
+        e = squared_errors(residuals(wrapped(0.5 * (x + previous)), (x - previous) / config.dt, torques, arrays))
+        if config.epsilon > 0:
+            a = float(brief_average_decays(config.dt, np.array([config.epsilon]))[0])
+            E = np.zeros(e.shape[0])
+            for k in range(ticks):
+                E = e[:, k] = brief_average(E, e[:, k], a)
+        lam = softmax(logits(e, 1.0 / (2.0 * config.sigma ** 2)))
+    bad = ~np.isfinite(e).all(axis=0) | ~np.isfinite(lam).all(axis=0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SimulationFailedError(f"The observation at t = {k * config.dt:.2f} s: the prediction errors are "
+                                    f"not finite: {e[:, k].tolist()!r}.")
+    return _observation(config, teacher, lam.T.copy(), e.T.copy())

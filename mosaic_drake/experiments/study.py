@@ -46,7 +46,7 @@ from . import paper_claims  # noqa: F401  (registers the paper's claims)
 from .claims import PAPER_SENTENCES, REGISTRY, Evidence, claim_ids, claim_text
 from .config import (MAX_TEACHER_CANDIDATES, PAPER_DT, ObserveConfig, SuccessRegion, SwingUpConfig,
                      default_simulator)
-from .observe import observe
+from .observe import observe_batched
 from .pool import check_scheduler_address, cluster, run_tasks
 from .priors import batch_priors, prior_spec
 from .teachers import select_teacher
@@ -217,10 +217,11 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
         return {"params": _params(reading), "claims": scored, "score": 0, "error": str(exc), "teachers": {},
                 "cells": {}}
     prior = prior_spec(settings.prior)
-    forms = {pair: prior.batch(prior.payload(observe(teachers[pair[0]][0], config=ObserveConfig(R=pair[1]),
-                                                     modules=modules[pair[1]]), dt=PAPER_DT,
-                                             min_symbol_duration=0.1))
-             for pair in imitated}
+    observations = {(teacher_R, R): observe_batched(teachers[teacher_R][0], config=ObserveConfig(R=R),
+                                                    modules=modules[R])
+                    for teacher_R, R in imitated}
+    forms = {pair: prior.batch(prior.payload(observation, dt=PAPER_DT, min_symbol_duration=0.1))
+             for pair, observation in observations.items()}
     tables, fields = batch_priors(forms)
     seeds = [settings.seed + j for j in range(settings.trials)]
     trials = []

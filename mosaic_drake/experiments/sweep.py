@@ -47,7 +47,7 @@ from ..core.errors import MAX_SEED, IncompleteRunError, InvalidParameterError, c
 from ..storage.files import atomic_write, output_lock
 from .batch import run_batch, trial_from_config
 from .config import PAPER_R_VALUES, SweepConfig, config_json
-from .observe import observe
+from .observe import observe, observe_batched
 from .priors import batch_priors, prior_spec
 from .pool import check_scheduler_address, cluster, report_progress, run_tasks
 from .swingup import SwingUpRunner
@@ -381,8 +381,9 @@ def _run_sweep(config, progress, trial, chunk, client, on_trials, done, start) -
     teacher_seed, teacher_run, skipped, teacher = choice.seed, choice.result, choice.skipped, choice.teacher
 
     spec, priors, recognized = prior_spec(config.prior), {}, {}
+    observer = observe if config.engine == "per-trial" else observe_batched  # each engine's own arithmetic
     for R in config.R_values:
-        observation = observe(teacher, config=config.observer(R))
+        observation = observer(teacher, config=config.observer(R))
         learner = config.learner(R)
         priors[R] = (spec.name, spec.payload(observation, dt=learner.dt,
                                              min_symbol_duration=learner.min_symbol_duration))

@@ -9,7 +9,7 @@ import pytest
 from mosaic_drake.plants.acrobot import acrobot_modules
 from mosaic_drake.experiments.imitate import imitate, learner_config
 from mosaic_drake.core.responsibility import brief_average_decay
-from mosaic_drake.experiments.observe import ObserveConfig, observe
+from mosaic_drake.experiments.observe import ObserveConfig, observe, observe_batched
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.storage.teacher import Teacher
 
@@ -33,11 +33,12 @@ def test_observing_the_teacher_recovers_its_symbols(default_teacher):
     assert len(observation.dominant) == len(teacher.t)
 
 
-def test_observation_is_eqs_5_to_8_on_the_replayed_states(default_teacher):
+@pytest.mark.parametrize("observer", [observe, observe_batched])
+def test_observation_is_eqs_5_to_8_on_the_replayed_states(default_teacher, observer):
     teacher, _ = default_teacher
     modules = acrobot_modules(0.002)
     config = ObserveConfig(R=0.002, sigma=2.0, epsilon=0.02)
-    observation = observe(teacher, config=config)
+    observation = observer(teacher, config=config)
     x, dt = teacher.x, config.dt
     a = brief_average_decay(dt, config.epsilon)
     E = np.zeros(4)
@@ -117,3 +118,38 @@ def test_fig8_at_R_0_0001_imitation_succeeds_at_least_as_often_as_alone(default_
     imitating = [imitate(teacher, config=learner_config(R=0.0001, seed=s)).swingup.success for s in seeds]
     print("R = 0.0001, alone:", alone, "imitating:", imitating)
     assert sum(imitating) >= sum(alone) and sum(imitating) >= 3
+
+
+@pytest.mark.parametrize("plant, R, epsilon", [("acrobot", 0.0001, 0.02), ("acrobot", 0.01, 0.0),
+                                               ("pendulum", None, 0.02), ("cartpole", None, 0.02)])
+def test_the_batched_observation_is_the_observer_diagrams_to_rounding(plant, R, epsilon):
+    """observe_batched (core.tick's array functions, every tick at once) against the observer diagram's
+    simulation (Drake's affine systems and the mixer): the same λ_obs, errors and log λ_obs to rounding,
+    the same dominant modules and symbols."""
+    from mosaic_drake import plant_spec
+
+    spec = plant_spec(plant)
+    run = SwingUpRunner(SwingUpConfig(plant=plant, R=spec.default_R, duration=8.0)).run(seed=1)
+    config = ObserveConfig(plant=plant, R=R or spec.default_R, epsilon=epsilon)
+    diagram, batched = observe(Teacher.from_result(run), config=config), observe_batched(Teacher.from_result(run),
+                                                                                         config=config)
+    np.testing.assert_allclose(batched.lam, diagram.lam, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(batched.errors, diagram.errors, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(batched.log_lam, diagram.log_lam, rtol=1e-12, atol=1e-12)
+    assert (batched.symbols, batched.dominant.tolist(), batched.t.tolist()) == (
+        diagram.symbols, diagram.dominant.tolist(), diagram.t.tolist())
+    assert batched.agreement == diagram.agreement
+
+
+def test_the_batched_observation_refuses_a_non_finite_error_naming_the_tick(default_teacher):
+    import dataclasses
+
+    from mosaic_drake.core.errors import SimulationFailedError
+
+    teacher, _ = default_teacher
+    modules = acrobot_modules(0.002)
+    K = np.zeros_like(modules[0].K)
+    K[0, 0] = 1.7e308  # module 1's own torque overflows once θ1 leaves 0
+    huge = [dataclasses.replace(m, K=K) if m.index == 1 else m for m in modules]
+    with pytest.raises(SimulationFailedError, match=r"t = 0\.\d\d s: the prediction errors are not finite"):
+        observe_batched(teacher, config=ObserveConfig(R=0.002), modules=huge)
