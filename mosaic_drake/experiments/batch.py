@@ -85,14 +85,17 @@ def run_batch(
                            record_dominant=symbols, record_states=states, loop_break=loop_break,
                            progress=None if progress is None else (lambda k, total: progress(k / total)),
                            scheme=config.integration_scheme if one_step else None)
-    sim = Simulator(system)
-    ApplySimulatorConfig(config, sim)
-    sim.get_mutable_integrator().set_fixed_step_mode(True)
-    context = sim.get_mutable_context()
-    system.SetInitialState(context)
-    sim.Initialize()
-    sim.AdvanceTo(ticks * dt)
-    out = system.results(context)
+    try:
+        sim = Simulator(system)
+        ApplySimulatorConfig(config, sim)
+        sim.get_mutable_integrator().set_fixed_step_mode(True)
+        context = sim.get_mutable_context()
+        system.SetInitialState(context)
+        sim.Initialize()
+        sim.AdvanceTo(ticks * dt)
+        out = system.results(context)
+    finally:
+        system.release()  # pydrake keeps the system itself: without this, each batch's arrays too
     stay = max(1, int(round(success.stay / dt)))
     results = []
     for j in range(len(trials)):

@@ -588,6 +588,13 @@ class BatchedMosaic(LeafSystem):
             context.SetContinuousState(self.spec.x0.ravel())
         context.get_mutable_discrete_state(self._S).SetFromVector(self.core.initial().ravel())
 
+    def release(self) -> None:
+        """Drops the batch's arrays (the trials, the noise table, the recorded symbols and states), after
+        which the system cannot run or report again. pydrake 1.51 never frees a Python ``LeafSystem``
+        that declares an output port or an event (drake#22515, #24162: a reference cycle through C++),
+        so without this every batch a process ran would stay in its memory."""
+        self.core = self.spec = None
+
     def results(self, context) -> dict:
         """Per-trial arrays: final_state (N, nx), first_tick (the first tick inside the goal region, −1:
         none), run_at_end (how many ticks it was inside at the end), settle_tick (the first tick from

@@ -237,3 +237,22 @@ def test_the_batched_symbolic_prior_is_the_core_rule_tick_by_tick():
     for k, (ours, theirs) in enumerate(zip(beliefs, states)):
         np.testing.assert_allclose(ours, theirs.log_belief, rtol=1e-9, atol=1e-9, err_msg=f"tick {k}")
     assert len({s.position for s in states}) == 3  # it moved through the whole sequence
+
+
+def test_a_finished_batch_leaves_no_arrays_behind():
+    """pydrake never frees a Python system with ports or events (drake#22515), so run_batch releases the
+    batch's arrays itself: after three batches no tick state (noise table, trials) is left in memory."""
+    import gc
+
+    from mosaic_drake.experiments.batch import run_batch
+    from mosaic_drake.systems.batched import _Tick
+
+    def ticks_alive():
+        gc.collect()
+        return sum(isinstance(o, _Tick) for o in gc.get_objects())
+
+    before = ticks_alive()
+    trials = [BatchTrial(modules=tuple(ACROBOT.modules(0.002)), x0=(0.3, 0.0, 0.0, 0.0), seed=s) for s in range(3)]
+    for _ in range(3):
+        assert all(r.error is None for r in run_batch(trials, plant="acrobot", duration=0.2))
+    assert ticks_alive() == before
