@@ -385,9 +385,10 @@ def _zero_frozen(out, S, FCODE):
 def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, prior, noise, region, dominant,
                  states, state_limit, parameters):
     """Tick k, then one step of the trials' states over the tick, as Drake's fixed-step
-    ``RungeKutta3Integrator`` takes it (k1 at x_0, ka at x_0 + h/2·k1, kb at x_0 − h·k1 + 2h·ka,
-    x_1 = x_0 + h/6·k1 + 4h/6·ka + h/6·kb) under the torque the tick applied, ẋ = 0 for the trials that
-    have failed. ``rates`` is the plant's compiled derivative (one compiled variant per plant). Writes
+    ``RungeKutta3Integrator`` takes it between the event times k·dt and (k + 1)·dt: h = (k + 1)·dt − k·dt
+    (which is dt only to rounding), k1 at x_0, ka at x_0 + h/2·k1, kb at x_0 − h·k1 + 2h·ka, and
+    x_1 = x_0 + h/6·k1 + 4h/6·ka + h/6·kb, each sum added term by term in that order, under the torque the
+    tick applied, ẋ = 0 for the trials that have failed. ``rates`` is the plant's compiled derivative (one compiled variant per plant). Writes
     S_new and x_next; returns whether a trial failed at this tick."""
     FCODE, UAPP = layout[7], layout[1]
     xk, newly, frozen = _freeze(x, S, FCODE, state_limit)
@@ -398,7 +399,8 @@ def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, pri
     _tick_kernel(k, xk, newly, frozen, S, S_new, xdot, dt, exact, model, layout, settings, prior, noise, region,
                  dominant, states)
     u = S_new[UAPP]
-    h, h6 = dt, dt / 6.0
+    h = (k + 1) * dt - k * dt  # the step Drake's Simulator takes between the ticks' event times k·dt
+    h6 = h / 6.0
     k1, ka, kb, xs = np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N))
     rates(xk, u, parameters, k1)
     _zero_frozen(k1, S_new, FCODE)
@@ -414,7 +416,7 @@ def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, pri
     _zero_frozen(kb, S_new, FCODE)
     for j in range(nx):
         for t in range(N):
-            x_next[j, t] = xk[j, t] + ((h6 * k1[j, t] + (4 * h6) * ka[j, t]) + h6 * kb[j, t])
+            x_next[j, t] = ((xk[j, t] + h6 * k1[j, t]) + (4 * h6) * ka[j, t]) + h6 * kb[j, t]
     return newly.any()
 
 
