@@ -543,10 +543,15 @@ def test_cli_imitate_refuses_hostile_teacher(work, big_files, kind, monkeypatch)
 
 
 def assert_api_refused(result: dict, word, kinds=("InvalidParameterError",)):
+    """Refused with one of ``kinds``; an InvalidParameterError's ``parameter`` is ``word`` (or one of a
+    tuple of them), exactly; another error's message names it."""
     assert not result["ok"], f"accepted: {result}"
     assert any(k in result["kinds"] for k in kinds), f"wanted {kinds}, got {result['type']}: {result['message']}"
     options = word if isinstance(word, tuple) else (word,)
-    text = f"{result['parameter']} {result['message']}".lower()
+    if "InvalidParameterError" in result["kinds"]:
+        assert result["parameter"] in options, f"parameter {result['parameter']!r}, wanted {options}: {result}"
+        return
+    text = result["message"].lower()
     assert any(o.lower() in text for o in options), f"does not name {options}: {result}"
 
 
@@ -727,7 +732,7 @@ API_CASES = [
     ("SweepConfig-duplicate-R", lambda tmp: SweepConfig(R_values=[0.001, 0.001]), "R_values"),
     ("SweepConfig-workers-10000", lambda tmp: SweepConfig(workers=10000), "workers"),
     ("SweepConfig-trials-1e9", lambda tmp: SweepConfig(trials=10**9), "trials"),
-    ("SweepConfig-R-1e308", lambda tmp: SweepConfig(R_values=[1e308]), "R"),
+    ("SweepConfig-R-1e308", lambda tmp: SweepConfig(R_values=[1e308]), "R_values"),
     ("SweepConfig-duration-1e9", lambda tmp: SweepConfig(duration=1e9), "duration"),
     ("LearnConfig-episodes-1e9", lambda tmp: LearnConfig(episodes=10**9), "episodes"),
     ("LearnConfig-duration-1e9", lambda tmp: LearnConfig(duration=1e9), "duration"),
@@ -756,6 +761,10 @@ API_CASES = [
     ("responsibility-errors-empty", lambda tmp: responsibility([], 1.0), "errors"),
     ("responsibility-errors-nan", lambda tmp: responsibility([np.nan, 1.0], 1.0), "errors"),
     ("responsibility-sigma-0", lambda tmp: responsibility([0.0, 1.0], 0.0), "sigma"),
+    # σ outside [1e-3, 1e3] is refused, not divided by (2σ² would underflow to 0 or overflow)
+    ("responsibility-sigma-1e-10", lambda tmp: responsibility([0.0, 1.0], 1e-10), "sigma"),
+    ("responsibility-sigma-1e-300", lambda tmp: responsibility([0.0, 1.0], 1e-300), "sigma"),
+    ("responsibility-sigma-1e300", lambda tmp: responsibility([0.0, 1.0], 1e300), "sigma"),
     ("AddMosaicController-sigma-1e-300", lambda tmp: _controller(sigma=1e-300), "sigma"),
     ("AddMosaicController-sigma-1e300", lambda tmp: _controller(sigma=1e300), "sigma"),
     ("AddMosaicController-epsilon-1e300", lambda tmp: _controller(epsilon=1e300), "epsilon"),
@@ -774,7 +783,7 @@ API_CASES = [
     ("save_teacher-empty-path", lambda tmp: save_teacher("", Teacher(t=np.arange(3.0), x=np.zeros((3, 4)))),
      ("path", "teacher")),
     # A regression that opened the FIFO to write would block: the watchdog turns that into a failure.
-    ("save_teacher-onto-fifo", _onto_fifo, "p.npz"),
+    ("save_teacher-onto-fifo", _onto_fifo, "path"),
     ("load_teacher-plant-bogus", lambda tmp: load_teacher(str(tmp / "t.npz"), plant="bogus"), "plant"),
 ]
 
@@ -791,24 +800,26 @@ def test_api_refuses(work, case, word):
         assert stat.S_ISFIFO(os.lstat(work / "p.npz").st_mode), "save_teacher replaced the FIFO"
 
 
-SENSIBLE_API = [
-    ("responsibility-sigma-1e-300-is-a-probability", lambda: responsibility([0.0, 1.0], 1e-300)),
-    ("responsibility-sigma-1e300-is-a-probability", lambda: responsibility([0.0, 1.0], 1e300)),
-    ("responsibility-errors-1e308-is-a-probability", lambda: responsibility([1e308, 1e308, 0.0], 1e-3)),
-    ("responsibility-prior-1e308-is-a-probability",
-     lambda: responsibility([0.0, 1.0], 1.0, prior=[1e308, 1e308])),
+SENSIBLE_API = [  # (id, call, the probability vector it must give)
+    ("responsibility-errors-1e308-is-a-probability", lambda: responsibility([1e308, 1e308, 0.0], 1e-3),
+     [0.0, 0.0, 1.0]),
+    ("responsibility-errors-1e308-tied-is-a-probability", lambda: responsibility([1e308, 1e308], 1e-3), [0.5, 0.5]),
+    ("responsibility-errors-1e300-tied-is-a-probability", lambda: responsibility([1e300, 1e300], 1e-3), [0.5, 0.5]),
+    ("responsibility-prior-1e308-is-a-probability",  # λ̂ normalized first: [0.5, 0.5] times exp(−E/2)
+     lambda: responsibility([0.0, 1.0], 1.0, prior=[1e308, 1e308]), [1 / (1 + np.exp(-0.5)), 1 / (1 + np.exp(0.5))]),
+    ("responsibility-prior-zero-excludes", lambda: responsibility([1e300, 0.0, 5.0], 1e-3, prior=[1.0, 0.0, 1.0]),
+     [0.0, 0.0, 1.0]),
 ]
 
 
-@pytest.mark.parametrize("case", [c[1] for c in SENSIBLE_API], ids=[c[0] for c in SENSIBLE_API])
-def test_api_sensible_or_refused(work, case):
-    """Either a clean refusal naming sigma/errors/prior, or a finite probability vector."""
+@pytest.mark.parametrize("case, expected", [c[1:] for c in SENSIBLE_API], ids=[c[0] for c in SENSIBLE_API])
+def test_api_gives_a_probability_at_the_extremes(work, case, expected):
+    """Extreme but valid errors and priors give the right finite probability vector, never NaN."""
     result = api(lambda: [float(v) for v in case()], work)
-    if not result["ok"]:
-        assert_api_refused(result, ("sigma", "errors", "prior"))
-        return
+    assert result["ok"], result
     lam = np.array(result["value"])
     assert np.all(np.isfinite(lam)) and np.all(lam >= 0) and abs(lam.sum() - 1) < 1e-12, lam
+    np.testing.assert_allclose(lam, expected, rtol=1e-12, atol=1e-300)
 
 
 # --- 5. silent nonsense: results that must not be made up ---------------------------------------

@@ -11,32 +11,17 @@ from mosaic_drake.plants.acrobot import AddAcrobot, acrobot_modules
 from mosaic_drake.systems.controller import AddMosaicController
 from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.experiments.imitate import imitate
-from mosaic_drake.core.responsibility import responsibility
 from mosaic_drake.core.modules import synthesize_controller
 from mosaic_drake.experiments.sweep import SweepConfig
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.storage.teacher import Teacher, TeacherFileError, load_teacher
 
 
-@pytest.mark.parametrize(
-    "errors, sigma, prior, expected",
-    [([1e308, 1e308], 1e-3, None, [0.5, 0.5]), ([1e300, 1e300], 1e-3, None, [0.5, 0.5]),
-     ([1e300, 0.0, 5.0], 1e-3, [1.0, 0.0, 1.0], [0.0, 0.0, 1.0])],
-)
-def test_responsibility_never_gives_nan(errors, sigma, prior, expected):
-    np.testing.assert_allclose(responsibility(errors, sigma, prior), expected)
-
-
-@pytest.mark.parametrize("sigma", [1e-10, 1e-300, 1e300])
-def test_a_meaningless_sigma_is_refused_not_divided_by(sigma):
-    with pytest.raises(InvalidParameterError, match="sigma"):
-        responsibility([0.0, 1.0], sigma)
-
-
 @pytest.mark.parametrize("seed", [2**32, -1, 1.5, float("nan"), "a", None, True])
 def test_seeds_drake_cannot_take_are_refused(seed):
-    with pytest.raises(InvalidParameterError, match="seed"):
+    with pytest.raises(InvalidParameterError) as error:
         SwingUpConfig(seed=seed)
+    assert error.value.parameter == "seed"
 
 
 @pytest.mark.parametrize("duration", [0.7, 2.3])
@@ -88,18 +73,20 @@ def test_a_second_controller_of_the_same_name_is_refused_not_aborted():
     with pytest.raises(InvalidParameterError, match="'mosaic'"):  # two of one name: Drake would abort
         AddMosaicController(builder, plant_state=other.get_output_port(),
                             plant_torque=other.get_input_port(), modules=modules)
-    with pytest.raises(InvalidParameterError, match="name"):
+    with pytest.raises(InvalidParameterError) as error:
         AddMosaicController(builder, plant_state=other.get_output_port(),
                             plant_torque=other.get_input_port(), modules=modules, name="")
+    assert error.value.parameter == "name"
     with pytest.raises(InvalidParameterError, match="already connected"):
         AddMosaicController(builder, plant_state=plant.get_output_port(),
                             plant_torque=plant.get_input_port(), modules=modules)
     with pytest.raises(InvalidParameterError, match="not in this builder"):
         AddMosaicController(DiagramBuilder(), plant_state=plant.get_output_port(),
                             plant_torque=other.get_input_port(), modules=modules)
-    with pytest.raises(InvalidParameterError, match="plant_state"):
+    with pytest.raises(InvalidParameterError) as error:
         AddMosaicController(builder, plant_state=None, plant_torque=other.get_input_port(),
                             modules=modules)
+    assert error.value.parameter == "plant_state"
 
 
 def test_teacher_edge_cases(tmp_path):
