@@ -23,9 +23,9 @@ work. Otherwise Drake's integrator steps continuous state, calling the compiled 
 Within the compiled path a trial's numbers depend only on its own parameters and seed: every loop runs
 over one trial's numbers in a fixed order and numba contracts no multiply-add (no ``fastmath``), so a
 trial is bitwise the same alone and anywhere in any batch. Between the paths the numbers agree to
-floating-point tolerance: numpy's and the C library's sin, cos and exp may round differently, and the
-kernel's Runge–Kutta stages group their sums as Drake's source writes them, not necessarily as its
-compiled vector code evaluates them.
+floating-point tolerance: numpy's and the C library's sin, cos and exp may round differently. The
+kernel's Runge–Kutta step is Drake's own to the bit (its step h = (k + 1)·dt − k·dt between the event
+times, its sums in Drake's order), so where the math libraries agree the paths agree bit for bit.
 
 Compiled code is cached next to the sources (``cache=True``), so only the first run after an edit
 compiles. numba checks a cached function against its own source file only: after editing this module's
