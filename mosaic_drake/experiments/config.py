@@ -79,6 +79,7 @@ from ..core.modules import check_cost, wrap_angles
 from ..plants import PlantSpec, plant_spec
 from .priors import prior_spec
 from ..storage.files import path_kind
+from ..systems.noise import NOISE_SOURCES
 from .pool import max_workers
 
 #: The integration schemes a config takes: Drake's, but ``cenic`` (it needs a ``MultibodyPlant``
@@ -607,6 +608,9 @@ class SwingUpConfig(Config):
             a list of floats; None: the plant's default (θ1 = π/6 at rest).
         noise: add torque noise N(0, dt) per tick (Appendix 1).
         noise_std: its standard deviation [N·m] when not the paper's √dt; None: √dt.
+        noise_source: where its standard normals come from: ``"drake"`` (Drake's ``RandomSource``, the
+            default) or ``"numpy"`` (``numpy.random.default_rng(seed)``, the batched engine's draws for the
+            same seed, so a noisy run can be compared with the batched engine's trial of that seed).
         seed: the noise seed (same seed, same run).
         torque_limit: optional |u| limit [N·m]; the paper has none.
         simulator: Drake's ``SimulatorConfig``: any of Drake's schemes, fixed step (a step dividing dt;
@@ -625,6 +629,7 @@ class SwingUpConfig(Config):
     initial_state: Optional[list[float]] = None
     noise: bool = True
     noise_std: Optional[float] = None
+    noise_source: str = "drake"
     seed: int = 0
     torque_limit: Optional[float] = None
     simulator: SimulatorConfig = field(default_factory=default_simulator)
@@ -647,6 +652,9 @@ class SwingUpConfig(Config):
         self.initial_state = _start("initial_state", spec, self.initial_state)
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
+        if self.noise_source not in NOISE_SOURCES:
+            raise InvalidParameterError("noise_source", f"noise_source must be one of {', '.join(NOISE_SOURCES)}, "
+                                                        f"got {self.noise_source!r}.")
         self.seed = check_seed("seed", self.seed)
         if self.torque_limit is not None:
             self.torque_limit = check_range("torque_limit", self.torque_limit, 1e-9, 1e9)

@@ -241,7 +241,8 @@ def MakeSwingUpDiagram(
     torque_input = plant.get_input_port(0)
     noise = None
     if config.noise:
-        noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt, std=config.noise_std)
+        noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt, std=config.noise_std,
+                               source=config.noise_source, ticks=int(round(config.duration / config.dt)))
         torque_input = noise.command_input
     controller = AddMosaicController(
         builder, plant_state=state, plant_torque=torque_input, modules=modules, dt=config.dt,

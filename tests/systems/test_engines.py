@@ -105,3 +105,35 @@ def test_the_acrobot_alone_agrees_to_the_last_bits_early_from_every_start():
         single, batched = _both("acrobot", dataclasses.replace(learner, duration=1.0), "none")
         gap = np.abs(batched.states - single.x).max(axis=1)
         assert gap[:EARLY].max() < 1e-12, (theta1, gap[:EARLY])
+
+
+def _noisy_pair(name, seed, source, duration):
+    """One noisy trial of seed ``seed`` on both engines, the per-trial one drawing its noise from
+    ``source`` (the batched engine draws numpy.random.default_rng(seed))."""
+    spec = plant_spec(name)
+    start = (0.0, 0.3, 0.0, 0.0) if name == "cartpole" else None
+    learner = dataclasses.replace(_learner(name, start), noise=True, noise_source=source, duration=duration)
+    single = SwingUpRunner(learner).run(seed=seed)
+    trial = BatchTrial(modules=tuple(spec.modules(learner.R)), x0=tuple(learner.initial()), seed=seed,
+                       sigma=learner.sigma, epsilon=learner.epsilon, torque_limit=learner.torque_limit,
+                       noise_std=learner.noise_std)
+    batched, = run_batch([trial], plant=name, success=learner.success, dt=learner.dt, duration=learner.duration,
+                         states=True, symbols=True, min_symbol_duration=learner.min_symbol_duration)
+    return single, batched, np.abs(batched.states - single.x).max(axis=1)
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_with_the_batched_engines_noise_the_engines_give_the_same_noisy_run(name):
+    """The per-trial diagram with noise_source="numpy" draws the batched engine's noise for the same seed:
+    the noisy runs then agree as the noise-free ones do (whole runs of the pendulum and the cart-pole, the
+    chaotic acrobot's first ticks); with Drake's RandomSource they part at once."""
+    for seed in (0, 1):
+        if name == "acrobot":
+            single, batched, gap = _noisy_pair(name, seed, "numpy", 1.0)
+            assert gap[:EARLY].max() < 1e-12, gap[:EARLY]
+        else:
+            single, batched, gap = _noisy_pair(name, seed, "numpy", 12.0)
+            assert gap.max() < 1e-4, f"the states part by {gap.max():.2e} at tick {gap.argmax()}"
+            assert _outcome(batched) == _outcome(single)
+        _, _, other = _noisy_pair(name, seed, "drake", 1.0)
+        assert other[:EARLY].max() > 1e-6  # another noise stream: another run from the first ticks
