@@ -405,6 +405,7 @@ class _CompiledTick(_Tick):
         self._step_arguments = (self.dt, self.exact, self._model, self._layout, self._settings, self._prior_arrays,
                                 self.noise, self._region, self._dominant, self._states, self.state_limit,
                                 self._parameters)
+        self.scheme = 1  # compiled.SCHEMES' number of the scheme step() takes (BatchedMosaic sets it)
 
     def derivative(self, x, u):
         out = np.empty(x.shape)
@@ -418,8 +419,8 @@ class _CompiledTick(_Tick):
 
     def step(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray, x_next: np.ndarray) -> None:
         """Tick k from x, then the trials' states one tick on into ``x_next`` (:func:`.compiled._step_kernel`:
-        Drake's fixed-step RK3 taken inside the kernel)."""
-        self._step(k, x, S, S_new, x_next, *self._step_arguments)
+        Drake's fixed-step RK3 or RK5 step taken inside the kernel)."""
+        self._step(k, x, S, S_new, x_next, *self._step_arguments, self.scheme)
 
     def tick(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray):
         xk, newly, frozen = self._kernels["_freeze"](x, S, self.FCODE, self.state_limit)
@@ -530,6 +531,8 @@ class BatchedMosaic(LeafSystem):
         #: Who steps the trials' states: "kernel" (the compiled kernel, one call a tick) or "simulator"
         #: (the Simulator's integrator, on continuous state).
         self.stepping = "kernel" if self.kernel == "compiled" and scheme in compiled.SCHEMES else "simulator"
+        if self.stepping == "kernel":
+            self.core.scheme = compiled.SCHEMES[scheme]
         nx, N = self.spec.nx, self.spec.N
         self._shape = (nx, N)
         if self.stepping == "kernel":

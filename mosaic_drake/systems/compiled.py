@@ -49,8 +49,9 @@ KERNELS = ("auto", "compiled", "numpy")
 #: The environment variable that gives ``kernel`` when a caller passes none (e.g. a sweep's batches).
 KERNEL_VARIABLE = "MOSAIC_DRAKE_KERNEL"
 #: The fixed-step schemes the compiled path can take its steps with itself, one step per tick
-#: (:func:`_step_kernel`): Drake's ``RungeKutta3Integrator``'s stages, in its order of operations.
-SCHEMES = ("runge_kutta3",)
+#: (:func:`_step_kernel`), and their numbers there: Drake's ``RungeKutta3Integrator``'s and
+#: ``RungeKutta5Integrator``'s stages, in their order of operations (:func:`_tableau`).
+SCHEMES = {"runge_kutta3": 1, "runge_kutta5": 2}
 _TWO_PI = 2.0 * np.pi
 
 
@@ -382,14 +383,35 @@ def _zero_frozen(out, S, FCODE):
                 out[j, t] = 0.0
 
 
+def _tableau(scheme, h):
+    """The explicit Runge–Kutta step of Drake's fixed-step integrator ``scheme`` (1: runge_kutta3, 2:
+    runge_kutta5) for the step h, as Drake's source computes its products with h: (the stages' terms'
+    coefficients, the stage each term takes, where each stage's terms start, the final sum's
+    coefficients and stages). Stage 0 is ẋ at x_0; stage s evaluates ẋ at x_0 + Σ coefficient·k_stage."""
+    if scheme == 1:  # RungeKutta3Integrator: x_a = x_0 + h/2·k1; x_b = x_0 − h·k1 + 2h·k_a; h6 = h/6
+        h6 = h / 6.0
+        return (np.array([h / 2, -h, 2 * h]), np.array([0, 0, 1]), np.array([0, 0, 1, 3]),
+                np.array([h6, 4 * h6, h6]), np.array([0, 1, 2]))
+    # RungeKutta5Integrator (Dormand–Prince): its a_ij·h, and b_i·h with b2 = 0 left out (the 7th
+    # derivative it evaluates feeds only the error estimate, which a fixed step does not use)
+    a = np.array([1.0 / 5,
+                  3.0 / 40, 9.0 / 40,
+                  44.0 / 45, -56.0 / 15, 32.0 / 9,
+                  19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729,
+                  9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656]) * h
+    index = np.array([0, 0, 1, 0, 1, 2, 0, 1, 2, 3, 0, 1, 2, 3, 4])
+    b = np.array([35.0 / 384, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84]) * h
+    return a, index, np.array([0, 0, 1, 3, 6, 10, 15]), b, np.array([0, 2, 3, 4, 5])
+
+
 def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, prior, noise, region, dominant,
-                 states, state_limit, parameters):
-    """Tick k, then one step of the trials' states over the tick, as Drake's fixed-step
-    ``RungeKutta3Integrator`` takes it between the event times k·dt and (k + 1)·dt: h = (k + 1)·dt − k·dt
-    (which is dt only to rounding), k1 at x_0, ka at x_0 + h/2·k1, kb at x_0 − h·k1 + 2h·ka, and
-    x_1 = x_0 + h/6·k1 + 4h/6·ka + h/6·kb, each sum added term by term in that order, under the torque the
-    tick applied, ẋ = 0 for the trials that have failed. ``rates`` is the plant's compiled derivative (one compiled variant per plant). Writes
-    S_new and x_next; returns whether a trial failed at this tick."""
+                 states, state_limit, parameters, scheme):
+    """Tick k, then one step of the trials' states over the tick under the torque the tick applied, as
+    Drake's fixed-step integrator ``scheme`` (:func:`_tableau`) takes it between the event times k·dt and
+    (k + 1)·dt: h = (k + 1)·dt − k·dt (dt only to rounding), each stage's state x_0 + Σ c·k added term by
+    term in Drake's order, ẋ = 0 for the trials that have failed. ``rates`` is the plant's compiled
+    derivative (one compiled variant per plant). Writes S_new and x_next; returns whether a trial failed
+    at this tick."""
     FCODE, UAPP = layout[7], layout[1]
     xk, newly, frozen = _freeze(x, S, FCODE, state_limit)
     nx, N = xk.shape
@@ -400,23 +422,27 @@ def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, pri
                  dominant, states)
     u = S_new[UAPP]
     h = (k + 1) * dt - k * dt  # the step Drake's Simulator takes between the ticks' event times k·dt
-    h6 = h / 6.0
-    k1, ka, kb, xs = np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N))
-    rates(xk, u, parameters, k1)
-    _zero_frozen(k1, S_new, FCODE)
-    for j in range(nx):
-        for t in range(N):
-            xs[j, t] = xk[j, t] + (h / 2) * k1[j, t]
-    rates(xs, u, parameters, ka)
-    _zero_frozen(ka, S_new, FCODE)
-    for j in range(nx):
-        for t in range(N):
-            xs[j, t] = (xk[j, t] + (-h) * k1[j, t]) + (2 * h) * ka[j, t]
-    rates(xs, u, parameters, kb)
-    _zero_frozen(kb, S_new, FCODE)
-    for j in range(nx):
-        for t in range(N):
-            x_next[j, t] = ((xk[j, t] + h6 * k1[j, t]) + (4 * h6) * ka[j, t]) + h6 * kb[j, t]
+    a, a_stage, start, b, b_stage = _tableau(scheme, h)
+    stages = start.shape[0] - 1
+    slopes, xs = np.empty((stages, nx, N)), np.empty((nx, N))
+    for s in range(stages):
+        state = xk
+        if s > 0:
+            xs[:] = xk
+            for m in range(start[s], start[s + 1]):  # term by term, each over every number at once
+                c, slope = a[m], slopes[a_stage[m]]
+                for j in range(nx):
+                    for t in range(N):
+                        xs[j, t] = xs[j, t] + c * slope[j, t]
+            state = xs
+        rates(state, u, parameters, slopes[s])
+        _zero_frozen(slopes[s], S_new, FCODE)
+    x_next[:] = xk
+    for m in range(b.shape[0]):
+        c, slope = b[m], slopes[b_stage[m]]
+        for j in range(nx):
+            for t in range(N):
+                x_next[j, t] = x_next[j, t] + c * slope[j, t]
     return newly.any()
 
 
@@ -431,7 +457,7 @@ def kernels() -> dict:
         namespace.update({name: tick_functions()[name] for name in (
             "residuals", "module_torques", "squared_errors", "brief_average", "logits", "softmax", "mixed_torque",
             "clip_torque")})
-        for name in ("_mod_two_pi", "_wrap", "_freeze", "_differences", "_inside", "_zero_frozen"):
+        for name in ("_mod_two_pi", "_wrap", "_freeze", "_differences", "_inside", "_zero_frozen", "_tableau"):
             namespace[name] = compile_source(globals()[name], namespace)
         namespace["_tick_kernel"] = compile_source(_tick_kernel, namespace)
         _KERNELS = namespace

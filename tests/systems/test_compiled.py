@@ -202,9 +202,9 @@ def test_on_the_compiled_path_an_infinite_torque_fails_the_trial_at_once(monkeyp
     assert result.error and "torque became non-finite at t = 0.00 s" in result.error, result
 
 
-def _simulate(system, ticks):
+def _simulate(system, ticks, scheme="runge_kutta3"):
     simulator = Simulator(system)
-    ApplySimulatorConfig(default_simulator(system.dt), simulator)
+    ApplySimulatorConfig(default_simulator(system.dt, scheme), simulator)
     simulator.get_mutable_integrator().set_fixed_step_mode(True)
     system.SetInitialState(simulator.get_mutable_context())
     simulator.Initialize()
@@ -225,18 +225,20 @@ def test_the_kernel_takes_the_steps_only_for_a_scheme_it_has():
         return BatchedMosaic(_trials(1, 0), [], plant=ACROBOT, success=SuccessRegion(), dt=0.01, ticks=10,
                              kernel=kernel, scheme=scheme).stepping
 
-    assert stepping("compiled", "runge_kutta3") == "kernel"
-    assert stepping("compiled", "runge_kutta5") == stepping("compiled", None) == "simulator"
+    assert stepping("compiled", "runge_kutta3") == stepping("compiled", "runge_kutta5") == "kernel"
+    assert stepping("compiled", "runge_kutta2") == stepping("compiled", None) == "simulator"
     assert stepping("numpy", "runge_kutta3") == "simulator"  # the reference keeps Drake's integrator
 
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("compiled")
 @needs_numba
+@pytest.mark.parametrize("scheme", ["runge_kutta3", "runge_kutta5"])
 @pytest.mark.parametrize("name", ["acrobot", "pendulum", "cartpole"])
-def test_the_kernels_steps_are_drakes_runge_kutta3(table, name):
-    """The same compiled ticks, stepped once by Drake's RungeKutta3Integrator on continuous state and once
-    inside the kernel: the same states to rounding over a second (the acrobot's chaos has not yet grown)."""
+def test_the_kernels_steps_are_drakes_integrators(table, name, scheme):
+    """The same compiled ticks, stepped once by Drake's fixed-step integrator on continuous state and once
+    inside the kernel: the same states to rounding over a second (the acrobot's chaos has not yet grown;
+    on the machine that wrote this, to the bit)."""
     spec = plant_spec(name)
     if name == "acrobot":
         trials, tables = _trials(12, 8), [table]
@@ -244,10 +246,10 @@ def test_the_kernels_steps_are_drakes_runge_kutta3(table, name):
         trials, tables = [BatchTrial(modules=tuple(spec.modules(spec.default_R)), x0=spec.default_initial_state,
                                      seed=s) for s in range(3)], []
     results = {}
-    for scheme in ("runge_kutta3", None):
+    for stepped_by in (scheme, None):
         system = BatchedMosaic(trials, tables, plant=spec, success=SuccessRegion(), dt=0.01, ticks=100,
-                               kernel="compiled", scheme=scheme, record_states=True)
-        results[system.stepping] = _simulate(system, 100)
+                               kernel="compiled", scheme=stepped_by, record_states=True)
+        results[system.stepping] = _simulate(system, 100, scheme)
     ours, drakes = results["kernel"], results["simulator"]
     scale = np.abs(drakes["states"]).max()
     assert np.abs(ours["states"] - drakes["states"]).max() <= 1e-10 * scale
@@ -260,7 +262,7 @@ def test_the_kernels_steps_are_drakes_runge_kutta3(table, name):
 @needs_numba
 def test_run_batch_leaves_other_schemes_and_steps_to_drakes_integrator(monkeypatch):
     trials = _trials(3, 9)
-    for config in (SimulatorConfig(integration_scheme="runge_kutta5", max_step_size=0.01, use_error_control=False),
+    for config in (SimulatorConfig(integration_scheme="runge_kutta2", max_step_size=0.01, use_error_control=False),
                    SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.005, use_error_control=False)):
         ours = _run(monkeypatch, "compiled", trials, duration=1.0, simulator=config, states=True)
         reference = _run(monkeypatch, "numpy", trials, duration=1.0, simulator=config, states=True)
