@@ -84,33 +84,27 @@ def compile_source(function, namespace: dict, variant: str = ""):
     return _numba().njit(cache=True, error_model="numpy")(rebound)
 
 
-def _min0_loop(a):
-    """a.min(axis=0) of an (n, N) array as numpy's sequential np.minimum gives it: a NaN propagates, and
-    of two equal entries (0.0 and −0.0) the later one is kept."""
+def _extreme0_loop(a, larger):
+    """a.max(axis=0) (``larger``) or a.min(axis=0) of an (n, N) array as numpy's sequential np.maximum or
+    np.minimum gives it: a NaN propagates, and of two equal entries (0.0 and −0.0) the later one is kept."""
     n, N = a.shape
     m = np.empty(N)
     for t in range(N):
         v = a[0, t]
         for i in range(1, n):
             w = a[i, t]
-            if not (v < w or np.isnan(v)):
+            if not ((v > w if larger else v < w) or np.isnan(v)):
                 v = w
         m[t] = v
     return m
+
+
+def _min0_loop(a):
+    return _extreme0_loop(a, False)
 
 
 def _max0_loop(a):
-    """a.max(axis=0), as :func:`_min0_loop`."""
-    n, N = a.shape
-    m = np.empty(N)
-    for t in range(N):
-        v = a[0, t]
-        for i in range(1, n):
-            w = a[i, t]
-            if not (v > w or np.isnan(v)):
-                v = w
-        m[t] = v
-    return m
+    return _extreme0_loop(a, True)
 
 
 def _ordered_sum_loop(terms):
@@ -147,6 +141,7 @@ def tick_functions() -> dict:
     global _TICK
     if _TICK is None:
         namespace = dict(vars(_tick_module))
+        namespace["_extreme0_loop"] = compile_source(_extreme0_loop, namespace)
         namespace["_min0"] = compile_source(_min0_loop, namespace)
         namespace["_max0"] = compile_source(_max0_loop, namespace)
         namespace["_add_product"] = compile_source(_add_product_loop, namespace)
@@ -383,17 +378,13 @@ def _zero_frozen(out, S, FCODE):
                 out[j, t] = 0.0
 
 
-def _tableau(scheme, h):
-    """The explicit Runge–Kutta step of Drake's fixed-step integrator ``scheme`` (1: runge_kutta3, 2:
-    runge_kutta5) for the step h, as Drake's source computes its products with h: (the stages' terms'
-    coefficients, the stage each term takes, where each stage's terms start, the final sum's
-    coefficients and stages). Stage 0 is ẋ at x_0; stage s evaluates ẋ at x_0 + Σ coefficient·k_stage."""
-    if scheme == 1:  # RungeKutta3Integrator: x_a = x_0 + h/2·k1; x_b = x_0 − h·k1 + 2h·k_a; h6 = h/6
-        h6 = h / 6.0
-        return (np.array([h / 2, -h, 2 * h]), np.array([0, 0, 1]), np.array([0, 0, 1, 3]),
-                np.array([h6, 4 * h6, h6]), np.array([0, 1, 2]))
-    # RungeKutta5Integrator (Dormand–Prince): its a_ij·h, and b_i·h with b2 = 0 left out (the 7th
-    # derivative it evaluates feeds only the error estimate, which a fixed step does not use)
+def _tableau(h):
+    """Drake's fixed-step ``RungeKutta5Integrator`` (Dormand–Prince) for the step h, as its source computes
+    its products with h: (the stages' terms' coefficients a_ij·h, the stage each term takes, where each
+    stage's terms start, the final sum's b_i·h and their stages). Stage 0 is ẋ at x_0; stage s evaluates
+    ẋ at x_0 + Σ a_ij·h·k_j, added term by term."""
+    # b2 = 0 is left out, as Drake does; so is the 7th derivative it evaluates, which feeds only the error
+    # estimate (a fixed step does not use it)
     a = np.array([1.0 / 5,
                   3.0 / 40, 9.0 / 40,
                   44.0 / 45, -56.0 / 15, 32.0 / 9,
@@ -404,12 +395,36 @@ def _tableau(scheme, h):
     return a, index, np.array([0, 0, 1, 3, 6, 10, 15]), b, np.array([0, 2, 3, 4, 5])
 
 
+def _runge_kutta3(xk, u, S_new, FCODE, parameters, h, x_next):
+    """One step of Drake's fixed-step ``RungeKutta3Integrator``: k1 at x_0, ka at x_0 + h/2·k1, kb at
+    x_0 − h·k1 + 2h·ka, and x_1 = x_0 + h/6·k1 + 4h/6·ka + h/6·kb with h6 = h/6, each sum added term by
+    term in that order."""
+    nx, N = xk.shape
+    h6 = h / 6.0
+    k1, ka, kb, xs = np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N)), np.empty((nx, N))
+    rates(xk, u, parameters, k1)
+    _zero_frozen(k1, S_new, FCODE)
+    for j in range(nx):
+        for t in range(N):
+            xs[j, t] = xk[j, t] + (h / 2) * k1[j, t]
+    rates(xs, u, parameters, ka)
+    _zero_frozen(ka, S_new, FCODE)
+    for j in range(nx):
+        for t in range(N):
+            xs[j, t] = (xk[j, t] + (-h) * k1[j, t]) + (2 * h) * ka[j, t]
+    rates(xs, u, parameters, kb)
+    _zero_frozen(kb, S_new, FCODE)
+    for j in range(nx):
+        for t in range(N):
+            x_next[j, t] = ((xk[j, t] + h6 * k1[j, t]) + (4 * h6) * ka[j, t]) + h6 * kb[j, t]
+
+
 def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, prior, noise, region, dominant,
                  states, state_limit, parameters, scheme):
     """Tick k, then one step of the trials' states over the tick under the torque the tick applied, as
-    Drake's fixed-step integrator ``scheme`` (:func:`_tableau`) takes it between the event times k·dt and
-    (k + 1)·dt: h = (k + 1)·dt − k·dt (dt only to rounding), each stage's state x_0 + Σ c·k added term by
-    term in Drake's order, ẋ = 0 for the trials that have failed. ``rates`` is the plant's compiled
+    Drake's fixed-step integrator ``scheme`` (1: :func:`_runge_kutta3`, 2: RK5 by :func:`_tableau`) takes
+    it between the event times k·dt and (k + 1)·dt: h = (k + 1)·dt − k·dt (dt only to rounding), each
+    stage's state x_0 + Σ c·k added term by term in Drake's order, ẋ = 0 for the trials that have failed. ``rates`` is the plant's compiled
     derivative (one compiled variant per plant). Writes S_new and x_next; returns whether a trial failed
     at this tick."""
     FCODE, UAPP = layout[7], layout[1]
@@ -422,7 +437,10 @@ def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, pri
                  dominant, states)
     u = S_new[UAPP]
     h = (k + 1) * dt - k * dt  # the step Drake's Simulator takes between the ticks' event times k·dt
-    a, a_stage, start, b, b_stage = _tableau(scheme, h)
+    if scheme == 1:
+        _runge_kutta3(xk, u, S_new, FCODE, parameters, h, x_next)
+        return newly.any()
+    a, a_stage, start, b, b_stage = _tableau(h)
     stages = start.shape[0] - 1
     slopes, xs = np.empty((stages, nx, N)), np.empty((nx, N))
     for s in range(stages):
@@ -481,5 +499,7 @@ def plant_step(plant):
         digest = hashlib.sha256(source.encode()).hexdigest()[:12]
         namespace = dict(kernels())
         namespace["rates"] = compiled[0]
-        _STEPS[key] = compile_source(_step_kernel, namespace, variant=f"{loop.__name__}_{digest}")
+        variant = f"{loop.__name__}_{digest}"
+        namespace["_runge_kutta3"] = compile_source(_runge_kutta3, namespace, variant=variant)
+        _STEPS[key] = compile_source(_step_kernel, namespace, variant=variant)
     return _STEPS[key]
