@@ -217,8 +217,8 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
         return {"params": _params(reading), "claims": scored, "score": 0, "error": str(exc), "teachers": {},
                 "cells": {}}
     prior = prior_spec(settings.prior)
-    observations = {(teacher_R, R): observe_batched(teachers[teacher_R][0], config=ObserveConfig(R=R),
-                                                    modules=modules[R])
+    observations = {(teacher_R, R): observe_batched(teachers[teacher_R][0], modules=modules[R],
+                                                    config=ObserveConfig(plant=settings.plant, R=R))
                     for teacher_R, R in imitated}
     forms = {pair: prior.batch(prior.payload(observation, dt=PAPER_DT, min_symbol_duration=0.1))
              for pair, observation in observations.items()}

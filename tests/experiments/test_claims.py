@@ -248,3 +248,21 @@ def test_fig7s_second_learner_runs_as_the_paper_runs_it():
     assert not claim.scored and claim.plant == "acrobot" and "0.0035" in claim.sentence
     assert {(c.R, c.teacher_R, c.start[0]) for c in claim.cells} == {(0.0035, None, math.pi / 12),
                                                                     (0.0035, 0.002, math.pi / 12)}
+
+
+def test_a_claim_with_imitation_is_scored_on_another_plant(only_these_claims, tmp_path):
+    """The pendulum imitating its own teacher: the study observes that teacher with the pendulum's modules
+    (it once observed with the acrobot's and refused the teacher)."""
+    from mosaic_drake.experiments.claims import Cell, Claim, register_claim
+    from mosaic_drake.experiments.study import LITERAL, StudySettings, run_study
+    from mosaic_drake.plants import plant_spec
+
+    R = plant_spec("pendulum").default_R
+    imitating = Cell(R=R, teacher_R=R)
+    register_claim(Claim("pendulum-imitates", "the pendulum imitating its teacher swings up", (imitating,),
+                         lambda evidence: {"holds": evidence.rate(imitating)["rate"] > 0.5}, plant="pendulum"))
+    study = run_study([LITERAL], StudySettings(plant="pendulum", trials=2, duration=10.0), tmp_path, workers=1)
+    reading, = study["readings"]
+    assert "error" not in reading, reading.get("error")
+    assert [c["id"] for c in reading["claims"]] == ["pendulum-imitates"]
+    assert reading["cells"][imitating.on(plant_spec("pendulum")).label()]["trials"] == 2
