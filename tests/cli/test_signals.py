@@ -29,7 +29,7 @@ CASES = [
     (SWEEP, "mosaic_drake.experiments.pool:run_tasks", 0.5, signal.SIGINT),
     (SWEEP, "mosaic_drake.experiments.sweep:write_sweep", 1.0, signal.SIGTERM),
     (STUDY, "mosaic_drake.experiments.study:_teacher", 0.0, signal.SIGTERM),
-    (STUDY, "mosaic_drake.experiments.observe:observe", 0.0, signal.SIGINT),
+    (STUDY, "mosaic_drake.experiments.observe:observe_batched", 0.0, signal.SIGINT),
     (STUDY, "mosaic_drake.experiments.study:_batch", 0.5, signal.SIGTERM),
     (STUDY, "mosaic_drake.experiments.study:report_markdown", 1.0, signal.SIGINT),
     (IMITATE, "mosaic_drake.experiments.observe:observe", 0.0, signal.SIGINT),
