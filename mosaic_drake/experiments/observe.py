@@ -19,7 +19,7 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, Vector
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import InvalidParameterError, SimulationFailedError, check_ticks
-from ..core.modules import Module, check_modules
+from ..core.modules import Module, check_modules, wrap_angles
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
 from ..core.tick import (
@@ -221,12 +221,10 @@ def observe_batched(
         raise InvalidParameterError("modules", "the batched observation takes modules of one input (nu = 1).")
     x = teacher.x[:ticks].T  # (nx, ticks): tick k on the trials axis
     previous = np.concatenate([x_before[:, None], x[:, :-1]], axis=1)
-    angles = list(modules[0].angle_indices)
+    xi = np.array([m.x for m in modules])  # (n, nx)
 
-    def wrapped(v):
-        d = v[None] - np.array([m.x for m in modules])[:, :, None]  # (n, nx, ticks)
-        d[:, angles] = np.pi - np.mod(np.pi - d[:, angles], 2.0 * np.pi)
-        return d
+    def wrapped(v):  # wrap(v − x_i) per module, (n, nx, ticks)
+        return wrap_angles(v.T[None] - xi[:, None, :], modules[0].angle_indices).transpose(0, 2, 1)
 
     along = lambda a: np.broadcast_to(a[..., None], a.shape + (ticks,))  # noqa: E731  one module per tick
     arrays = module_arrays(along(np.array([m.A for m in modules])), along(np.array([m.B[:, 0] for m in modules])),
