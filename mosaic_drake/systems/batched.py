@@ -76,6 +76,7 @@ from ..core.tick import (
     symbolic_predict,
     symbolic_update,
 )
+from .noise import standard_normals
 
 #: How the errors measure ẋ (see :class:`BatchedMosaic`).
 LOOP_BREAKS = ("midpoint", "exact")
@@ -206,7 +207,7 @@ class _Tick:
         self.prior = np.ascontiguousarray(np.transpose(spec.prior_tables, (1, 2, 0)))  # (T, n, tables)
         self.noise = np.empty((ticks + 1, N))
         for j in range(N):
-            self.noise[:, j] = spec.noise_std[j] * np.random.default_rng(spec.seed[j]).standard_normal(ticks + 1)
+            self.noise[:, j] = spec.noise_std[j] * standard_normals(spec.seed[j], ticks)
         self.dominant = np.zeros((ticks, N), dtype=np.int8) if record_dominant else None
         self.states = np.zeros((ticks, nx, N)) if record_states else None
         self.angles = frozenset(spec.angle_indices)
@@ -286,7 +287,7 @@ class _Tick:
     def tick(self, k: int, x: np.ndarray, S: np.ndarray, S_new: np.ndarray):
         """Tick k at state x (nx, N): writes S_new; returns (the state to go on from, whether a trial
         failed just now and that state differs from x: its last finite state)."""
-        n, nx, N, spec = self.n, self.nx, self.N, self.spec
+        n, nx, spec = self.n, self.nx, self.spec
         with np.errstate(all="ignore"):  # a diverging trial is caught below, alone
             failed = S[self.FCODE] != 0
             newly = self._broken(x) & ~failed

@@ -30,6 +30,12 @@ from .wiring import check_name, check_wiring
 NOISE_SOURCES = ("drake", "numpy")
 
 
+def standard_normals(seed: int, ticks: int) -> np.ndarray:
+    """The noise stream of seed ``seed`` on numpy's generator: ``ticks + 1`` standard normals, w_k for
+    tick k. The batched engine's trials and :class:`NoiseTable` both draw it."""
+    return np.random.default_rng(seed).standard_normal(ticks + 1)
+
+
 class NoiseTable(LeafSystem):
     """A standard normal w_k per tick, held over [t_k, t_k + dt): entry k of a table the context holds
     (a numeric parameter), by default numpy's ``default_rng(seed).standard_normal(ticks + 1)``.
@@ -62,8 +68,8 @@ class NoiseTable(LeafSystem):
         discrete_state.get_mutable_vector(self._held).SetAtIndex(0, table.GetAtIndex(k))
 
     def seed(self, context: Context, seed: int) -> None:
-        """The table of ``seed``: numpy's ``default_rng(seed).standard_normal(ticks + 1)``."""
-        self.SetTable(context, np.random.default_rng(check_seed("seed", seed)).standard_normal(self.ticks + 1))
+        """The table of ``seed``: :func:`standard_normals`, the batched engine's draws."""
+        self.SetTable(context, standard_normals(check_seed("seed", seed), self.ticks))
 
     def SetTable(self, context: Context, table) -> None:
         """Any finite table of ``ticks + 1`` standard normals (or other values) for this context."""
