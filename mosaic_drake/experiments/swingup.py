@@ -30,6 +30,7 @@ from ..core.errors import (
     check_finite_array,
     check_positive,
     check_seed,
+    check_ticks,
 )
 from ..core.modules import Module, check_modules
 from ..core.responsibility import log_responsibility
@@ -242,7 +243,8 @@ def MakeSwingUpDiagram(
     noise = None
     if config.noise:
         noise = AddTorqueNoise(builder, torque_input=torque_input, dt=config.dt, std=config.noise_std,
-                               source=config.noise_source, ticks=int(round(config.duration / config.dt)))
+                               source=config.noise_source,
+                               ticks=check_ticks("duration", config.duration, config.dt))
         torque_input = noise.command_input
     controller = AddMosaicController(
         builder, plant_state=state, plant_torque=torque_input, modules=modules, dt=config.dt,
