@@ -30,14 +30,18 @@ from mosaic_drake.experiments.config import (
 from mosaic_drake.experiments.guard import STATE_BOUND, install_divergence_guard, step_budget
 from mosaic_drake.experiments.swingup import MakeSwingUpDiagram, SwingUpRunner
 
-SCENARIO = """\
-R: 0.001
-seed: 3
-duration: 20
-initial_state: [0.5236, 0, 0, 0]
-success: {angle: 0.2}
-simulator: {integration_scheme: runge_kutta5}
-"""
+def _documented_scenario() -> str:
+    """The example scenario of experiments/config.py's docstring (after ``# swingup.yaml``), so the
+    example the documentation shows is the one these tests load."""
+    import textwrap
+
+    from mosaic_drake.experiments import config
+
+    block = config.__doc__.split("# swingup.yaml\n", 1)[1].split("\n\n", 1)[0]
+    return textwrap.dedent(block) + "\n"
+
+
+SCENARIO = _documented_scenario()
 
 ERROR_CONTROLLED = SimulatorConfig(integration_scheme="runge_kutta3", use_error_control=True, accuracy=1e-6)
 
