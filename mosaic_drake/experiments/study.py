@@ -171,12 +171,15 @@ def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> l
                      simulator=default_simulator(scheme=reading.integrator), loop_break=reading.loop_break, **kw)
 
 
-def _teacher_config(reading: Reading, settings: StudySettings, R: float) -> SwingUpConfig:
-    """The teacher candidates' swing-up under the reading: torque cost R from the reading's teacher start."""
+def swingup_config(reading: Reading, settings: StudySettings, R: float, initial_state=None) -> SwingUpConfig:
+    """A single swing-up under the reading: torque cost R from ``initial_state`` (None: the reading's
+    teacher start), as the teacher candidates run it."""
     spec = plant_spec(settings.plant)
+    if initial_state is None:
+        initial_state = reading.start(spec.default_initial_state, reading.teacher_start)
     return SwingUpConfig(plant=settings.plant, R=R, sigma=reading.sigma, epsilon=reading.epsilon,
                          torque_limit=reading.torque_limit, duration=settings.duration,
-                         initial_state=list(reading.start(spec.default_initial_state, reading.teacher_start)),
+                         initial_state=[float(v) for v in initial_state],
                          noise=reading.noise != "none",
                          noise_std=reading.noise_std(PAPER_DT) if reading.noise != "none" else None,
                          simulator=default_simulator(scheme=reading.integrator), success=reading.region())
@@ -186,7 +189,7 @@ def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tu
     """The torque-cost-R teacher under the reading: :func:`~mosaic_drake.experiments.teachers.select_teacher`
     over seeds 10000 to 10000 + ``candidates`` − 1 on the batched engine, by the reading's rule (the
     first good candidate, or the median one); the others are named in the info's ``skipped``."""
-    choice = select_teacher(_teacher_config(reading, settings, R), [10_000 + s for s in range(settings.candidates)],
+    choice = select_teacher(swingup_config(reading, settings, R), [10_000 + s for s in range(settings.candidates)],
                             engine="batched", rule=reading.teacher, modules=modules[R],
                             loop_break=reading.loop_break, hint=f"under {reading}")
     return choice.teacher, {"R": R, "seed": choice.seed, "time_to_goal": choice.time_to_goal,

@@ -6,7 +6,7 @@ import pytest
 
 from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.experiments.claims import REGISTRY, Cell, Claim
-from mosaic_drake.experiments.study import Reading, StudySettings, _teacher_config, _trial, run_reading
+from mosaic_drake.experiments.study import Reading, StudySettings, swingup_config, _trial, run_reading
 from mosaic_drake.plants import plant_spec
 
 ACROBOT = plant_spec("acrobot")
@@ -32,8 +32,8 @@ def test_learner_start_moves_the_cells_that_name_no_start_and_only_them():
 
 
 def test_teacher_start_moves_the_teachers_start():
-    assert _teacher_config(Reading(), SETTINGS, 0.001).initial()[0] == pytest.approx(math.pi / 6)
-    moved = _teacher_config(Reading(teacher_start=math.pi / 12), SETTINGS, 0.001).initial()
+    assert swingup_config(Reading(), SETTINGS, 0.001).initial()[0] == pytest.approx(math.pi / 6)
+    moved = swingup_config(Reading(teacher_start=math.pi / 12), SETTINGS, 0.001).initial()
     assert list(moved) == [math.pi / 12, 0.0, 0.0, 0.0]
 
 
@@ -41,7 +41,7 @@ def test_teacher_start_moves_the_teachers_start():
 def test_noise_sets_the_torque_noise_of_learners_and_teachers(noise, std):
     reading = Reading(noise=noise)
     assert _trial((), (0.0,) * 4, 0, reading).noise_std == pytest.approx(std, rel=1e-15)
-    teacher = _teacher_config(reading, SETTINGS, 0.001)
+    teacher = swingup_config(reading, SETTINGS, 0.001)
     assert (teacher.noise_std if teacher.noise else 0.0) == pytest.approx(std, rel=1e-15)
 
 
