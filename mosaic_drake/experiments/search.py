@@ -29,6 +29,7 @@ from typing import Callable, Optional
 
 from ..core.errors import InvalidParameterError, MosaicError, check_int
 from .claims import claim_ids
+from .paper_claims import PLANT
 from .study import LITERAL, Reading, StudySettings, run_study
 
 #: The readings' space: each field of :class:`~.study.Reading` and the values the search draws from.
@@ -137,10 +138,21 @@ def run_search(
             "confirm_trials": confirm_trials, "top": ranked}
 
 
-def search_report(search: dict) -> str:
+def search_report(search: dict, figures=None) -> str:
     """The search in words: the top readings re-run, every claim's numbers and intervals there, the best
-    margin each claim reached anywhere, and the claims no reading reproduces."""
+    margin each claim reached anywhere, and the claims no reading reproduces.
+
+    ``figures``: the top readings' mechanism figures, in rank order, as
+    :func:`~mosaic_drake.experiments.mechanisms.write_mechanism_figures` returns them; each is linked
+    under its reading by its file name (the report is written beside them). [] for a search of another
+    plant than the acrobot, which the report says has none; None (the default): no word of them.
+    """
     ids = claim_ids(search["readings"])
+    if figures is not None:
+        figures = [Path(f).name for f in figures]
+        if figures and len(figures) != len(search["top"]):
+            raise InvalidParameterError("figures", f"figures must be one per top reading ({len(search['top'])}), "
+                                                   f"got {len(figures)}.")
 
     def name(params) -> str:
         return ", ".join(f"{k}={v}" for k, v in params.items() if v != getattr(LITERAL, k)) or "literal"
@@ -149,8 +161,15 @@ def search_report(search: dict) -> str:
              f"{search['searched']} readings searched ({len(search['readings'])} distinct) at "
              f"{search['settings']['trials']} trials per cell; the best {len(search['top'])} re-run at "
              f"{search['confirm_trials']} trials per cell.", ""]
+    plant = search["settings"].get("plant", PLANT)
+    if figures == [] and plant != PLANT:
+        lines += [f"No mechanism figure: the runs of the paper's Figs. 6 and 7 are the {PLANT}'s, and this "
+                  f"search is of the {plant}.", ""]
     for rank, r in enumerate(search["top"], 1):
         lines += [f"## {rank}. {name(r['params'])}: {r['score']} of {len(ids)} claims", ""]
+        if figures:
+            lines += [f"![The mechanism under reading {rank}: θ1, θ2 and λ against t of Fig. 6's and "
+                      f"Fig. 7's runs]({figures[rank - 1]})", ""]
         if r.get("error"):
             lines += [f"No claim could be scored: {r['error']}", ""]
             continue
