@@ -698,10 +698,14 @@ def _interrupted(status: int) -> int:
 
 
 def _cmd_search(args, settings: StudySettings, out: Path) -> int:
+    from .experiments.mechanisms import figure_paths, write_mechanism_figures
+    from .experiments.paper_claims import PLANT
     from .experiments.search import STORAGE_NAME, run_search, search_report
 
     _check_outputs({f"--out ({name})": str(out / name) for name in ("search.json", "report.md", STORAGE_NAME,
                                                                    "readings/x.json", LOCK_NAME)}, {})
+    if settings.plant == PLANT:  # the top readings' figures: new paths, or figures of a search (rewritten)
+        figure_paths(out, args.top, "--out")
     _INTERRUPT.update(done=0, total=args.search, what="readings", kept=out / STORAGE_NAME)
 
     def progress(done, total):
@@ -717,14 +721,15 @@ def _cmd_search(args, settings: StudySettings, out: Path) -> int:
         except IncompleteRunError as exc:
             return _incomplete(exc, out / "readings", exc.total - exc.missing)
         atomic_write(out / "search.json", json.dumps(search, indent=1))
-        atomic_write(out / "report.md", search_report(search))
+        figures = write_mechanism_figures(search, out)
+        atomic_write(out / "report.md", search_report(search, figures=figures))
     if args.json:
         print(json.dumps({"top": search["top"]}))
         return 0
     best = search["top"][0]
     print(f"{search['searched']} readings searched; the best, {best['params']}, reproduces {best['score']} "
           f"claims at {args.confirm_trials} trials per cell.")
-    print(f"Wrote {out / 'search.json'}, {out / 'report.md'}")
+    print(f"Wrote {', '.join(str(path) for path in [out / 'search.json', out / 'report.md', *figures])}")
     return 0
 
 

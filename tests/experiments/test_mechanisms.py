@@ -198,3 +198,27 @@ def test_bad_input_is_refused_by_name(tmp_path):
         figure_paths(tmp_path, -1)
     assert info.value.parameter == "count"
 
+
+def test_the_command_line_refuses_a_users_file_at_a_figures_path_before_searching(tmp_path):
+    pytest.importorskip("optuna")
+    from ..cli.test_cli import cli
+
+    (tmp_path / "top_1.png").write_text("mine")
+    proc = cli("study", "--search", "1", "--top", "1", "--trials", "1", "--duration", "2", "--workers", "1",
+               "--out", str(tmp_path))
+    assert proc.returncode != 0 and "--out" in proc.stderr and "top_1.png" in proc.stderr, proc.stderr
+    assert (tmp_path / "top_1.png").read_text() == "mine"
+    assert not (tmp_path / "search.db").exists()  # refused before the search began
+
+
+def test_the_command_line_search_writes_and_links_the_figures(tmp_path):
+    pytest.importorskip("optuna")
+    from ..cli.test_cli import cli
+
+    proc = cli("study", "--search", "1", "--top", "1", "--confirm-trials", "1", "--trials", "1", "--duration", "2",
+               "--workers", "1", "--no-progress", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    figure = tmp_path / "top_1.png"
+    assert is_mechanism_figure(figure) and str(figure) in proc.stdout
+    report = (tmp_path / "report.md").read_text()
+    assert re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report) == ["top_1.png"]
