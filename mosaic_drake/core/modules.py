@@ -17,7 +17,7 @@ Drake systems for one trial, :class:`~mosaic_drake.systems.batched.BatchedMosaic
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.systems.controllers import LinearQuadraticRegulator
@@ -70,6 +70,7 @@ class Module:
         S: the Riccati solution P_i of (A, B, Q_lqr, R) (Eq. 16).
         flipped_joints: 1-based joints whose sign was flipped (Appendix 2).
         angle_indices: 0-based state entries wrapped in every difference x − x_i.
+        wrap: the :data:`WRAPS` convention that chose them from the plant's angles (``"all"``: as built).
     """
 
     index: int
@@ -84,6 +85,7 @@ class Module:
     S: np.ndarray
     flipped_joints: tuple[int, ...]
     angle_indices: tuple[int, ...]
+    wrap: str = "all"
 
     @property
     def num_states(self) -> int:
@@ -111,6 +113,32 @@ class Module:
             "flipped_joints": list(self.flipped_joints),
             "K": self.K[0].tolist() if self.num_inputs == 1 else self.K.tolist(),
         }
+
+
+#: Which angles the modules wrap in x − x_i, which the paper leaves open: ``"all"``, every angle the
+#: plant declares (as built); ``"last"``, only its last one (the acrobot's θ2; for a plant of one angle,
+#: the same as ``"all"``).
+WRAPS = ("all", "last")
+
+
+def wrapped_angles(angle_indices: Sequence[int], wrap: str) -> tuple:
+    """The state entries the :data:`WRAPS` convention ``wrap`` wraps, of a plant's ``angle_indices``."""
+    if wrap not in WRAPS:
+        raise InvalidParameterError("wrap", f"wrap must be one of {', '.join(WRAPS)}, got {wrap!r}.")
+    return tuple(angle_indices) if wrap == "all" else tuple(angle_indices[-1:])
+
+
+def with_wrap(modules, wrap: str) -> tuple:
+    """``modules`` (built wrapping every angle, or already under ``wrap``) under the :data:`WRAPS`
+    convention ``wrap``: the same modules with only :func:`wrapped_angles` wrapped."""
+    modules = check_modules(modules)
+    wrapped_angles((), wrap)  # checks the name
+    if all(m.wrap == wrap for m in modules):
+        return modules
+    if any(m.wrap != "all" for m in modules):
+        raise InvalidParameterError("wrap", f"modules under wrap {sorted({m.wrap for m in modules})} cannot be "
+                                            f"put under {wrap!r}: start from modules that wrap every angle.")
+    return tuple(replace(m, angle_indices=wrapped_angles(m.angle_indices, wrap), wrap=wrap) for m in modules)
 
 
 def check_modules(modules) -> tuple[Module, ...]:

@@ -15,7 +15,8 @@ The equations, in the order a tick computes them:
   from module i's operating point (:func:`residuals`, on the modules' numbers laid out by
   :func:`module_arrays`), and the controllers' torques u_i = −K_i·d_i (Eq. 13, :func:`module_torques`):
   the batched engine's; a single run's modules are Drake's own affine systems;
-* e_i = Σ_j r_ij² (Eq. 2), summed over j left to right (:func:`squared_errors`);
+* e_i = Σ_j r_ij² (Eq. 2), summed over j left to right, on the scale :data:`ERROR_SCALES` names
+  (:func:`squared_errors`);
 * E_i = a·E_i + (1 − a)·e_i with a = exp(−dt/ε) (Eq. 7 exactly discretized; a = 0: E = e, and the
   callers skip the step; :func:`brief_average`, a per trial by :func:`brief_average_decays`);
 * without a prior, z_i = (min_j E_j − E_i)·c with c = 1/2σ²; with log λ̂,
@@ -49,7 +50,22 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .errors import check_int
+from .errors import InvalidParameterError, check_int
+
+
+#: How the prediction errors are scaled, which the paper leaves open: ``"derivative"``, e on ẋ, as
+#: Eqs. 2 and 7 write it; ``"delta_x"``, e on the increment dt·ẋ a discrete-time model predicts (dt²·e);
+#: ``"normalized"``, each state component's r_ij² relative to the modules' mean of it that tick, so e
+#: has no unit (:func:`squared_errors`).
+ERROR_SCALES = ("derivative", "delta_x", "normalized")
+
+
+def error_scale(name: str, dt: float) -> tuple[float, bool]:
+    """(weight, normalized), :func:`squared_errors`' arguments, for an :data:`ERROR_SCALES` name at tick dt."""
+    if name not in ERROR_SCALES:
+        raise InvalidParameterError("error_scale", f"error_scale must be one of {', '.join(ERROR_SCALES)}, "
+                                                   f"got {name!r}.")
+    return (float(dt) * float(dt) if name == "delta_x" else 1.0), name == "normalized"
 
 
 def _sum(terms) -> str:
@@ -60,21 +76,34 @@ def _extreme(name: str, terms: list) -> str:
     return f"{name}({', '.join(terms)})" if len(terms) > 1 else terms[0]
 
 
-def tick_source(num_modules: int, num_states: int, num_inputs: int = 1, *, with_prior: bool = False) -> str:
+def tick_source(num_modules: int, num_states: int, num_inputs: int = 1, *, with_prior: bool = False,
+                weight: float = 1.0, normalized: bool = False) -> str:
     """The Python source of :func:`scalar_tick`'s function for these sizes.
 
     The function is ``tick(v, E, a, c, limit[, p])``: ``v`` the modules' [r_i; u_i] stacked (a list of
     n·(nx + nu) floats), ``E`` the previous averaged errors (read only when a != 0), ``a`` Eq. 7's decay,
     ``c`` = 1/2σ², ``limit`` the torque limit (inf: none), ``p`` the checked log λ̂. It returns
     ``(u, lam, E, finite)``; when ``finite`` is False, ``u`` is unclipped, for the error message.
+    ``weight`` and ``normalized``: the errors' scale, as :func:`squared_errors`'.
     """
     n = check_int("num_modules", num_modules, minimum=1)
     nx = check_int("num_states", num_states, minimum=1)
     nu = check_int("num_inputs", num_inputs, minimum=1)
     w = nx + nu
     e = [f"e{i}" for i in range(n)]
+    weight = float(weight)
+    if not (math.isfinite(weight) and weight > 0.0):
+        raise InvalidParameterError("weight", f"weight must be a finite number > 0, got {weight!r}.")
     lines = [f"def tick(v, E, a, c, limit{', p' if with_prior else ''}):"]
-    lines += [f"    e{i} = " + _sum(f"v[{i * w + j}] * v[{i * w + j}]" for j in range(nx)) for i in range(n)]
+    if normalized:  # k_j = 1/m_j, m_j the modules' mean of r_ij² (0: none errs)
+        lines += [f"    m{j} = (" + _sum(f"v[{i * w + j}] * v[{i * w + j}]" for i in range(n)) + f") / {n}"
+                  for j in range(nx)]
+        lines += [f"    k{j} = 1.0 / m{j} if m{j} > 0.0 else 0.0" for j in range(nx)]
+        terms = lambda i: [f"v[{i * w + j}] * v[{i * w + j}] * k{j}" for j in range(nx)]  # noqa: E731
+    else:
+        terms = lambda i: [f"v[{i * w + j}] * v[{i * w + j}]" for j in range(nx)]  # noqa: E731
+    scale = "" if weight == 1.0 else f" * {weight!r}"
+    lines += [f"    e{i} = " + (f"({_sum(terms(i))}){scale}" if scale else _sum(terms(i))) for i in range(n)]
     lines += ["    if a != 0.0:", "        b = 1.0 - a"]
     lines += [f"        e{i} = a * E[{i}] + b * e{i}" for i in range(n)]
     if with_prior:
@@ -97,11 +126,13 @@ def tick_source(num_modules: int, num_states: int, num_inputs: int = 1, *, with_
     return "\n".join(lines) + "\n"
 
 
-def scalar_tick(num_modules: int, num_states: int, num_inputs: int = 1, *, with_prior: bool = False) -> Callable:
+def scalar_tick(num_modules: int, num_states: int, num_inputs: int = 1, *, with_prior: bool = False,
+                weight: float = 1.0, normalized: bool = False) -> Callable:
     """The tick of the module docstring for these sizes, as a function of plain floats (see
     :func:`tick_source` for its arguments and results)."""
     namespace = {"exp": math.exp, "isfinite": math.isfinite, "INF": math.inf, "NEG_INF": -math.inf}
-    source = tick_source(num_modules, num_states, num_inputs, with_prior=with_prior)
+    source = tick_source(num_modules, num_states, num_inputs, with_prior=with_prior, weight=weight,
+                         normalized=normalized)
     exec(compile(source, f"<mosaic tick n={num_modules} nx={num_states} nu={num_inputs}>", "exec"), namespace)
     return namespace["tick"]
 
@@ -202,13 +233,31 @@ def module_torques(d: np.ndarray, m: ModuleArrays) -> np.ndarray:
     return -s
 
 
-def squared_errors(residuals: np.ndarray) -> np.ndarray:
-    """e_i = Σ_j r_ij² (Eq. 2): residuals (n, nx, N) → errors (n, N), j summed left to right."""
-    r = residuals[:, 0]
-    e = r * r
-    for j in range(1, residuals.shape[1]):
-        r = residuals[:, j]
-        e = e + r * r
+def squared_errors(residuals: np.ndarray, weight=1.0, normalized=False) -> np.ndarray:
+    """e_i = w·Σ_j r_ij² (Eq. 2): residuals (n, nx, N) → errors (n, N), j summed left to right.
+
+    ``weight`` w scales every error (:data:`ERROR_SCALES`' ``"delta_x"``: w = dt², the error of the
+    increment dt·ẋ); w = 1 multiplies nothing. ``normalized``: each term r_ij² is divided by the modules'
+    mean of it that tick, m_j = (Σ_i r_ij²)/n, as r_ij²·(1/m_j) (a component no module errs in, m_j = 0,
+    adds 0), so every component weighs alike and e has no unit (a non-finite residual still gives a
+    non-finite e).
+    """
+    if normalized:
+        n = residuals.shape[0]
+        e = np.zeros_like(residuals[:, 0])
+        for j in range(residuals.shape[1]):
+            r = residuals[:, j]
+            square = r * r
+            mean = _ordered_sum(square) / n
+            e = e + square * np.where(mean > 0.0, 1.0 / np.where(mean > 0.0, mean, 1.0), 0.0)
+    else:
+        r = residuals[:, 0]
+        e = r * r
+        for j in range(1, residuals.shape[1]):
+            r = residuals[:, j]
+            e = e + r * r
+    if weight != 1.0:
+        e = e * weight
     return e
 
 

@@ -64,6 +64,7 @@ from ..core.tick import (
     brief_average,
     brief_average_decays,
     clip_torque,
+    error_scale,
     logits,
     mixed_torque,
     module_arrays,
@@ -105,6 +106,8 @@ class BatchTrial:
             durations D_j [s]) from :func:`~mosaic_drake.core.symbolic.symbolic_schedule`; the trial
             then keeps a belief over the positions, as :class:`~mosaic_drake.core.symbolic.SymbolicBelief`.
         noise_std: the noise's standard deviation [N·m]; None: √dt (the paper's N(0, dt)); 0: none.
+        error_scale: what the prediction errors measure (:data:`~mosaic_drake.core.tick.ERROR_SCALES`);
+            every trial of a batch has the same.
     """
 
     modules: tuple
@@ -116,6 +119,7 @@ class BatchTrial:
     prior: Optional[int] = None
     noise_std: Optional[float] = None
     schedule: Optional[tuple] = None
+    error_scale: str = "derivative"
 
 
 class BatchSpec:
@@ -152,6 +156,10 @@ class BatchSpec:
         if np.any(np.abs(self.x0) > STATE_RANGE):
             raise InvalidParameterError("x0", f"every start's entries must lie within ±{STATE_RANGE:g}.")
         self.seed = [check_seed("seed", t.seed) for t in trials]
+        self.error_scale = trials[0].error_scale
+        self.error_weight, self.normalized = error_scale(self.error_scale, dt)
+        if any(t.error_scale != self.error_scale for t in trials):
+            raise InvalidParameterError("error_scale", "every trial of a batch needs the same error_scale.")
         self.sigma = np.array([check_range("sigma", t.sigma, *SIGMA_RANGE) for t in trials])
         self.epsilon = np.array([check_range("epsilon", t.epsilon, *EPSILON_RANGE) for t in trials])
         self.torque_limit = np.array([np.inf if t.torque_limit is None else
@@ -196,7 +204,8 @@ class _Tick:
         self.UPREV, self.UAPP, self.E = nx, nx + 1, nx + 2
         self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE = range(nx + 2 + n, nx + 7 + n)
         self.EXCURSION = nx + 7 + n
-        self.F = self.EXCURSION + len(spec.angle_indices)
+        self.excursion_angles = tuple(plant.angle_indices)  # the plant's angles, whatever the modules wrap
+        self.F = self.EXCURSION + len(self.excursion_angles)
         self._symbolic_setup(spec)
         eps = spec.epsilon
         self.decay = brief_average_decays(dt, eps)
@@ -301,7 +310,7 @@ class _Tick:
             else:  # the backward difference over the tick just ended, predicted at its midpoint
                 xdot = (x - x_prev) / self.dt
                 d = self._differences(0.5 * (x + x_prev))
-            e = squared_errors(residuals(d, xdot, u_prev, self.arrays))
+            e = squared_errors(residuals(d, xdot, u_prev, self.arrays), spec.error_weight, spec.normalized)
             if self.use_decay:
                 e = brief_average(S[self.E:self.E + n], e, self.decay)
             if self.use_prior:
@@ -335,7 +344,7 @@ class _Tick:
             S_new[self.FIRST] = np.where(inside & (first < 0), k, first)
             S_new[self.RUN] = np.where(inside, S[self.RUN] + 1, 0.0)
             S_new[self.PEAK] = np.maximum(S[self.PEAK], np.where(frozen, 0.0, np.abs(u)))
-            for a, j in enumerate(self.spec.angle_indices):
+            for a, j in enumerate(self.excursion_angles):
                 row = self.EXCURSION + a
                 S_new[row] = np.maximum(S[row], np.where(frozen, 0.0, np.abs(x[j] - spec.x0[j])))
             if self.dominant is not None:
@@ -364,7 +373,7 @@ class _Tick:
                     settle_tick=settle.astype(int),
                     peak_torque=S[self.PEAK].copy(), failure_tick=S[self.FTICK].astype(int),
                     failure=S[self.FCODE].astype(int),
-                    excursion=S[self.EXCURSION:self.EXCURSION + len(self.spec.angle_indices)].T.copy(),
+                    excursion=S[self.EXCURSION:self.EXCURSION + len(self.excursion_angles)].T.copy(),
                     dominant=None if self.dominant is None else self.dominant.T.copy(),
                     states=None if self.states is None else np.transpose(self.states, (2, 0, 1)).copy())
 
@@ -389,7 +398,8 @@ class _CompiledTick(_Tick):
         self._layout = (self.UPREV, self.UAPP, self.E, self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE,
                         self.EXCURSION)
         self._settings = (self.decay, self.use_decay, self.inv2s2, spec.torque_limit, self.has_limit,
-                          np.ascontiguousarray(spec.x0), np.array(spec.angle_indices, dtype=np.intp))
+                          np.ascontiguousarray(spec.x0), np.array(self.excursion_angles, dtype=np.intp),
+                          spec.error_weight, spec.normalized)
         self._prior_arrays = (self.prior, spec.prior_index, self.use_prior)
         nq = plant.num_positions
         counted = np.zeros(nx, dtype=bool)

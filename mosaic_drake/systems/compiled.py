@@ -304,7 +304,7 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     """Tick k as :meth:`batched._Tick.tick`, from the state :func:`_freeze` gave; writes S_new."""
     xi, arrays, angle, shared = model
     UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION = layout
-    decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows = settings
+    decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows, error_weight, normalized = settings
     table, prior_index, use_prior = prior
     goal, region_angle, counted, velocity, angle_limit, velocity_limit = region
     n, nx, N = xi.shape
@@ -316,7 +316,7 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     else:
         xdot = (xk - x_prev) / dt
         d = _differences(0.5 * (xk + x_prev), xi, angle, shared)
-    e = squared_errors(residuals(d, xdot, u_prev, arrays))
+    e = squared_errors(residuals(d, xdot, u_prev, arrays), error_weight, normalized)
     if use_decay:
         e = brief_average(S[E:E + n], e, decay)
     if use_prior:

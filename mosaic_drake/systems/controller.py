@@ -135,6 +135,7 @@ def MakeMosaicController(
     torque_limit: float | None = None,
     name: str = "mosaic",
     convertible: bool = False,
+    error_scale: str = "derivative",
 ) -> MosaicController:
     """MOSAIC's control half of Fig. 2 as one ``Diagram``, named ``name`` (Eqs. 4, 13, 14, 18).
 
@@ -168,6 +169,8 @@ def MakeMosaicController(
             :func:`~mosaic_drake.systems.module.MakeMosaicModule`), so the whole controller converts to
             AutoDiffXd and Expression and can be cloned; the default uses Drake's faster
             ``WrapToSystem``, which converts to nothing. Both compute the same bits in ``float``.
+        error_scale: what the prediction errors measure, one of
+            :data:`~mosaic_drake.core.tick.ERROR_SCALES` (the paper's: ``"derivative"``).
 
     Returns:
         The handles; ``.system`` is the diagram. Call ``SetInitialState(root_context, x0)`` before
@@ -181,7 +184,7 @@ def MakeMosaicController(
     mixer = builder.AddNamedSystem(
         "responsibility_mixer",
         ResponsibilityMixer(len(modules), nx, nu, dt=dt, sigma=sigma, epsilon=epsilon, use_prior=use_prior,
-                            torque_limit=torque_limit))
+                            torque_limit=torque_limit, error_scale=error_scale))
     hold = builder.AddNamedSystem("state_hold", ZeroOrderHold(dt, nx))
     parts, stack = _add_modules(builder, modules, dt, "control", mixer, [nx, nx, nu], convertible)
     builder.ExportInput(hold.get_input_port(), "state")
@@ -205,6 +208,7 @@ def MakeMosaicObserver(
     epsilon: float = 0.02,
     name: str = "mosaic_observer",
     convertible: bool = False,
+    error_scale: str = "derivative",
 ) -> MosaicObserver:
     """MOSAIC's recognition half of Fig. 2 as one ``Diagram``: λ_obs from an observed state (Eqs. 5–8).
 
@@ -221,7 +225,8 @@ def MakeMosaicObserver(
     Each module's controller proposes its own torque u_i = μ_i(x_obs) over the tick just ended (Eq. 5),
     its forward model predicts with it (Eq. 6), and the mixer (σ_obs, ε) turns the briefly averaged
     errors (Eq. 7) into λ_obs (Eq. 8). Inside: ``observed_state_hold``, ``module_inputs``,
-    ``module_1`` … ``module_n``, ``module_predictions`` and ``observation_mixer``.
+    ``module_1`` … ``module_n``, ``module_predictions`` and ``observation_mixer``. ``error_scale``: as
+    :func:`MakeMosaicController`'s.
     """
     modules = check_modules(modules)
     name = check_name(name)
@@ -229,7 +234,8 @@ def MakeMosaicObserver(
     dt = check_positive("dt", dt)
     builder = DiagramBuilder()
     mixer = builder.AddNamedSystem(
-        "observation_mixer", ResponsibilityMixer(n, nx, nu, dt=dt, sigma=sigma, epsilon=epsilon))
+        "observation_mixer", ResponsibilityMixer(n, nx, nu, dt=dt, sigma=sigma, epsilon=epsilon,
+                                                 error_scale=error_scale))
     hold = builder.AddNamedSystem("observed_state_hold", ZeroOrderHold(dt, nx))
     parts, stack = _add_modules(builder, modules, dt, "observe", mixer, [nx, nx], convertible)
     builder.ExportInput(hold.get_input_port(), "observed_state")
@@ -255,6 +261,7 @@ def AddMosaicController(
     torque_limit: float | None = None,
     name: str = "mosaic",
     convertible: bool = False,
+    error_scale: str = "derivative",
 ) -> MosaicController:
     """Adds one :func:`MakeMosaicController` diagram named ``name`` between ``plant_state`` and
     ``plant_torque``; returns its handles (``.system`` is the added diagram).
@@ -277,7 +284,8 @@ def AddMosaicController(
             f"got ({plant_state.size()}, {plant_torque.size()}).",
         )
     controller = MakeMosaicController(modules, dt=dt, sigma=sigma, epsilon=epsilon, use_prior=use_prior,
-                                      torque_limit=torque_limit, name=name, convertible=convertible)
+                                      torque_limit=torque_limit, name=name, convertible=convertible,
+                                      error_scale=error_scale)
     builder.AddSystem(controller.system)
     builder.Connect(plant_state, controller.get_state_input_port())
     builder.Connect(controller.get_torque_output_port(), plant_torque)
@@ -294,6 +302,7 @@ def AddMosaicObserver(
     epsilon: float = 0.02,
     name: str = "mosaic_observer",
     convertible: bool = False,
+    error_scale: str = "derivative",
 ) -> MosaicObserver:
     """Adds one :func:`MakeMosaicObserver` diagram named ``name`` fed by ``observed_state``; log its
     ``get_responsibility_output_port()`` for λ_obs."""
@@ -305,7 +314,7 @@ def AddMosaicObserver(
             "observed_state", f"observed_state must have size {nx}, got {observed_state.size()}."
         )
     observer = MakeMosaicObserver(modules, dt=dt, sigma=sigma, epsilon=epsilon, name=name,
-                                  convertible=convertible)
+                                  convertible=convertible, error_scale=error_scale)
     builder.AddSystem(observer.system)
     builder.Connect(observed_state, observer.get_observed_state_input_port())
     return observer

@@ -30,6 +30,7 @@ from ..core.errors import (
     check_range,
 )
 from ..core.responsibility import check_log_prior, log_responsibility
+from ..core.tick import error_scale as _error_scale
 from ..core.tick import scalar_tick
 
 #: The entries of the mixer's numeric parameter, in order (``torque_limit`` = inf: no limit).
@@ -81,7 +82,8 @@ def ResponsibilityMixer_(T):
         tick used (as the state outputs hold its λ, u and E), so a log of the run has the prior each tick
         had without running the prior again.
 
-        At each tick k, e_i = ‖ẋ̂_i − ẋ‖² (Eq. 2, on derivatives as in Eq. 7); E_i follows Eq. 7's brief
+        At each tick k, e_i = ‖ẋ̂_i − ẋ‖² (Eq. 2, on derivatives as in Eq. 7; ``error_scale``, one of
+        :data:`~mosaic_drake.core.tick.ERROR_SCALES`, may measure it on dt·ẋ or per component); E_i follows Eq. 7's brief
         average (exactly discretized, E = 0 before the first tick; ε = 0 means E = e); λ = Eq. 4 as a
         log-sum-exp softmax with width σ; the torque is Eq. 18, clipped to ±``torque_limit`` when one is
         given. In the swing-up diagram the forward models are fed the torque this system held over the
@@ -91,12 +93,12 @@ def ResponsibilityMixer_(T):
 
         σ, ε and the torque limit are the system's numeric parameter (:data:`PARAMETERS`), so one built
         diagram serves trials that differ in them: :meth:`SetParameters` changes them in a context.
-        ``dt``, the number of modules and their sizes are fixed at construction.
+        ``dt``, the error scale, the number of modules and their sizes are fixed at construction.
         """
 
         def _construct(self, num_modules: int, num_states: int, num_inputs: int = 1, *, dt: float = 0.01,
                        sigma: float = 1.0, epsilon: float = 0.0, use_prior: bool = False,
-                       torque_limit: float | None = None, converter=None):
+                       torque_limit: float | None = None, error_scale: str = "derivative", converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.n = check_int("num_modules", num_modules, minimum=1)
             self.nx = check_int("num_states", num_states, minimum=1)
@@ -104,6 +106,8 @@ def ResponsibilityMixer_(T):
             self.dt = check_range("dt", dt, *DT_RANGE, unit=" s")
             self.default_parameters = tuple(_checked_parameters(sigma, epsilon, torque_limit))
             self.use_prior = bool(use_prior)
+            self.error_scale = error_scale
+            self._weight, self._normalized = _error_scale(error_scale, self.dt)
 
             self._predictions = self.DeclareVectorInputPort("module_predictions", self.n * (self.nx + self.nu))
             self._prior = self.DeclareVectorInputPort("log_prior", self.n) if self.use_prior else None
@@ -122,7 +126,8 @@ def ResponsibilityMixer_(T):
                 self.DeclareVectorOutputPort("log_responsibility", self.n, self._calc_log_responsibility,
                                              prerequisites_of_calc={self.xd_ticket(), self.all_parameters_ticket()})
             if T == float:
-                self._tick = scalar_tick(self.n, self.nx, self.nu, with_prior=self.use_prior)
+                self._tick = scalar_tick(self.n, self.nx, self.nu, with_prior=self.use_prior, weight=self._weight,
+                                         normalized=self._normalized)
             update = self._update if T == float else self._update_any_scalar
             self.DeclarePeriodicDiscreteUpdateEvent(self.dt, 0.0, update)
 
@@ -130,7 +135,7 @@ def ResponsibilityMixer_(T):
             sigma, epsilon, limit = other.default_parameters
             Impl._construct(self, other.n, other.nx, other.nu, dt=other.dt, sigma=sigma, epsilon=epsilon,
                             use_prior=other.use_prior, torque_limit=None if math.isinf(limit) else limit,
-                            converter=converter)
+                            error_scale=other.error_scale, converter=converter)
 
         @property
         def sigma(self) -> float:
@@ -208,7 +213,12 @@ def ResponsibilityMixer_(T):
             epsilon, limit = _value(epsilon), _value(limit)
             v = self._predictions.Eval(context)
             w = nx + nu
-            e = [sum(v[i * w + j] * v[i * w + j] for j in range(nx)) for i in range(n)]
+            squares = [[v[i * w + j] * v[i * w + j] for j in range(nx)] for i in range(n)]
+            if self._normalized:  # as core.tick.squared_errors: r_ij² over the modules' mean of it
+                means = [sum(squares[i][j] for i in range(n)) / n for j in range(nx)]
+                inverse = [1.0 / m if _value(m) > 0.0 else 0.0 for m in means]
+                squares = [[row[j] * inverse[j] for j in range(nx)] for row in squares]
+            e = [sum(row) * self._weight for row in squares]
             if epsilon != 0.0:
                 a = math.exp(-self.dt / epsilon)
                 previous = context.get_discrete_state(self._err_state).CopyToVector()

@@ -3,6 +3,7 @@
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
 
 from ..core.errors import InvalidParameterError
+from ..core.modules import wrapped_angles
 
 
 def check_wiring(builder, *, outputs=None, inputs=None, names=()) -> None:
@@ -47,7 +48,8 @@ def check_modules_fit(modules, spec, name: str = "modules"):
     """``modules`` (checked Module records) fit the plant ``spec`` (a PlantSpec): its state size, its
     input size and its angles (the state entries wrapped in every difference x − x_i, which a module
     keeps from the plant it was built for: the cart-pole's modules wrap θ alone, the acrobot's θ1 and
-    θ2). Returns the modules.
+    θ2; under a wrap convention, :func:`~mosaic_drake.core.modules.with_wrap`, the ones it keeps).
+    Returns the modules.
 
     Raises:
         InvalidParameterError: naming ``name``, the plant and what does not fit.
@@ -60,7 +62,7 @@ def check_modules_fit(modules, spec, name: str = "modules"):
         problems.append(f"{first.num_inputs} inputs, the {spec.name} has {spec.num_inputs}")
     if not problems:
         wrapped = sorted({tuple(m.angle_indices) for m in modules})
-        if wrapped != [tuple(spec.angle_indices)]:
+        if any(tuple(m.angle_indices) != wrapped_angles(spec.angle_indices, m.wrap) for m in modules):
             problems.append(f"angles at state entries {', '.join(map(str, wrapped))}, the {spec.name}'s are "
                             f"{tuple(spec.angle_indices)}")
     if problems:

@@ -136,15 +136,16 @@ def batches(draw, trials):
     return n, nx, nu, [draw(trial(n, nx, nu, with_prior)) for _ in range(trials)]
 
 
-def _kernel(n, nx, nu, cases, limits_as_array):
-    """The array functions on the trials side by side (N = len(cases)), as an engine calls them."""
+def _kernel(n, nx, nu, cases, limits_as_array, scale=(1.0, False)):
+    """The array functions on the trials side by side (N = len(cases)), as an engine calls them, the
+    errors on ``scale`` (:func:`~mosaic_drake.core.tick.error_scale`'s (weight, normalized))."""
     w = nx + nu
     v = np.array([c["v"] for c in cases]).T  # (n·w, N)
     residuals = np.stack([v[i * w:i * w + nx] for i in range(n)])  # (n, nx, N)
     torques = np.stack([v[i * w + nx:(i + 1) * w] for i in range(n)])  # (n, nu, N)
     a = np.array([c["a"] for c in cases])
     c = np.array([x["c"] for x in cases])
-    e = kernel.squared_errors(residuals)
+    e = kernel.squared_errors(residuals, *scale)
     if np.any(a != 0.0):
         e = kernel.brief_average(np.array([x["E"] for x in cases]).T, e, a)
     log_prior = None if cases[0]["p"] is None else np.array([x["p"] for x in cases]).T
@@ -155,9 +156,9 @@ def _kernel(n, nx, nu, cases, limits_as_array):
     return lam, e, kernel.mixed_torque(lam, torques, limit), torques
 
 
-def _check_against_scalar_tick(n, nx, nu, cases, limits_as_array):
-    lam, e, u, torques = _kernel(n, nx, nu, cases, limits_as_array)
-    tick = scalar_tick(n, nx, nu, with_prior=cases[0]["p"] is not None)
+def _check_against_scalar_tick(n, nx, nu, cases, limits_as_array, scale=(1.0, False)):
+    lam, e, u, torques = _kernel(n, nx, nu, cases, limits_as_array, scale)
+    tick = scalar_tick(n, nx, nu, with_prior=cases[0]["p"] is not None, weight=scale[0], normalized=scale[1])
     for j, case in enumerate(cases):
         args = [case["v"], case["E"], case["a"], case["c"], case["limit"]] + ([case["p"]] if case["p"] else [])
         u_s, lam_s, e_s, ok = tick(*args)
@@ -179,6 +180,61 @@ def test_the_array_functions_for_one_trial_are_the_scalar_tick(batch):
 def test_the_array_functions_give_each_of_five_trials_its_scalar_tick(batch):
     n, nx, nu, cases = batch
     _check_against_scalar_tick(n, nx, nu, cases, limits_as_array=True)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(batches(3), st.sampled_from(kernel.ERROR_SCALES))
+def test_the_array_functions_are_the_scalar_tick_on_every_error_scale(batch, name):
+    n, nx, nu, cases = batch
+    _check_against_scalar_tick(n, nx, nu, cases, limits_as_array=True, scale=kernel.error_scale(name, 0.01))
+
+
+def test_the_error_scales_give_the_hand_computed_errors():
+    # Two modules, two components: r_1 = (3, 0), r_2 = (1, 0).
+    r = np.array([[3.0, 0.0], [1.0, 0.0]])[:, :, None]
+    assert kernel.error_scale("derivative", 0.01) == (1.0, False)
+    assert kernel.squared_errors(r, *kernel.error_scale("derivative", 0.01))[:, 0].tolist() == [9.0, 1.0]
+    # The error of the increment dt·ẋ: dt²·e.
+    np.testing.assert_allclose(kernel.squared_errors(r, *kernel.error_scale("delta_x", 0.01))[:, 0],
+                               [9e-4, 1e-4], rtol=1e-15)
+    # Component 1's modules' mean r² is (9 + 1)/2 = 5; no module errs in component 2, which adds 0.
+    np.testing.assert_allclose(kernel.squared_errors(r, *kernel.error_scale("normalized", 0.01))[:, 0],
+                               [1.8, 0.2], rtol=1e-15)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(st.integers(1, 6), st.integers(1, 4), st.integers(0, 2**32 - 1))
+def test_normalized_errors_have_no_unit_and_sum_to_n_per_component_some_module_errs_in(n, nx, seed):
+    rng = np.random.default_rng(seed)
+    r = rng.normal(size=(n, nx, 3)) * 10.0 ** rng.integers(-4, 5, size=(1, nx, 1))
+    r[:, rng.integers(0, nx)] = 0.0  # a component no module errs in
+    e = kernel.squared_errors(r, 1.0, True)
+    erring = np.sum(np.any(r != 0.0, axis=0), axis=0)  # per trial
+    np.testing.assert_allclose(e.sum(axis=0), n * erring, rtol=1e-12)
+    units = 2.0 ** rng.integers(-20, 21, size=(1, nx, 1))  # a change of unit per component (exact)
+    assert np.array_equal(kernel.squared_errors(r * units, 1.0, True), e)
+
+
+def test_a_non_finite_residual_gives_a_non_finite_error_on_every_scale():
+    for bad in (np.inf, np.nan):
+        r = np.array([[bad, 1.0], [2.0, 1.0]])[:, :, None]
+        for name in kernel.ERROR_SCALES:
+            with np.errstate(invalid="ignore"):  # inf·0 (the callers silence it)
+                e = kernel.squared_errors(r, *kernel.error_scale(name, 0.01))
+            assert not np.isfinite(e[0, 0]), (bad, name)
+            u, lam, E, finite = scalar_tick(2, 2, 1, normalized=name == "normalized")(
+                [bad, 1.0, 0.0, 2.0, 1.0, 0.0], None, 0.0, 0.5, math.inf)
+            assert not finite, (bad, name)
+
+
+def test_a_bad_error_scale_or_weight_is_refused_by_name():
+    with pytest.raises(InvalidParameterError) as info:
+        kernel.error_scale("increments", 0.01)
+    assert info.value.parameter == "error_scale"
+    for weight in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(InvalidParameterError) as info:
+            tick_source(2, 2, weight=weight)
+        assert info.value.parameter == "weight"
 
 
 @settings(max_examples=150, deadline=None, derandomize=True)

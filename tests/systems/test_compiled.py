@@ -9,6 +9,7 @@ diverging trial fails alone, as on the numpy path (test_batched.py).
 """
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 
 from mosaic_drake import plant_spec
 from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.core.modules import WRAPS, with_wrap
+from mosaic_drake.core.tick import ERROR_SCALES
 from mosaic_drake.experiments.batch import run_batch
 from mosaic_drake.experiments.config import SuccessRegion, default_simulator
 from mosaic_drake.systems import compiled
@@ -131,6 +134,21 @@ def test_the_paths_agree_on_the_acrobot_over_its_first_second(monkeypatch, table
         assert np.abs(a.states - b.states).max() < 1e-9
         assert b.peak_torque == pytest.approx(a.peak_torque, rel=1e-9)
         assert np.allclose(b.excursion, a.excursion, rtol=1e-9, atol=1e-12)
+        assert (a.success, a.time_to_goal, a.symbols, a.error) == (b.success, b.time_to_goal, b.symbols, b.error)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
+@needs_numba
+@pytest.mark.parametrize("error_scale", ERROR_SCALES)
+@pytest.mark.parametrize("wrap", WRAPS)
+def test_the_paths_agree_on_every_error_scale_and_wrap(monkeypatch, table, error_scale, wrap):
+    trials = [replace(t, modules=with_wrap(t.modules, wrap), error_scale=error_scale) for t in _trials(12, 5)]
+    kwargs = dict(duration=1.0, states=True, symbols=True)
+    reference = _run(monkeypatch, "numpy", trials, [table], **kwargs)
+    ours = _run(monkeypatch, "compiled", trials, [table], **kwargs)
+    for a, b in zip(reference, ours):
+        assert np.abs(a.states - b.states).max() < 1e-9
         assert (a.success, a.time_to_goal, a.symbols, a.error) == (b.success, b.time_to_goal, b.symbols, b.error)
 
 
