@@ -15,6 +15,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from ..core.errors import DT_RANGE, InvalidParameterError, check_positive, check_range, check_ticks
+from ..core.modules import with_wrap
 from ..core.symbols import symbols_from_dominant
 from ..plants import plant_spec
 from ..systems.batched import FAILURES, BatchedMosaic, BatchTrial
@@ -122,9 +123,10 @@ def run_batch(
 
 def trial_from_config(config, modules, seed: int, **prior) -> BatchTrial:
     """The batched engine's trial of a single run's config (a
-    :class:`~mosaic_drake.experiments.config.SwingUpConfig`): its start, σ, ε, torque limit and noise,
-    with ``modules`` and noise seed ``seed``; ``prior``: its prior's fields (``prior=`` a table's index
+    :class:`~mosaic_drake.experiments.config.SwingUpConfig`): its start, σ, ε, torque limit, noise,
+    error scale and wrap, with ``modules`` and noise seed ``seed``; ``prior``: its prior's fields (``prior=`` a table's index
     or ``schedule=``), none for a learner alone."""
-    return BatchTrial(modules=tuple(modules), x0=tuple(config.initial()), seed=seed, sigma=config.sigma,
-                      epsilon=config.epsilon, torque_limit=config.torque_limit,
-                      noise_std=config.noise_std if config.noise else 0.0, **prior)
+    return BatchTrial(modules=with_wrap(modules, config.wrap), x0=tuple(config.initial()), seed=seed,
+                      sigma=config.sigma, epsilon=config.epsilon, torque_limit=config.torque_limit,
+                      noise_std=config.noise_std if config.noise else 0.0, error_scale=config.error_scale,
+                      **prior)

@@ -75,7 +75,8 @@ from ..core.errors import (
     check_ticks,
     limit,
 )
-from ..core.modules import check_cost, wrap_angles
+from ..core.modules import WRAPS, check_cost, wrap_angles
+from ..core.tick import ERROR_SCALES
 from ..plants import PlantSpec, plant_spec
 from .priors import prior_spec
 from ..storage.files import path_kind
@@ -585,6 +586,14 @@ def check_region(success) -> SuccessRegion:
     return _region(success)
 
 
+def _check_reading(config) -> None:
+    """A config's error scale and wrap convention: names of ERROR_SCALES and WRAPS."""
+    for name, allowed in (("error_scale", ERROR_SCALES), ("wrap", WRAPS)):
+        value = getattr(config, name)
+        if not isinstance(value, str) or value not in allowed:
+            raise InvalidParameterError(name, f"{name} must be one of {', '.join(allowed)}, got {value!r}.")
+
+
 def _region(success) -> SuccessRegion:
     if not isinstance(success, SuccessRegion):
         raise InvalidParameterError(
@@ -618,6 +627,9 @@ class SwingUpConfig(Config):
             module docstring). The paper's RK4 is not in Drake.
         success: the swing-up region.
         min_symbol_duration: the shortest run kept in the symbol sequence [s].
+        error_scale: what the prediction errors measure, one of
+            :data:`~mosaic_drake.core.tick.ERROR_SCALES` (the paper's ``"derivative"``: errors on ẋ).
+        wrap: which angles the modules wrap, one of :data:`~mosaic_drake.core.modules.WRAPS` (``"all"``).
     """
 
     plant: str = "acrobot"
@@ -635,6 +647,8 @@ class SwingUpConfig(Config):
     simulator: SimulatorConfig = field(default_factory=default_simulator)
     success: SuccessRegion = field(default_factory=SuccessRegion)
     min_symbol_duration: float = 0.1
+    error_scale: str = "derivative"
+    wrap: str = "all"
 
     def __post_init__(self):
         spec = plant_spec(self.plant)
@@ -643,6 +657,7 @@ class SwingUpConfig(Config):
         self.sigma = check_range("sigma", self.sigma, *SIGMA_RANGE)
         self.epsilon = check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
         self.dt = check_range("dt", self.dt, *DT_RANGE, unit=" s")
+        _check_reading(self)
         self.duration = check_positive("duration", self.duration)
         if self.duration < self.dt:
             raise InvalidParameterError(
@@ -689,6 +704,7 @@ class ObserveConfig(Config):
         R: the observer's torque cost; None: the plant's default (read as the plant's).
         sigma: σ_obs of Eq. 8 (the paper's 2). epsilon: ε of Eq. 7 [s] (the paper's 0.02).
         dt: the tick [s]. min_symbol_duration: the shortest run kept in the symbols [s].
+        error_scale, wrap: as :class:`SwingUpConfig`'s.
     """
 
     plant: str = "acrobot"
@@ -697,6 +713,8 @@ class ObserveConfig(Config):
     epsilon: float = 0.02
     dt: float = PAPER_DT
     min_symbol_duration: float = 0.1
+    error_scale: str = "derivative"
+    wrap: str = "all"
 
     def __post_init__(self):
         plant_spec(self.plant)
@@ -705,6 +723,7 @@ class ObserveConfig(Config):
         self.sigma = check_range("sigma", self.sigma, *SIGMA_RANGE)
         self.epsilon = check_range("epsilon", self.epsilon, *EPSILON_RANGE, unit=" s")
         self.dt = check_range("dt", self.dt, *DT_RANGE, unit=" s")
+        _check_reading(self)
         self.min_symbol_duration = check_positive("min_symbol_duration", self.min_symbol_duration, allow_zero=True)
 
     def plant_spec(self) -> PlantSpec:

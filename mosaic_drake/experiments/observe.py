@@ -19,12 +19,13 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, Vector
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import InvalidParameterError, SimulationFailedError, check_ticks
-from ..core.modules import Module, check_modules, wrap_angles
+from ..core.modules import Module, with_wrap, wrap_angles
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
 from ..core.tick import (
     brief_average,
     brief_average_decays,
+    error_scale,
     logits,
     module_arrays,
     module_torques,
@@ -131,7 +132,7 @@ def MakeObserverDiagram(teacher: Teacher, config: ObserveConfig, modules: Sequen
     replay = builder.AddNamedSystem("replay_teacher", TrajectorySource(teacher.state_trajectory()))
     observer = AddMosaicObserver(
         builder, observed_state=replay.get_output_port(), modules=modules, dt=config.dt,
-        sigma=config.sigma, epsilon=config.epsilon,
+        sigma=config.sigma, epsilon=config.epsilon, error_scale=config.error_scale,
     )
     periodic = {TriggerType.kPeriodic}  # not on forced publishes: one sample per tick, always
     lam_log = LogVectorOutput(observer.get_responsibility_output_port(), builder, periodic, config.dt)
@@ -154,7 +155,7 @@ def _prepared(teacher, config: Optional[ObserveConfig], modules) -> tuple:
         raise InvalidParameterError("config", f"config must be an ObserveConfig, got {type(config).__name__}.")
     spec = config.plant_spec()
     teacher = resample_to_tick(check_teacher_span(as_teacher(teacher, spec), config.dt), config.dt)
-    modules = check_modules_fit(check_modules(spec.modules(config.R) if modules is None else modules), spec)
+    modules = check_modules_fit(with_wrap(spec.modules(config.R) if modules is None else modules, config.wrap), spec)
     if modules[0].num_states != teacher.x.shape[1]:
         raise TeacherFileError(
             f"Teacher {teacher.source}: holds {teacher.x.shape[1]} states per sample, but the modules "
@@ -231,7 +232,8 @@ def observe_batched(
                            along(np.array([m.c for m in modules])), along(np.array([m.K[0] for m in modules])))
     with np.errstate(all="ignore"):
         torques = module_torques(wrapped(previous), arrays)
-        e = squared_errors(residuals(wrapped(0.5 * (x + previous)), (x - previous) / config.dt, torques, arrays))
+        e = squared_errors(residuals(wrapped(0.5 * (x + previous)), (x - previous) / config.dt, torques, arrays),
+                           *error_scale(config.error_scale, config.dt))
         if config.epsilon > 0:
             a = float(brief_average_decays(config.dt, np.array([config.epsilon]))[0])
             E = np.zeros(e.shape[0])

@@ -37,6 +37,8 @@ import numpy as np
 
 from ..core.errors import (MAX_SEED, STATE_RANGE, IncompleteRunError, InvalidParameterError, MosaicError,
                            check_int, check_positive, check_seed, check_ticks, limit)
+from ..core.modules import WRAPS, with_wrap
+from ..core.tick import ERROR_SCALES
 from ..storage.files import atomic_write, output_lock
 from ..storage.teacher import Teacher
 from ..plants import plant_spec
@@ -57,7 +59,8 @@ TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 #: The torque noise's standard deviation per tick [N·m] by name, as a function of dt: the paper's
 #: "N(0, dt)" read as variance dt (``sqrt_dt``, the package's default), as standard deviation dt
 #: (``dt``), one N·m (``unit``), or none.
-NOISES = {"sqrt_dt": math.sqrt, "dt": lambda dt: dt, "unit": lambda dt: 1.0, "none": lambda dt: 0.0}
+NOISES = {"sqrt_dt": math.sqrt, "dt": lambda dt: dt, "unit": lambda dt: 1.0, "white": lambda dt: 1.0 / math.sqrt(dt),
+          "none": lambda dt: 0.0}
 
 
 @dataclass(frozen=True)
@@ -67,7 +70,10 @@ class Reading:
     ``learner_start`` and ``teacher_start``: θ1 [rad] (the first state entry, the others at rest) of the
     learners whose cells name no start (the Fig. 8 grid's) and of the teachers; None: the plant's
     imitation start and default start (for the acrobot π/12 and π/6). ``noise``: a name of
-    :data:`NOISES`."""
+    :data:`NOISES`, the torque noise's standard deviation per tick: √dt (the paper's N(0, dt)), dt,
+    1 N·m, or 1/√dt (unit white noise averaged over the tick). ``error_scale``: what the prediction
+    errors measure (:data:`~mosaic_drake.core.tick.ERROR_SCALES`), for the learners, the teachers and
+    the observer alike; ``wrap``: which angles the modules wrap (:data:`~mosaic_drake.core.modules.WRAPS`)."""
 
     torque_limit: Optional[float] = None
     epsilon: float = 0.0
@@ -79,6 +85,8 @@ class Reading:
     learner_start: Optional[float] = None
     teacher_start: Optional[float] = None
     noise: str = "sqrt_dt"
+    error_scale: str = "derivative"
+    wrap: str = "all"
 
     def __post_init__(self):
         for name in ("learner_start", "teacher_start"):
@@ -89,6 +97,10 @@ class Reading:
                                                   f"rad, got {value!r}.")
         if self.noise not in NOISES:
             raise InvalidParameterError("noise", f"noise must be one of {', '.join(NOISES)}, got {self.noise!r}.")
+        for name, allowed in (("error_scale", ERROR_SCALES), ("wrap", WRAPS)):
+            if getattr(self, name) not in allowed:
+                raise InvalidParameterError(name, f"{name} must be one of {', '.join(allowed)}, "
+                                                  f"got {getattr(self, name)!r}.")
 
     def region(self) -> SuccessRegion:
         return TIGHT if self.success == "tight" else SuccessRegion()
@@ -163,7 +175,8 @@ class StudySettings:
 def _trial(modules, x0, seed, reading: Reading, **prior) -> BatchTrial:
     """A trial; ``prior``: its prior's fields (``prior=`` a table's index or ``schedule=``), none alone."""
     return BatchTrial(modules=modules, x0=x0, seed=seed, sigma=reading.sigma, epsilon=reading.epsilon,
-                      torque_limit=reading.torque_limit, noise_std=reading.noise_std(PAPER_DT), **prior)
+                      torque_limit=reading.torque_limit, noise_std=reading.noise_std(PAPER_DT),
+                      error_scale=reading.error_scale, **prior)
 
 
 def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
@@ -182,7 +195,8 @@ def swingup_config(reading: Reading, settings: StudySettings, R: float, initial_
                          initial_state=[float(v) for v in initial_state],
                          noise=reading.noise != "none",
                          noise_std=reading.noise_std(PAPER_DT) if reading.noise != "none" else None,
-                         simulator=default_simulator(scheme=reading.integrator), success=reading.region())
+                         simulator=default_simulator(scheme=reading.integrator), success=reading.region(),
+                         error_scale=reading.error_scale, wrap=reading.wrap)
 
 
 def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tuple[Teacher, dict]:
@@ -212,7 +226,7 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
     cells = list(dict.fromkeys(resolve(cell) for claim in claims for cell in claim.cells))  # each once, in order
     imitated = sorted({(cell.teacher_R, cell.R) for cell in cells if cell.imitation})
     costs = sorted({cell.R for cell in cells} | {teacher_R for teacher_R, _ in imitated})
-    modules = {R: tuple(spec.modules(R)) for R in costs}
+    modules = {R: with_wrap(spec.modules(R), reading.wrap) for R in costs}
     try:
         teachers = {R: _teacher(reading, settings, modules, R) for R in sorted({t for t, _ in imitated})}
     except MosaicError as exc:  # no teacher under this reading: no claim can hold, and the result says why
@@ -221,7 +235,9 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
                 "cells": {}}
     prior = prior_spec(settings.prior)
     observations = {(teacher_R, R): observe_batched(teachers[teacher_R][0], modules=modules[R],
-                                                    config=ObserveConfig(plant=settings.plant, R=R))
+                                                    config=ObserveConfig(plant=settings.plant, R=R,
+                                                                        error_scale=reading.error_scale,
+                                                                        wrap=reading.wrap))
                     for teacher_R, R in imitated}
     forms = {pair: prior.batch(prior.payload(observation, dt=PAPER_DT, min_symbol_duration=0.1))
              for pair, observation in observations.items()}

@@ -32,7 +32,7 @@ from ..core.errors import (
     check_seed,
     check_ticks,
 )
-from ..core.modules import Module, check_modules
+from ..core.modules import Module, with_wrap
 from ..core.responsibility import log_responsibility
 from ..core.symbolic import SymbolicBelief
 from ..core.symbols import symbol_sequence
@@ -223,7 +223,7 @@ def MakeSwingUpDiagram(
         raise InvalidParameterError("config", f"config must be a SwingUpConfig, got {type(config).__name__}.")
     config = copy.deepcopy(config)  # configs are mutable: the diagram keeps the one it was built from
     spec = config.plant_spec()  # checks the config first (a YAML-loaded or changed one, too)
-    modules = check_modules_fit(check_modules(spec.modules(config.R) if modules is None else modules), spec)
+    modules = check_modules_fit(with_wrap(spec.modules(config.R) if modules is None else modules, config.wrap), spec)
     if prior is not None:
         _check_prior(prior, len(modules))
     for name, target in (("meshcat", meshcat), ("recording", recording)):
@@ -249,7 +249,7 @@ def MakeSwingUpDiagram(
     controller = AddMosaicController(
         builder, plant_state=state, plant_torque=torque_input, modules=modules, dt=config.dt,
         sigma=config.sigma, epsilon=config.epsilon, use_prior=prior is not None,
-        torque_limit=config.torque_limit, convertible=convertible,
+        torque_limit=config.torque_limit, convertible=convertible, error_scale=config.error_scale,
     )
     responsibility = controller.get_responsibility_output_port()
     errors = controller.get_prediction_errors_output_port()

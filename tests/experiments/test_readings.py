@@ -2,12 +2,20 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.experiments.claims import REGISTRY, Cell, Claim
+from mosaic_drake.core.modules import with_wrap
+from mosaic_drake.experiments import study
+from mosaic_drake.experiments.batch import run_batch, trial_from_config
+from mosaic_drake.experiments.config import ObserveConfig, SwingUpConfig
+from mosaic_drake.experiments.observe import observe_batched
 from mosaic_drake.experiments.study import Reading, StudySettings, swingup_config, _trial, run_reading
+from mosaic_drake.experiments.swingup import simulate_swingup
 from mosaic_drake.plants import plant_spec
+from mosaic_drake.storage.teacher import Teacher
 
 ACROBOT = plant_spec("acrobot")
 SETTINGS = StudySettings(trials=3, duration=2.0)
@@ -37,7 +45,7 @@ def test_teacher_start_moves_the_teachers_start():
     assert list(moved) == [math.pi / 12, 0.0, 0.0, 0.0]
 
 
-@pytest.mark.parametrize("noise, std", [("sqrt_dt", 0.1), ("dt", 0.01), ("unit", 1.0), ("none", 0.0)])
+@pytest.mark.parametrize("noise, std", [("sqrt_dt", 0.1), ("dt", 0.01), ("unit", 1.0), ("white", 10.0), ("none", 0.0)])
 def test_noise_sets_the_torque_noise_of_learners_and_teachers(noise, std):
     reading = Reading(noise=noise)
     assert _trial((), (0.0,) * 4, 0, reading).noise_std == pytest.approx(std, rel=1e-15)
@@ -55,6 +63,8 @@ def test_without_noise_every_seed_runs_the_same_trial_and_with_it_they_differ():
     (dict(learner_start=float("nan")), "learner_start"),
     (dict(teacher_start="pi"), "teacher_start"),
     (dict(noise="pink"), "noise"),
+    (dict(error_scale="increments"), "error_scale"),
+    (dict(wrap="theta1"), "wrap"),
 ])
 def test_a_bad_reading_is_refused_by_name(fields, parameter):
     with pytest.raises(InvalidParameterError) as info:
@@ -64,3 +74,89 @@ def test_a_bad_reading_is_refused_by_name(fields, parameter):
 
 def test_the_probe_is_not_registered():
     assert "probe" not in REGISTRY
+
+
+# --- The error scale: what the prediction errors measure --------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def teacher():
+    run = simulate_swingup(config=SwingUpConfig(R=0.001, duration=3.0, noise=False))
+    return Teacher(t=run.t, x=run.x)
+
+
+def _errors(teacher, error_scale):
+    return observe_batched(teacher, config=ObserveConfig(R=0.002, epsilon=0.0, error_scale=error_scale)).errors
+
+
+def test_delta_x_errors_are_the_derivative_errors_times_dt_squared(teacher):
+    np.testing.assert_allclose(_errors(teacher, "delta_x"), _errors(teacher, "derivative") * 0.01**2, rtol=1e-12)
+
+
+def test_normalized_errors_sum_to_n_per_state_component_over_the_modules(teacher):
+    # Each component j some module errs in gives Σ_i r_ij²/m_j = n (m_j the modules' mean): 4 modules,
+    # 4 components, whatever the components' units; the derivative errors are far from that.
+    derivative, normalized = _errors(teacher, "derivative"), _errors(teacher, "normalized")
+    np.testing.assert_allclose(normalized.sum(axis=1), 16.0, rtol=1e-12)
+    assert np.median(derivative.sum(axis=1)) > 100.0
+
+
+def test_delta_x_runs_as_the_derivative_errors_at_sigma_over_dt():
+    # softmax(−dt²·E/2σ²) = softmax(−E/2(σ/dt)²): the per-trial swing-up, the same run to rounding.
+    base = dict(R=0.002, duration=0.5, noise=False)
+    increments = simulate_swingup(config=SwingUpConfig(sigma=1.0, error_scale="delta_x", **base))
+    derivative = simulate_swingup(config=SwingUpConfig(sigma=100.0, **base))
+    np.testing.assert_allclose(increments.lam, derivative.lam, rtol=0, atol=1e-9)
+    assert not np.allclose(simulate_swingup(config=SwingUpConfig(sigma=1.0, **base)).lam, increments.lam, atol=1e-3)
+
+
+def test_the_error_scale_and_wrap_reach_the_learners_the_teachers_and_the_observer(monkeypatch, teacher):
+    reading = Reading(error_scale="normalized", wrap="last")
+    assert _trial((), (0.0,) * 4, 0, reading).error_scale == "normalized"
+    candidate = swingup_config(reading, SETTINGS, 0.001)
+    assert (candidate.error_scale, candidate.wrap) == ("normalized", "last")
+    # (No R = 0.001 teacher stays up under this reading: the study is handed one, to see what it observes with.)
+    monkeypatch.setattr(study, "_teacher", lambda reading, settings, modules, R: (teacher, {"R": R}))
+    seen = []
+    observe = study.observe_batched
+    monkeypatch.setattr(study, "observe_batched",
+                        lambda *a, **k: seen.append((k["config"], k["modules"])) or observe(*a, **k))
+    imitating = Claim("imitating-probe", "runs one imitation cell", (Cell(R=0.002, teacher_R=0.001),),
+                      lambda evidence: {"holds": True})
+    run_reading(reading, StudySettings(trials=1, duration=2.0), claims=[imitating])
+    [(config, modules)] = seen
+    assert (config.error_scale, config.wrap) == ("normalized", "last")
+    assert {m.angle_indices for m in modules} == {(1,)}
+
+
+# --- The wrap convention: which angles the modules wrap ---------------------------------------------
+
+
+def _rest(wrap, theta1):
+    config = SwingUpConfig(R=0.002, duration=1.0, noise=False, wrap=wrap, initial_state=[theta1, 0.0, 0.0, 0.0])
+    return run_batch([trial_from_config(config, ACROBOT.modules(0.002), 0)], [], plant="acrobot", duration=1.0)[0]
+
+
+def test_wrapping_every_angle_makes_one_turn_of_link_1_the_hanging_rest_and_wrapping_theta2_alone_does_not():
+    # Hanging at rest, θ1 = 0 or one turn on, 2π, is one posture: wrapped, module 1 (operating point
+    # θ1 = 0) sees no deviation and pushes nothing; with θ2 alone wrapped it sees θ1 − 0 = 2π and kicks.
+    assert _rest("all", 0.0).peak_torque < 1e-6 and _rest("all", 2 * math.pi).peak_torque < 1e-6
+    assert _rest("last", 0.0).peak_torque < 1e-6
+    assert _rest("last", 2 * math.pi).peak_torque > 1.0
+
+
+def test_wrap_last_keeps_the_plants_last_angle_only_and_leaves_the_gains():
+    modules = with_wrap(ACROBOT.modules(0.002), "last")
+    assert {m.angle_indices for m in modules} == {(1,)}
+    assert all(np.array_equal(a.K, b.K) for a, b in zip(modules, ACROBOT.modules(0.002)))
+    pendulum = plant_spec("pendulum").modules(plant_spec("pendulum").default_R)
+    assert with_wrap(pendulum, "last")[0].angle_indices == pendulum[0].angle_indices
+
+
+@pytest.mark.parametrize("cls, field", [(SwingUpConfig, "error_scale"), (SwingUpConfig, "wrap"),
+                                        (ObserveConfig, "error_scale"), (ObserveConfig, "wrap")])
+@pytest.mark.parametrize("value", ["bogus", 1, None])
+def test_a_config_refuses_an_unknown_error_scale_or_wrap_by_name(cls, field, value):
+    with pytest.raises(InvalidParameterError) as info:
+        cls(**{field: value})
+    assert info.value.parameter == field
