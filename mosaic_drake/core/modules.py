@@ -96,8 +96,11 @@ class Module:
         return self.B.shape[1]
 
     def error(self, x: np.ndarray) -> np.ndarray:
-        """wrap(x − x_i); ``x`` may be a batch (..., nx)."""
-        return wrap_angles(np.asarray(x, dtype=float) - self.x, self.angle_indices)
+        """wrap(x − x_i) under the module's wrap convention; ``x`` may be a batch (..., nx)."""
+        d = wrap_angles(np.asarray(x, dtype=float) - self.x, self.angle_indices)
+        if self.wrap == "saturated" and len(self.angle_indices):
+            d[..., list(self.angle_indices)] = saturate(d[..., list(self.angle_indices)])
+        return d
 
     def to_dict(self) -> dict:
         """A JSON-ready description (1-based ``index`` and ``flipped_joints``)."""
@@ -115,17 +118,25 @@ class Module:
         }
 
 
-#: Which angles the modules wrap in x − x_i, which the paper leaves open: ``"all"``, every angle the
-#: plant declares (as built); ``"last"``, only its last one (the acrobot's θ2; for a plant of one angle,
-#: the same as ``"all"``).
-WRAPS = ("all", "last")
+#: Which angles the modules wrap in x − x_i, and how, which the paper leaves open: ``"all"``, every
+#: angle the plant declares, into (−π, π] (as built); ``"last"``, only its last one (the acrobot's θ2;
+#: for a plant of one angle, the same as ``"all"``); ``"saturated"``, every angle wrapped and then held
+#: within ±:data:`SATURATION` (the jump at the antipode, and the kick it gives, bounded).
+WRAPS = ("all", "last", "saturated")
+#: The bound of the ``"saturated"`` wrap [rad].
+SATURATION = np.pi / 2
+
+
+def saturate(d, bound: float = SATURATION):
+    """``d`` held within ±bound (a NaN stays NaN): the ``"saturated"`` wrap's step after the wrap."""
+    return np.where(d > bound, bound, np.where(d < -bound, -bound, d))
 
 
 def wrapped_angles(angle_indices: Sequence[int], wrap: str) -> tuple:
     """The state entries the :data:`WRAPS` convention ``wrap`` wraps, of a plant's ``angle_indices``."""
     if wrap not in WRAPS:
         raise InvalidParameterError("wrap", f"wrap must be one of {', '.join(WRAPS)}, got {wrap!r}.")
-    return tuple(angle_indices) if wrap == "all" else tuple(angle_indices[-1:])
+    return tuple(angle_indices[-1:]) if wrap == "last" else tuple(angle_indices)
 
 
 def with_wrap(modules, wrap: str) -> tuple:

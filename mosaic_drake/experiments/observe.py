@@ -19,7 +19,7 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, Vector
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import InvalidParameterError, SimulationFailedError, check_ticks
-from ..core.modules import Module, with_wrap, wrap_angles
+from ..core.modules import Module, saturate, with_wrap, wrap_angles
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
 from ..core.tick import (
@@ -224,8 +224,13 @@ def observe_batched(
     previous = np.concatenate([x_before[:, None], x[:, :-1]], axis=1)
     xi = np.array([m.x for m in modules])  # (n, nx)
 
-    def wrapped(v):  # wrap(v − x_i) per module, (n, nx, ticks)
-        return wrap_angles(v.T[None] - xi[:, None, :], modules[0].angle_indices).transpose(0, 2, 1)
+    angles = list(modules[0].angle_indices)
+
+    def wrapped(v):  # wrap(v − x_i) per module under the modules' wrap convention, (n, nx, ticks)
+        d = wrap_angles(v.T[None] - xi[:, None, :], angles)
+        if modules[0].wrap == "saturated" and angles:
+            d[..., angles] = saturate(d[..., angles])
+        return d.transpose(0, 2, 1)
 
     along = lambda a: np.broadcast_to(a[..., None], a.shape + (ticks,))  # noqa: E731  one module per tick
     arrays = module_arrays(along(np.array([m.A for m in modules])), along(np.array([m.B[:, 0] for m in modules])),

@@ -58,7 +58,7 @@ from ..core.errors import (
     check_range,
     check_seed,
 )
-from ..core.modules import check_modules
+from ..core.modules import SATURATION, check_modules, saturate
 from ..core.symbolic import PRIOR_FLOOR, SymbolicBelief
 from ..core.tick import (
     brief_average,
@@ -133,7 +133,7 @@ class BatchSpec:
         self.n, self.nx = n, nx = len(first), first[0].num_states
         if first[0].num_inputs != 1:
             raise InvalidParameterError("modules", "the batched engine drives one input (nu = 1).")
-        self.angle_indices = first[0].angle_indices
+        self.angle_indices, self.wrap = first[0].angle_indices, first[0].wrap
         self.xi = np.empty((n, nx, N))
         self.A = np.empty((n, nx, nx, N))
         self.B = np.empty((n, nx, N))
@@ -145,9 +145,10 @@ class BatchSpec:
             if key not in cache:
                 modules = check_modules(trial.modules)
                 if len(modules) != n or modules[0].num_states != nx or any(
-                        m.angle_indices != self.angle_indices for m in modules):
+                        (m.angle_indices, m.wrap) != (self.angle_indices, self.wrap) for m in modules):
                     raise InvalidParameterError(
-                        "modules", "every trial of a batch needs the same number of modules of one plant.")
+                        "modules", "every trial of a batch needs the same number of modules of one plant, under one "
+                                   "wrap convention.")
                 cache[key] = (np.array([m.x for m in modules]), np.array([m.A for m in modules]),
                               np.array([m.B[:, 0] for m in modules]), np.array([m.c for m in modules]),
                               np.array([m.K[0] for m in modules]))
@@ -220,6 +221,7 @@ class _Tick:
         self.dominant = np.zeros((ticks, N), dtype=np.int8) if record_dominant else None
         self.states = np.zeros((ticks, nx, N)) if record_states else None
         self.angles = frozenset(spec.angle_indices)
+        self.saturate = spec.wrap == "saturated"
         self.success = success
         self.arrays = module_arrays(spec.A, spec.B, spec.c, spec.K)
         self.xi = [[float(spec.xi[i, j, 0]) if np.all(spec.xi[i, j] == spec.xi[i, j, 0])
@@ -278,6 +280,8 @@ class _Tick:
                     w = x[j] - v
                     if j in self.angles:
                         w = _wrap(w)
+                        if self.saturate:
+                            w = saturate(w)
                     if key:
                         cache[key] = w
                 d[i, j] = w
@@ -394,7 +398,8 @@ class _CompiledTick(_Tick):
         nx = spec.nx
         angle = np.zeros(nx, dtype=bool)
         angle[list(spec.angle_indices)] = True
-        self._model = (spec.xi, self.arrays, angle, compiled.shared_wraps(spec.xi))
+        self._model = (spec.xi, self.arrays, angle, compiled.shared_wraps(spec.xi),
+                       SATURATION if self.saturate else np.inf)
         self._layout = (self.UPREV, self.UAPP, self.E, self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE,
                         self.EXCURSION)
         self._settings = (self.decay, self.use_decay, self.inv2s2, spec.torque_limit, self.has_limit,

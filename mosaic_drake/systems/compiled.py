@@ -260,9 +260,10 @@ def shared_wraps(xi: np.ndarray) -> np.ndarray:
     return shared
 
 
-def _differences(m, xi, angle, shared):
-    """wrap(m − x_i) per module (n, nx, N), the angle rows wrapped (:func:`_wrap`); a module whose x_ij
-    another shares in every trial (:func:`shared_wraps`) reuses that one's wrap."""
+def _differences(m, xi, angle, shared, bound):
+    """wrap(m − x_i) per module (n, nx, N), the angle rows wrapped (:func:`_wrap`) and held within
+    ±bound (inf: not held; a NaN stays NaN, as ``core.modules.saturate``); a module whose x_ij another
+    shares in every trial (:func:`shared_wraps`) reuses that one's wrap."""
     n, nx, N = xi.shape
     d = np.empty((n, nx, N))
     for j in range(nx):
@@ -272,7 +273,12 @@ def _differences(m, xi, angle, shared):
                 d[i, j] = d[q, j]
             elif angle[j]:
                 for t in range(N):
-                    d[i, j, t] = _wrap(m[j, t] - xi[i, j, t])
+                    w = _wrap(m[j, t] - xi[i, j, t])
+                    if w > bound:
+                        w = bound
+                    elif w < -bound:
+                        w = -bound
+                    d[i, j, t] = w
             else:
                 for t in range(N):
                     d[i, j, t] = m[j, t] - xi[i, j, t]
@@ -302,7 +308,7 @@ def _inside(x, frozen, goal, angle, counted, velocity, angle_limit, velocity_lim
 def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, layout, settings, prior,
                  noise, region, dominant, states):
     """Tick k as :meth:`batched._Tick.tick`, from the state :func:`_freeze` gave; writes S_new."""
-    xi, arrays, angle, shared = model
+    xi, arrays, angle, shared, bound = model
     UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION = layout
     decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows, error_weight, normalized = settings
     table, prior_index, use_prior = prior
@@ -312,10 +318,10 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     u_prev = S[UPREV]
     if exact:
         xdot = xdot_exact
-        d = _differences(xk, xi, angle, shared)
+        d = _differences(xk, xi, angle, shared, bound)
     else:
         xdot = (xk - x_prev) / dt
-        d = _differences(0.5 * (xk + x_prev), xi, angle, shared)
+        d = _differences(0.5 * (xk + x_prev), xi, angle, shared, bound)
     e = squared_errors(residuals(d, xdot, u_prev, arrays), error_weight, normalized)
     if use_decay:
         e = brief_average(S[E:E + n], e, decay)
@@ -328,7 +334,7 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
         lam = softmax(logits(e, inv2s2, log_prior))
     else:
         lam = softmax(logits(e, inv2s2))
-    dk = d if exact else _differences(xk, xi, angle, shared)
+    dk = d if exact else _differences(xk, xi, angle, shared, bound)
     u = mixed_torque(lam, module_torques(dk, arrays))
     bad_u = np.zeros(N, dtype=np.bool_)
     for t in range(N):  # before the clip, which would make an infinite torque ±limit

@@ -32,11 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 import pydrake.math as drake_math
 from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, LeafSystem_, OutputPort
-from pydrake.systems.primitives import AffineSystem, Multiplexer, WrapToSystem
+from pydrake.systems.primitives import AffineSystem, Multiplexer, Saturation, WrapToSystem
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..core.errors import InvalidParameterError, check_positive
-from ..core.modules import Module, check_modules
+from ..core.modules import SATURATION, Module, check_modules
 
 MODES = ("control", "observe")
 
@@ -121,9 +121,10 @@ def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: b
     nx, nu = module.num_states, module.num_inputs
     prepare = _prepare(nx, nu, with_state)
     negate = builder.AddNamedSystem("negate", _static_affine(prepare, np.zeros(len(prepare))))
+    blocks = (0, nx) if with_state else (0,)
     wrap = builder.AddNamedSystem(
-        "wrap_angles", _negated_wrap(module, len(prepare), blocks=(0, nx) if with_state else (0,),
-                                     convertible=convertible))
+        "wrap_angles", _negated_wrap(module, len(prepare), blocks=blocks, convertible=convertible))
+    wrap = _add_saturation(builder, module, wrap, len(prepare), blocks, "saturate_angles")
     D, y0 = _forward_model_rows(module, dt, len(prepare))
     name = "forward_model"
     if with_state:  # the controller's rows
@@ -137,6 +138,34 @@ def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: b
     return negate.get_input_port(), out.get_output_port()
 
 
+class _Chained:
+    """Two systems in series seen as one: the first's input port, the second's output port."""
+
+    def __init__(self, first, second):
+        self._first, self._second = first, second
+
+    def get_input_port(self):
+        return self._first.get_input_port()
+
+    def get_output_port(self):
+        return self._second.get_output_port()
+
+
+def _add_saturation(builder: DiagramBuilder, module: Module, wrap, size: int, blocks, name: str):
+    """Under the ``"saturated"`` wrap, a Drake ``Saturation`` after ``wrap`` holding each wrapped −x
+    within [−x_i[j] − b, −x_i[j] + b] (so wrap(x − x_i) within ±b, b = SATURATION); ``wrap`` itself
+    otherwise. Returns what to connect as the wrap."""
+    if module.wrap != "saturated":
+        return wrap
+    low, high = np.full(size, -np.inf), np.full(size, np.inf)
+    for b in blocks:
+        for j in module.angle_indices:
+            low[b + j], high[b + j] = -module.x[j] - SATURATION, -module.x[j] + SATURATION
+    saturation = builder.AddNamedSystem(name, Saturation(low, high))
+    builder.Connect(wrap.get_output_port(), saturation.get_input_port())
+    return _Chained(wrap, saturation)
+
+
 def _add_observing(builder: DiagramBuilder, module: Module, dt: float, convertible: bool = False):
     """[a; b] ↦ [r_i; u_i] with u_i = μ_i(b) = K_i·(w_b + x_i), the module's own torque (Eqs. 5–6)."""
     nx, nu = module.num_states, module.num_inputs
@@ -144,6 +173,7 @@ def _add_observing(builder: DiagramBuilder, module: Module, dt: float, convertib
     select[:, nx:] = -np.eye(nx)  # −b
     negate = builder.AddNamedSystem("controller_negate_state", _static_affine(select, np.zeros(nx)))
     wrap = builder.AddNamedSystem("controller_wrap_angles", _negated_wrap(module, nx, convertible=convertible))
+    wrap = _add_saturation(builder, module, wrap, nx, (0,), "controller_saturate_angles")
     gain = builder.AddNamedSystem("controller", _static_affine(module.K, module.K @ module.x))
     stack = builder.AddNamedSystem("forward_model_inputs", Multiplexer([2 * nx, nu]))
     model_in, residual = _add_chain(builder, module, dt, with_state=False, convertible=convertible)

@@ -7,15 +7,16 @@ import pytest
 
 from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.experiments.claims import REGISTRY, Cell, Claim
-from mosaic_drake.core.modules import with_wrap
+from mosaic_drake.core.modules import WRAPS, with_wrap
 from mosaic_drake.experiments import study
 from mosaic_drake.experiments.batch import run_batch, trial_from_config
 from mosaic_drake.experiments.config import ObserveConfig, SwingUpConfig
-from mosaic_drake.experiments.observe import observe_batched
+from mosaic_drake.experiments.observe import observe, observe_batched
 from mosaic_drake.experiments.study import Reading, StudySettings, swingup_config, _trial, run_reading
 from mosaic_drake.experiments.swingup import simulate_swingup
 from mosaic_drake.plants import plant_spec
 from mosaic_drake.storage.teacher import Teacher
+from mosaic_drake.systems.module import MakeMosaicModule
 
 ACROBOT = plant_spec("acrobot")
 SETTINGS = StudySettings(trials=3, duration=2.0)
@@ -160,3 +161,35 @@ def test_a_config_refuses_an_unknown_error_scale_or_wrap_by_name(cls, field, val
     with pytest.raises(InvalidParameterError) as info:
         cls(**{field: value})
     assert info.value.parameter == field
+
+
+@pytest.mark.parametrize("wrap", WRAPS)
+def test_each_modules_torque_is_its_gain_on_the_deviation_its_wrap_gives(wrap):
+    # The per-trial module system (Drake's primitives) against −K_i·d written out: d = x − x_i with the
+    # wrapped angles into (−π, π], and under "saturated" held within ±π/2.
+    x = np.array([2.5, -2.9, 0.3, -0.2])
+    for module in with_wrap(ACROBOT.modules(0.002), wrap):
+        d = x - module.x
+        for j in (0, 1) if wrap != "last" else (1,):
+            d[j] = (d[j] + math.pi) % (2 * math.pi) - math.pi
+            if wrap == "saturated":
+                d[j] = min(max(d[j], -math.pi / 2), math.pi / 2)
+        system = MakeMosaicModule(module, dt=0.01)
+        context = system.CreateDefaultContext()
+        system.get_input_port().FixValue(context, np.concatenate([x, x, [0.0]]))
+        torque = system.get_output_port().Eval(context)[-1]
+        assert torque == pytest.approx(-(module.K @ d)[0], rel=1e-12, abs=1e-9)
+
+
+@pytest.mark.parametrize("wrap", WRAPS)
+def test_the_observer_diagram_and_the_batched_observation_agree_under_each_wrap(teacher, wrap):
+    config = ObserveConfig(R=0.002, wrap=wrap)
+    diagram, batched = observe(teacher, config=config), observe_batched(teacher, config=config)
+    np.testing.assert_allclose(batched.lam, diagram.lam, rtol=0, atol=1e-9)
+
+
+def test_saturated_holds_every_angles_deviation_within_a_quarter_turn():
+    module = with_wrap(ACROBOT.modules(0.002), "saturated")[3]  # upright: x_4 = (π, 0, 0, 0)
+    d = module.error(np.array([[0.5, 3.0, 5.0, -7.0], [3.0, 0.1, 0.0, 0.0]]))
+    assert d[0].tolist() == [-math.pi / 2, math.pi / 2, 5.0, -7.0]  # the velocities are not angles
+    assert d[1, :2] == pytest.approx([3.0 - math.pi, 0.1], rel=1e-12)
