@@ -28,6 +28,8 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..core.errors import InvalidParameterError, MosaicError, check_int
+from ..core.modules import WRAPS
+from ..core.tick import ERROR_SCALES
 from .claims import claim_ids
 from .paper_claims import PLANT
 from .study import LITERAL, Reading, StudySettings, run_study
@@ -43,7 +45,9 @@ SPACE = {
     "teacher": ("first", "median"),
     "learner_start": (None, math.pi / 6),  # None: the plant's imitation start (the acrobot's π/12)
     "teacher_start": (None, math.pi / 12),  # None: the plant's default start (the acrobot's π/6)
-    "noise": ("sqrt_dt", "dt", "unit"),
+    "noise": ("sqrt_dt", "dt", "unit", "white"),
+    "error_scale": ERROR_SCALES,
+    "wrap": WRAPS,
 }
 
 STORAGE_NAME = "search.db"
