@@ -96,7 +96,8 @@ class Module:
         return self.B.shape[1]
 
     def error(self, x: np.ndarray) -> np.ndarray:
-        """wrap(x − x_i) under the module's wrap convention; ``x`` may be a batch (..., nx)."""
+        """wrap(x − x_i) under the module's wrap convention; ``x`` may be a batch (..., nx). (Under
+        ``"hysteresis"`` the branch depends on the past: this is the wrap a fresh branch takes.)"""
         d = wrap_angles(np.asarray(x, dtype=float) - self.x, self.angle_indices)
         if self.wrap == "saturated" and len(self.angle_indices):
             d[..., list(self.angle_indices)] = saturate(d[..., list(self.angle_indices)])
@@ -121,10 +122,24 @@ class Module:
 #: Which angles the modules wrap in x − x_i, and how, which the paper leaves open: ``"all"``, every
 #: angle the plant declares, into (−π, π] (as built); ``"last"``, only its last one (the acrobot's θ2;
 #: for a plant of one angle, the same as ``"all"``); ``"saturated"``, every angle wrapped and then held
-#: within ±:data:`SATURATION` (the jump at the antipode, and the kick it gives, bounded).
-WRAPS = ("all", "last", "saturated")
+#: within ±:data:`SATURATION` (the jump at the antipode, and the kick it gives, bounded);
+#: ``"hysteresis"``, every angle on a continuous branch x_j − x_ij − 2πk that each wrapped signal keeps
+#: from tick to tick, moving to the branch that wraps it into (−π, π] only when it leaves
+#: ±(π + :data:`HYSTERESIS`) (:func:`hysteresis_branch`): no jump at the antipode, and no chatter about it.
+WRAPS = ("all", "last", "saturated", "hysteresis")
 #: The bound of the ``"saturated"`` wrap [rad].
 SATURATION = np.pi / 2
+#: How far past the antipode a ``"hysteresis"`` branch follows its signal before it moves [rad].
+HYSTERESIS = np.pi / 4
+
+
+def hysteresis_branch(s, k):
+    """The ``"hysteresis"`` wrap's branch after this tick, in turns: ``k`` (the branch before it; NaN:
+    none yet) while the unwrapped difference s = x_j − x_ij keeps |s − 2πk| ≤ π + HYSTERESIS, else the
+    branch that wraps s into (−π, π] (a NaN s gives a NaN branch). The deviation is s − 2π·branch."""
+    s, k = np.asarray(s, dtype=float), np.asarray(k, dtype=float)
+    fresh = np.floor((s - wrap_angles(s[..., None], [0])[..., 0]) / (2.0 * np.pi) + 0.5)
+    return np.where(np.abs(s - 2.0 * np.pi * k) <= np.pi + HYSTERESIS, k, fresh)
 
 
 def saturate(d, bound: float = SATURATION):

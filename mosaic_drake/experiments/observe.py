@@ -19,7 +19,7 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, Vector
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..core.errors import InvalidParameterError, SimulationFailedError, check_ticks
-from ..core.modules import Module, saturate, with_wrap, wrap_angles
+from ..core.modules import Module, hysteresis_branch, saturate, with_wrap, wrap_angles
 from ..core.responsibility import log_responsibility
 from ..core.symbols import dominant_modules, symbol_sequence
 from ..core.tick import (
@@ -227,6 +227,13 @@ def observe_batched(
     angles = list(modules[0].angle_indices)
 
     def wrapped(v):  # wrap(v − x_i) per module under the modules' wrap convention, (n, nx, ticks)
+        if modules[0].wrap == "hysteresis":  # each signal on its own branches, tick after tick
+            d = v.T[None] - xi[:, None, :]
+            turns = np.full((len(modules), len(angles)), np.nan)
+            for k in range(d.shape[1]):
+                turns = hysteresis_branch(d[:, k, angles], turns)
+                d[:, k, angles] = d[:, k, angles] - 2.0 * np.pi * turns
+            return d.transpose(0, 2, 1)
         d = wrap_angles(v.T[None] - xi[:, None, :], angles)
         if modules[0].wrap == "saturated" and angles:
             d[..., angles] = saturate(d[..., angles])

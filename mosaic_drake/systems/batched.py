@@ -58,7 +58,7 @@ from ..core.errors import (
     check_range,
     check_seed,
 )
-from ..core.modules import SATURATION, check_modules, saturate
+from ..core.modules import SATURATION, check_modules, hysteresis_branch, saturate
 from ..core.symbolic import PRIOR_FLOOR, SymbolicBelief
 from ..core.tick import (
     brief_average,
@@ -208,6 +208,7 @@ class _Tick:
         self.excursion_angles = tuple(plant.angle_indices)  # the plant's angles, whatever the modules wrap
         self.F = self.EXCURSION + len(self.excursion_angles)
         self._symbolic_setup(spec)
+        self._branch_setup(spec)
         eps = spec.epsilon
         self.decay = brief_average_decays(dt, eps)
         self.use_decay = bool(np.any(eps > 0))
@@ -240,6 +241,16 @@ class _Tick:
         self.POSITION, self.ON = self.F + M, self.F + M + 1
         self.F += M + 2
 
+    def _branch_setup(self, spec: BatchSpec) -> None:
+        """Under the ``"hysteresis"`` wrap, the rows of S that hold each wrapped signal's branch (in
+        turns, NaN before its first tick): the midpoint's (signal 0) and x_k's (signal 1), per module
+        and angle, BRANCH + (signal·n + i)·angles + a; and ``angle_position`` (nx,): a's of the angles, −1 else."""
+        self.hysteresis = spec.wrap == "hysteresis"
+        self.angle_position = np.full(self.nx, -1, dtype=np.intp)
+        self.angle_position[list(spec.angle_indices)] = np.arange(len(spec.angle_indices))
+        self.BRANCH, self.branch_rows = self.F, (2 * self.n * len(spec.angle_indices) if self.hysteresis else 0)
+        self.F += self.branch_rows
+
     def _symbolic_prior(self, S):
         """Steps 1–2 for the symbolic trials: ℓ⁻ = predict(ℓ) and log λ̂ (n, Ns), before E_k."""
         predicted = symbolic_predict(S[self.BELIEF:self.BELIEF + self.M][:, self.sym], self.sym_tables)
@@ -265,10 +276,14 @@ class _Tick:
         S[self.FIRST] = S[self.FTICK] = -1
         if self.sym.size:  # ℓ one-hot at position 1
             S[self.BELIEF + 1:self.BELIEF + self.M, self.sym] = -np.inf
+        S[self.BRANCH:self.BRANCH + self.branch_rows] = np.nan  # no branch yet
         return S
 
-    def _differences(self, x):
-        """wrap(x − x_i) per module (n, nx, N), each distinct wrap computed once."""
+    def _differences(self, x, S=None, signal: int = 1, branches=None):
+        """wrap(x − x_i) per module (n, nx, N), each distinct wrap computed once. Under the
+        ``"hysteresis"`` wrap, on the signal's branches in S, its new branches written into ``branches``."""
+        if self.hysteresis:
+            return self._branched(x, S, signal, branches)
         d = np.empty((self.n, self.nx, self.N))
         cache = {}
         for i in range(self.n):
@@ -285,6 +300,21 @@ class _Tick:
                     if key:
                         cache[key] = w
                 d[i, j] = w
+        return d
+
+    def _branched(self, x, S, signal: int, branches):
+        """x − x_i − 2π·branch per module for the angles (:func:`~mosaic_drake.core.modules.hysteresis_branch`)."""
+        d = np.empty((self.n, self.nx, self.N))
+        angles = len(self.spec.angle_indices)
+        for i in range(self.n):
+            for j in range(self.nx):
+                s = x[j] - self.xi[i][j]
+                a = self.angle_position[j]
+                if a >= 0:
+                    row = (signal * self.n + i) * angles + a
+                    branches[row] = k = hysteresis_branch(s, S[self.BRANCH + row])
+                    s = s - _TWO_PI * k
+                d[i, j] = s
         return d
 
     def _inside(self, x):
@@ -308,12 +338,13 @@ class _Tick:
             if frozen.any():
                 x = np.where(frozen, S[:nx], x)
             x_prev, u_prev = S[:nx], S[self.UPREV]
+            branches = S[self.BRANCH:self.BRANCH + self.branch_rows].copy()  # this tick's, once computed
             if self.exact:  # the plant's own ẋ at x_k under the torque that acted, predicted at x_k
                 xdot = self.derivative(x, S[self.UAPP])
-                d = self._differences(x)
+                d = self._differences(x, S, 1, branches)
             else:  # the backward difference over the tick just ended, predicted at its midpoint
                 xdot = (x - x_prev) / self.dt
-                d = self._differences(0.5 * (x + x_prev))
+                d = self._differences(0.5 * (x + x_prev), S, 0, branches)
             e = squared_errors(residuals(d, xdot, u_prev, self.arrays), spec.error_weight, spec.normalized)
             if self.use_decay:
                 e = brief_average(S[self.E:self.E + n], e, self.decay)
@@ -324,12 +355,13 @@ class _Tick:
                 lam = softmax(logits(e, self.inv2s2, log_prior))
             else:
                 lam = softmax(logits(e, self.inv2s2))
-            dk = d if self.exact else self._differences(x)  # the exact break predicts at x_k too
+            dk = d if self.exact else self._differences(x, S, 1, branches)  # the exact break predicts at x_k too
             u = mixed_torque(lam, module_torques(dk, self.arrays))
             bad_u = ~np.isfinite(u) & ~frozen  # before the clip, which would make an infinite torque ±limit
             if self.has_limit:
                 u = clip_torque(u, spec.torque_limit)
             S_new[self.FIRST:] = S[self.FIRST:]
+            S_new[self.BRANCH:self.BRANCH + self.branch_rows] = branches
             if frozen.any() or bad_u.any():
                 S_new[self.FTICK] = np.where(newly | bad_u, k, S[self.FTICK])
                 S_new[self.FCODE] = np.where(newly, 1, np.where(bad_u, 2, S[self.FCODE]))
@@ -399,9 +431,9 @@ class _CompiledTick(_Tick):
         angle = np.zeros(nx, dtype=bool)
         angle[list(spec.angle_indices)] = True
         self._model = (spec.xi, self.arrays, angle, compiled.shared_wraps(spec.xi),
-                       SATURATION if self.saturate else np.inf)
+                       SATURATION if self.saturate else np.inf, self.angle_position)
         self._layout = (self.UPREV, self.UAPP, self.E, self.FIRST, self.RUN, self.PEAK, self.FTICK, self.FCODE,
-                        self.EXCURSION)
+                        self.EXCURSION, self.BRANCH if self.hysteresis else -1, self.branch_rows)
         self._settings = (self.decay, self.use_decay, self.inv2s2, spec.torque_limit, self.has_limit,
                           np.ascontiguousarray(spec.x0), np.array(self.excursion_angles, dtype=np.intp),
                           spec.error_weight, spec.normalized)

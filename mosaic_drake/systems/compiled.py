@@ -43,6 +43,7 @@ from collections import namedtuple
 import numpy as np
 
 from ..core import tick as _tick_module
+from ..core.modules import HYSTERESIS
 
 #: BatchedMosaic's ``kernel`` choices: "auto" (compiled where it can run, else numpy), or one forced.
 KERNELS = ("auto", "compiled", "numpy")
@@ -53,6 +54,7 @@ KERNEL_VARIABLE = "MOSAIC_DRAKE_KERNEL"
 #: ``RungeKutta5Integrator``'s stages, in their order of operations (:func:`_tableau`).
 SCHEMES = {"runge_kutta3": 1, "runge_kutta5": 2}
 _TWO_PI = 2.0 * np.pi
+_BAND = np.pi + HYSTERESIS  # how far a "hysteresis" branch follows its signal
 
 
 _NUMBA = []  # numba, or None where it does not import; imported on first use, never by the numpy path
@@ -260,17 +262,35 @@ def shared_wraps(xi: np.ndarray) -> np.ndarray:
     return shared
 
 
-def _differences(m, xi, angle, shared, bound):
+def _differences(m, xi, angle, shared, bound, S, branches, BRANCH, signal, position):
     """wrap(m − x_i) per module (n, nx, N), the angle rows wrapped (:func:`_wrap`) and held within
     ±bound (inf: not held; a NaN stays NaN, as ``core.modules.saturate``); a module whose x_ij another
-    shares in every trial (:func:`shared_wraps`) reuses that one's wrap."""
+    shares in every trial (:func:`shared_wraps`) reuses that one's wrap. With BRANCH ≥ 0 (the
+    ``"hysteresis"`` wrap), the angle rows are m_j − x_ij − 2π·branch instead, the branch as
+    ``core.modules.hysteresis_branch`` moves it from the signal's row of S, written into ``branches``
+    (the rows of :meth:`batched._Tick._branch_setup`; ``position``: each angle's a, −1 else)."""
     n, nx, N = xi.shape
+    angles = 0
+    for j in range(nx):
+        if position[j] >= 0:
+            angles += 1
     d = np.empty((n, nx, N))
     for j in range(nx):
         for i in range(n):
             q = shared[i, j]
             if q >= 0:
                 d[i, j] = d[q, j]
+                if BRANCH >= 0 and position[j] >= 0:
+                    branches[(signal * n + i) * angles + position[j]] = branches[(signal * n + q) * angles + position[j]]
+            elif angle[j] and BRANCH >= 0:
+                row = (signal * n + i) * angles + position[j]
+                for t in range(N):
+                    w = m[j, t] - xi[i, j, t]
+                    turns = S[BRANCH + row, t]
+                    if not abs(w - _TWO_PI * turns) <= _BAND:
+                        turns = np.floor((w - _wrap(w)) / _TWO_PI + 0.5)
+                    branches[row, t] = turns
+                    d[i, j, t] = w - _TWO_PI * turns
             elif angle[j]:
                 for t in range(N):
                     w = _wrap(m[j, t] - xi[i, j, t])
@@ -308,20 +328,21 @@ def _inside(x, frozen, goal, angle, counted, velocity, angle_limit, velocity_lim
 def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, layout, settings, prior,
                  noise, region, dominant, states):
     """Tick k as :meth:`batched._Tick.tick`, from the state :func:`_freeze` gave; writes S_new."""
-    xi, arrays, angle, shared, bound = model
-    UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION = layout
+    xi, arrays, angle, shared, bound, position = model
+    UPREV, UAPP, E, FIRST, RUN, PEAK, FTICK, FCODE, EXCURSION, BRANCH, branch_rows = layout
     decay, use_decay, inv2s2, limit, has_limit, x0, angle_rows, error_weight, normalized = settings
     table, prior_index, use_prior = prior
     goal, region_angle, counted, velocity, angle_limit, velocity_limit = region
     n, nx, N = xi.shape
     x_prev = S[:nx]
     u_prev = S[UPREV]
+    branches = S[max(BRANCH, 0):max(BRANCH, 0) + branch_rows].copy()  # this tick's, once computed
     if exact:
         xdot = xdot_exact
-        d = _differences(xk, xi, angle, shared, bound)
+        d = _differences(xk, xi, angle, shared, bound, S, branches, BRANCH, 1, position)
     else:
         xdot = (xk - x_prev) / dt
-        d = _differences(0.5 * (xk + x_prev), xi, angle, shared, bound)
+        d = _differences(0.5 * (xk + x_prev), xi, angle, shared, bound, S, branches, BRANCH, 0, position)
     e = squared_errors(residuals(d, xdot, u_prev, arrays), error_weight, normalized)
     if use_decay:
         e = brief_average(S[E:E + n], e, decay)
@@ -334,7 +355,7 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
         lam = softmax(logits(e, inv2s2, log_prior))
     else:
         lam = softmax(logits(e, inv2s2))
-    dk = d if exact else _differences(xk, xi, angle, shared, bound)
+    dk = d if exact else _differences(xk, xi, angle, shared, bound, S, branches, BRANCH, 1, position)
     u = mixed_torque(lam, module_torques(dk, arrays))
     bad_u = np.zeros(N, dtype=np.bool_)
     for t in range(N):  # before the clip, which would make an infinite torque ±limit
@@ -342,6 +363,8 @@ def _tick_kernel(k, xk, newly, frozen, S, S_new, xdot_exact, dt, exact, model, l
     if has_limit:
         u = clip_torque(u, limit)
     S_new[FIRST:] = S[FIRST:]
+    if branch_rows:
+        S_new[BRANCH:BRANCH + branch_rows] = branches
     for t in range(N):
         if frozen[t] or bad_u[t]:
             if newly[t] or bad_u[t]:

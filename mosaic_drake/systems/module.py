@@ -31,12 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pydrake.math as drake_math
-from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, LeafSystem_, OutputPort
+from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, LeafSystem, LeafSystem_, OutputPort
 from pydrake.systems.primitives import AffineSystem, Multiplexer, Saturation, WrapToSystem
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from ..core.errors import InvalidParameterError, check_positive
-from ..core.modules import SATURATION, Module, check_modules
+from ..core.modules import SATURATION, Module, check_modules, hysteresis_branch
 
 MODES = ("control", "observe")
 
@@ -78,6 +78,47 @@ def WrapAngles_(T):
 
     return Impl
 
+
+
+class HysteresisWrap(LeafSystem):
+    """The ``"hysteresis"`` wrap of a module's negated differences (:data:`~mosaic_drake.core.modules.WRAPS`):
+    entry e = (index, x_ij) of the input, −m_j, leaves as −m_j + 2π·k_e, where k_e is the branch of
+    s = m_j − x_ij (:func:`~mosaic_drake.core.modules.hysteresis_branch`), so that the chain's deviation
+    is s − 2π·k_e; the other entries pass through. The branches are discrete state (NaN before the first
+    tick), moved once per tick, and the output computes this tick's from the input, so the output and
+    the next tick's state agree.
+
+    .. pydrake_system::
+
+        name: HysteresisWrap
+        input_ports:
+        - u0
+        output_ports:
+        - y0
+    """
+
+    def __init__(self, size: int, entries, dt: float):
+        LeafSystem.__init__(self)
+        self._index = np.array([int(i) for i, _ in entries], dtype=np.intp)
+        self._x = np.array([float(v) for _, v in entries])
+        self._input = self.DeclareVectorInputPort("u0", int(size))
+        self._branch = self.DeclareDiscreteState(np.full(len(self._index), np.nan))
+        self.DeclareVectorOutputPort("y0", int(size), self._calc, prerequisites_of_calc={
+            self.input_port_ticket(self._input.get_index()), self.xd_ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self._update)
+
+    def _branches(self, context):
+        w = self._input.Eval(context)
+        return w, hysteresis_branch(-w[self._index] - self._x, context.get_discrete_state(self._branch).value())
+
+    def _calc(self, context, output):
+        w, turns = self._branches(context)
+        y = np.array(w, copy=True)
+        y[self._index] = w[self._index] + 2.0 * np.pi * turns
+        output.SetFromVector(y)
+
+    def _update(self, context, discrete_state):
+        discrete_state.set_value(self._branch, self._branches(context)[1])
 
 
 def _static_affine(D: np.ndarray, y0: np.ndarray) -> AffineSystem:
@@ -123,7 +164,7 @@ def _add_chain(builder: DiagramBuilder, module: Module, dt: float, with_state: b
     negate = builder.AddNamedSystem("negate", _static_affine(prepare, np.zeros(len(prepare))))
     blocks = (0, nx) if with_state else (0,)
     wrap = builder.AddNamedSystem(
-        "wrap_angles", _negated_wrap(module, len(prepare), blocks=blocks, convertible=convertible))
+        "wrap_angles", _negated_wrap(module, len(prepare), dt, blocks=blocks, convertible=convertible))
     wrap = _add_saturation(builder, module, wrap, len(prepare), blocks, "saturate_angles")
     D, y0 = _forward_model_rows(module, dt, len(prepare))
     name = "forward_model"
@@ -172,7 +213,7 @@ def _add_observing(builder: DiagramBuilder, module: Module, dt: float, convertib
     select = np.zeros((nx, 2 * nx))
     select[:, nx:] = -np.eye(nx)  # −b
     negate = builder.AddNamedSystem("controller_negate_state", _static_affine(select, np.zeros(nx)))
-    wrap = builder.AddNamedSystem("controller_wrap_angles", _negated_wrap(module, nx, convertible=convertible))
+    wrap = builder.AddNamedSystem("controller_wrap_angles", _negated_wrap(module, nx, dt, convertible=convertible))
     wrap = _add_saturation(builder, module, wrap, nx, (0,), "controller_saturate_angles")
     gain = builder.AddNamedSystem("controller", _static_affine(module.K, module.K @ module.x))
     stack = builder.AddNamedSystem("forward_model_inputs", Multiplexer([2 * nx, nu]))
@@ -254,9 +295,15 @@ def AddMosaicModule(
                         prediction=system.GetOutputPort("prediction"))
 
 
-def _negated_wrap(module: Module, size: int, blocks=(0,), convertible: bool = False):
+def _negated_wrap(module: Module, size: int, dt: float, blocks=(0,), convertible: bool = False):
     """Wraps entry b + j (module's angle j in the block starting at b) of a ``size`` input into
-    [−x_i[j] − π, −x_i[j] + π) (a ``WrapToSystem``, or a :data:`WrapAngles_` when ``convertible``)."""
+    [−x_i[j] − π, −x_i[j] + π) (a ``WrapToSystem``, or a :data:`WrapAngles_` when ``convertible``); under
+    the ``"hysteresis"`` wrap, a :class:`HysteresisWrap` of those entries."""
+    if module.wrap == "hysteresis":
+        if convertible:
+            raise InvalidParameterError("convertible", "the hysteresis wrap's module holds a Python system of "
+                                                       "float only; build it with convertible=False.")
+        return HysteresisWrap(size, [(b + j, module.x[j]) for b in blocks for j in module.angle_indices], dt)
     intervals = [(b + j, -module.x[j] - np.pi, -module.x[j] + np.pi) for b in blocks for j in module.angle_indices]
     if convertible:
         return WrapAngles_[float](size, intervals)

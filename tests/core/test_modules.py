@@ -6,7 +6,8 @@ from pydrake.examples import PendulumPlant
 
 from mosaic_drake.plants.acrobot import ACROBOT_EQUILIBRIA, acrobot_context, acrobot_reward_model
 from mosaic_drake.core.errors import InvalidParameterError
-from mosaic_drake.core.modules import ControllerSynthesisError, build_modules, synthesize_controller
+from mosaic_drake.core.modules import (HYSTERESIS, ControllerSynthesisError, build_modules, hysteresis_branch,
+                                       synthesize_controller, wrap_angles)
 
 from ..paper_equations import paper_dynamics
 
@@ -128,3 +129,20 @@ def test_build_modules_works_for_another_plant():
     (m,) = build_modules(plant, [[np.pi, 0.0]], [np.diag([10.0, 1.0])], 1.0, angle_indices=(0,))
     assert np.max(np.linalg.eigvals(m.A - m.B @ m.K).real) < 0
     assert m.flipped_joints == ()
+
+
+def test_a_hysteresis_branch_follows_its_signal_past_the_antipode_and_does_not_jump_back():
+    s = np.array([3.0, 3.3, 3.0, 3.3, 4.0, 3.3, 3.0, -3.0, 0.2])  # x_j − x_ij, tick after tick
+    turns, deviation = np.nan, []
+    for value in s:
+        turns = hysteresis_branch(value, turns)
+        deviation.append(float(value - 2 * np.pi * turns))
+    plain = wrap_angles(s[:, None], [0])[:, 0]
+    assert plain[1] < 0 < plain[0]  # the plain wrap jumps at the antipode, tick 1
+    # The branch follows up to π + HYSTERESIS (3.93) and keeps 3.3 on its side, then moves at 4.0,
+    # and keeps its new branch when the signal comes back (3.3 − 2π, not 3.3), until it leaves the band.
+    np.testing.assert_allclose(deviation[:4], [3.0, 3.3, 3.0, 3.3])
+    np.testing.assert_allclose(deviation[4:7], [4.0 - 2 * np.pi, 3.3 - 2 * np.pi, 3.0 - 2 * np.pi])
+    assert abs(deviation[7]) <= np.pi and deviation[8] == pytest.approx(0.2)
+    assert max(abs(d) for d in deviation) <= np.pi + HYSTERESIS
+    assert np.isnan(hysteresis_branch(np.nan, 0.0))
