@@ -129,4 +129,4 @@ def trial_from_config(config, modules, seed: int, **prior) -> BatchTrial:
     return BatchTrial(modules=with_wrap(modules, config.wrap), x0=tuple(config.initial()), seed=seed,
                       sigma=config.sigma, epsilon=config.epsilon, torque_limit=config.torque_limit,
                       noise_std=config.noise_std if config.noise else 0.0, error_scale=config.error_scale,
-                      **prior)
+                      noise_input=config.noise_input, **prior)

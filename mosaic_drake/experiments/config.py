@@ -80,7 +80,7 @@ from ..core.tick import ERROR_SCALES
 from ..plants import PlantSpec, plant_spec
 from .priors import prior_spec
 from ..storage.files import path_kind
-from ..systems.noise import NOISE_SOURCES
+from ..systems.noise import NOISE_INPUTS, NOISE_SOURCES
 from .pool import max_workers
 
 #: The integration schemes a config takes: Drake's, but ``cenic`` (it needs a ``MultibodyPlant``
@@ -630,6 +630,9 @@ class SwingUpConfig(Config):
         error_scale: what the prediction errors measure, one of
             :data:`~mosaic_drake.core.tick.ERROR_SCALES` (the paper's ``"derivative"``: errors on ẋ).
         wrap: which angles the modules wrap, one of :data:`~mosaic_drake.core.modules.WRAPS` (``"all"``).
+        noise_input: where the noise enters, one of :data:`~mosaic_drake.systems.noise.NOISE_INPUTS`:
+            the torque (the paper's), or each velocity by an increment of std ``noise_std`` per tick,
+            which the batched engine runs and a single run's diagram refuses.
     """
 
     plant: str = "acrobot"
@@ -649,6 +652,7 @@ class SwingUpConfig(Config):
     min_symbol_duration: float = 0.1
     error_scale: str = "derivative"
     wrap: str = "all"
+    noise_input: str = "torque"
 
     def __post_init__(self):
         spec = plant_spec(self.plant)
@@ -667,6 +671,9 @@ class SwingUpConfig(Config):
         self.initial_state = _start("initial_state", spec, self.initial_state)
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
+        if not isinstance(self.noise_input, str) or self.noise_input not in NOISE_INPUTS:
+            raise InvalidParameterError("noise_input", f"noise_input must be one of {', '.join(NOISE_INPUTS)}, "
+                                                       f"got {self.noise_input!r}.")
         if self.noise_source not in NOISE_SOURCES:
             raise InvalidParameterError("noise_source", f"noise_source must be one of {', '.join(NOISE_SOURCES)}, "
                                                         f"got {self.noise_source!r}.")

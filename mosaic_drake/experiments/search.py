@@ -45,7 +45,7 @@ SPACE = {
     "teacher": ("first", "median"),
     "learner_start": (None, math.pi / 6),  # None: the plant's imitation start (the acrobot's π/12)
     "teacher_start": (None, math.pi / 12),  # None: the plant's default start (the acrobot's π/6)
-    "noise": ("sqrt_dt", "dt", "unit", "white"),
+    "noise": ("sqrt_dt", "dt", "unit", "white", "velocity"),
     "error_scale": ERROR_SCALES,
     "wrap": WRAPS,
 }

@@ -60,7 +60,7 @@ TIGHT = SuccessRegion(angle=0.15, velocity=0.75)
 #: "N(0, dt)" read as variance dt (``sqrt_dt``, the package's default), as standard deviation dt
 #: (``dt``), one N·m (``unit``), or none.
 NOISES = {"sqrt_dt": math.sqrt, "dt": lambda dt: dt, "unit": lambda dt: 1.0, "white": lambda dt: 1.0 / math.sqrt(dt),
-          "none": lambda dt: 0.0}
+          "velocity": math.sqrt, "none": lambda dt: 0.0}
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,9 @@ class Reading:
     learners whose cells name no start (the Fig. 8 grid's) and of the teachers; None: the plant's
     imitation start and default start (for the acrobot π/12 and π/6). ``noise``: a name of
     :data:`NOISES`, the torque noise's standard deviation per tick: √dt (the paper's N(0, dt)), dt,
-    1 N·m, or 1/√dt (unit white noise averaged over the tick). ``error_scale``: what the prediction
+    1 N·m, or 1/√dt (unit white noise averaged over the tick); or ``"velocity"``, no torque noise but an
+    increment of std √dt of each velocity per tick (a unit Wiener increment; the batched engine's only,
+    so a single run under it, as the mechanism figures draw, is refused). ``error_scale``: what the prediction
     errors measure (:data:`~mosaic_drake.core.tick.ERROR_SCALES`), for the learners, the teachers and
     the observer alike; ``wrap``: which angles the modules wrap (:data:`~mosaic_drake.core.modules.WRAPS`)."""
 
@@ -104,6 +106,11 @@ class Reading:
 
     def region(self) -> SuccessRegion:
         return TIGHT if self.success == "tight" else SuccessRegion()
+
+    @property
+    def noise_input(self) -> str:
+        """Where the reading's noise enters (:data:`~mosaic_drake.systems.noise.NOISE_INPUTS`)."""
+        return "velocity" if self.noise == "velocity" else "torque"
 
     def noise_std(self, dt: float) -> float:
         """The torque noise's standard deviation per tick [N·m]."""
@@ -176,7 +183,7 @@ def _trial(modules, x0, seed, reading: Reading, **prior) -> BatchTrial:
     """A trial; ``prior``: its prior's fields (``prior=`` a table's index or ``schedule=``), none alone."""
     return BatchTrial(modules=modules, x0=x0, seed=seed, sigma=reading.sigma, epsilon=reading.epsilon,
                       torque_limit=reading.torque_limit, noise_std=reading.noise_std(PAPER_DT),
-                      error_scale=reading.error_scale, **prior)
+                      error_scale=reading.error_scale, noise_input=reading.noise_input, **prior)
 
 
 def _batch(trials, tables, reading: Reading, settings: StudySettings, **kw) -> list[BatchResult]:
@@ -196,7 +203,7 @@ def swingup_config(reading: Reading, settings: StudySettings, R: float, initial_
                          noise=reading.noise != "none",
                          noise_std=reading.noise_std(PAPER_DT) if reading.noise != "none" else None,
                          simulator=default_simulator(scheme=reading.integrator), success=reading.region(),
-                         error_scale=reading.error_scale, wrap=reading.wrap)
+                         error_scale=reading.error_scale, wrap=reading.wrap, noise_input=reading.noise_input)
 
 
 def _teacher(reading: Reading, settings: StudySettings, modules, R: float) -> tuple[Teacher, dict]:

@@ -224,6 +224,11 @@ def MakeSwingUpDiagram(
     config = copy.deepcopy(config)  # configs are mutable: the diagram keeps the one it was built from
     spec = config.plant_spec()  # checks the config first (a YAML-loaded or changed one, too)
     modules = check_modules_fit(with_wrap(spec.modules(config.R) if modules is None else modules, config.wrap), spec)
+    if config.noise and config.noise_input != "torque":
+        raise InvalidParameterError(
+            "noise_input", f"a single run's diagram adds torque noise only (its plant is Drake's own, whose "
+            f"state only its integrator moves); noise_input {config.noise_input!r} runs on the batched engine "
+            f"(experiments.batch.run_batch).")
     if prior is not None:
         _check_prior(prior, len(modules))
     for name, target in (("meshcat", meshcat), ("recording", recording)):

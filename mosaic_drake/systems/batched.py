@@ -77,7 +77,7 @@ from ..core.tick import (
     symbolic_predict,
     symbolic_update,
 )
-from .noise import standard_normals
+from .noise import NOISE_INPUTS, standard_normals, velocity_normals
 
 #: How the errors measure ẋ (see :class:`BatchedMosaic`).
 LOOP_BREAKS = ("midpoint", "exact")
@@ -108,6 +108,9 @@ class BatchTrial:
         noise_std: the noise's standard deviation [N·m]; None: √dt (the paper's N(0, dt)); 0: none.
         error_scale: what the prediction errors measure (:data:`~mosaic_drake.core.tick.ERROR_SCALES`);
             every trial of a batch has the same.
+        noise_input: where the noise enters (:data:`~mosaic_drake.systems.noise.NOISE_INPUTS`): the
+            torque, or (``"velocity"``) each velocity, by an increment of std ``noise_std`` at each tick
+            after the tick's measurement, the torque then noiseless.
     """
 
     modules: tuple
@@ -120,6 +123,7 @@ class BatchTrial:
     noise_std: Optional[float] = None
     schedule: Optional[tuple] = None
     error_scale: str = "derivative"
+    noise_input: str = "torque"
 
 
 class BatchSpec:
@@ -167,6 +171,11 @@ class BatchSpec:
                                       check_positive("torque_limit", t.torque_limit) for t in trials])
         self.noise_std = np.array([math.sqrt(dt) if t.noise_std is None else
                                    check_range("noise_std", t.noise_std, 0.0, 1e6) for t in trials])
+        for t in trials:
+            if t.noise_input not in NOISE_INPUTS:
+                raise InvalidParameterError("noise_input", f"noise_input must be one of {', '.join(NOISE_INPUTS)}, "
+                                                           f"got {t.noise_input!r}.")
+        self.velocity_noise = np.array([t.noise_input == "velocity" for t in trials])
         tables = [np.asarray(p, dtype=float) for p in prior_tables]
         for p in tables:
             if p.ndim != 2 or p.shape[1] != n or len(p) == 0 or np.any(np.isnan(p)) or np.any(p == np.inf):
@@ -216,9 +225,15 @@ class _Tick:
         self.has_limit = bool(np.any(np.isfinite(spec.torque_limit)))
         self.use_prior = bool(np.any(spec.prior_index != len(spec.prior_tables) - 1) or spec.beliefs)
         self.prior = np.ascontiguousarray(np.transpose(spec.prior_tables, (1, 2, 0)))  # (T, n, tables)
-        self.noise = np.empty((ticks + 1, N))
+        self.noise = np.zeros((ticks + 1, N))  # the torque noise, and the velocity increments (kicks)
+        nq = plant.num_positions
+        self.VELOCITY = nq  # the first velocity row of x
+        self.kicks = np.zeros((ticks + 1, nq if spec.velocity_noise.any() else 0, N))
         for j in range(N):
-            self.noise[:, j] = spec.noise_std[j] * standard_normals(spec.seed[j], ticks)
+            if spec.velocity_noise[j]:
+                self.kicks[:, :, j] = spec.noise_std[j] * velocity_normals(spec.seed[j], ticks, nq)
+            else:
+                self.noise[:, j] = spec.noise_std[j] * standard_normals(spec.seed[j], ticks)
         self.dominant = np.zeros((ticks, N), dtype=np.int8) if record_dominant else None
         self.states = np.zeros((ticks, nx, N)) if record_states else None
         self.angles = frozenset(spec.angle_indices)
@@ -387,6 +402,10 @@ class _Tick:
                 self.dominant[k] = np.argmax(lam, axis=0) + 1
             if self.states is not None:
                 self.states[k] = x
+            if self.kicks.shape[1]:  # the velocity increments, after the measurement; none for the failed
+                x = x.copy()
+                x[self.VELOCITY:self.VELOCITY + self.kicks.shape[1]] += np.where(frozen, 0.0, self.kicks[k])
+                return x, True
         return x, bool(newly.any())
 
     def final(self, x: np.ndarray, S: np.ndarray) -> dict:
@@ -452,7 +471,7 @@ class _CompiledTick(_Tick):
         self._no_xdot = np.zeros((nx, spec.N))
         self._step_arguments = (self.dt, self.exact, self._model, self._layout, self._settings, self._prior_arrays,
                                 self.noise, self._region, self._dominant, self._states, self.state_limit,
-                                self._parameters)
+                                self._parameters, self.kicks, self.VELOCITY)
         self.scheme = 1  # compiled.SCHEMES' number of the scheme step() takes (BatchedMosaic sets it)
 
     def derivative(self, x, u):
@@ -476,6 +495,10 @@ class _CompiledTick(_Tick):
         self._kernels["_tick_kernel"](k, xk, newly, frozen, S, S_new, xdot, self.dt, self.exact, self._model,
                                       self._layout, self._settings, self._prior_arrays, self.noise,
                                       self._region, self._dominant, self._states)
+        if self.kicks.shape[1]:  # the velocity increments, after the measurement; none for the failed
+            velocities = slice(self.VELOCITY, self.VELOCITY + self.kicks.shape[1])
+            xk[velocities] += np.where(S_new[self.FCODE] != 0, 0.0, self.kicks[k])
+            return xk, True
         return xk, bool(newly.any())
 
 

@@ -449,13 +449,15 @@ def _runge_kutta3(xk, u, S_new, FCODE, parameters, h, x_next):
 
 
 def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, prior, noise, region, dominant,
-                 states, state_limit, parameters, scheme):
+                 states, state_limit, parameters, kicks, velocity, scheme):
     """Tick k, then one step of the trials' states over the tick under the torque the tick applied, as
     Drake's fixed-step integrator ``scheme`` (1: :func:`_runge_kutta3`, 2: RK5 by :func:`_tableau`) takes
     it between the event times k·dt and (k + 1)·dt: h = (k + 1)·dt − k·dt (dt only to rounding), each
     stage's state x_0 + Σ c·k added term by term in Drake's order, ẋ = 0 for the trials that have failed. ``rates`` is the plant's compiled
-    derivative (one compiled variant per plant). Writes S_new and x_next; returns whether a trial failed
-    at this tick."""
+    derivative (one compiled variant per plant). With velocity noise (``kicks`` (ticks + 1, nv, N), nv > 0)
+    the step starts from x_k plus tick k's increments of the velocities (rows ``velocity`` on), after
+    the tick measured x_k, as :meth:`batched._Tick.tick`. Writes S_new and x_next; returns whether a
+    trial failed at this tick."""
     FCODE, UAPP = layout[7], layout[1]
     xk, newly, frozen = _freeze(x, S, FCODE, state_limit)
     nx, N = xk.shape
@@ -464,6 +466,10 @@ def _step_kernel(k, x, S, S_new, x_next, dt, exact, model, layout, settings, pri
         rates(xk, S[UAPP], parameters, xdot)
     _tick_kernel(k, xk, newly, frozen, S, S_new, xdot, dt, exact, model, layout, settings, prior, noise, region,
                  dominant, states)
+    for a in range(kicks.shape[1]):
+        for t in range(N):
+            if S_new[FCODE, t] == 0:
+                xk[velocity + a, t] += kicks[k, a, t]
     u = S_new[UAPP]
     h = (k + 1) * dt - k * dt  # the step Drake's Simulator takes between the ticks' event times k·dt
     if scheme == 1:

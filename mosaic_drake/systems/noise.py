@@ -30,6 +30,18 @@ from .wiring import check_name, check_wiring
 NOISE_SOURCES = ("drake", "numpy")
 
 
+#: Where the noise enters: ``"torque"``, added to the commanded torque and held over the tick (Appendix
+#: 1's); ``"velocity"``, an increment of each velocity at each tick, on the batched engine only (a single
+#: run's plant is Drake's own, whose state only its integrator moves).
+NOISE_INPUTS = ("torque", "velocity")
+
+
+def velocity_normals(seed: int, ticks: int, velocities: int) -> np.ndarray:
+    """The velocity-increment noise stream of seed ``seed``: (ticks + 1, velocities) standard normals from
+    ``numpy.random.default_rng(seed)``, row k for tick k."""
+    return np.random.default_rng(seed).standard_normal((ticks + 1, velocities))
+
+
 def standard_normals(seed: int, ticks: int) -> np.ndarray:
     """The noise stream of seed ``seed`` on numpy's generator: ``ticks + 1`` standard normals, w_k for
     tick k. The batched engine's trials and :class:`NoiseTable` both draw it."""

@@ -17,6 +17,7 @@ from mosaic_drake.experiments.swingup import simulate_swingup
 from mosaic_drake.plants import plant_spec
 from mosaic_drake.storage.teacher import Teacher
 from mosaic_drake.systems.module import MakeMosaicModule
+from mosaic_drake.systems.noise import velocity_normals
 
 ACROBOT = plant_spec("acrobot")
 SETTINGS = StudySettings(trials=3, duration=2.0)
@@ -193,3 +194,39 @@ def test_saturated_holds_every_angles_deviation_within_a_quarter_turn():
     d = module.error(np.array([[0.5, 3.0, 5.0, -7.0], [3.0, 0.1, 0.0, 0.0]]))
     assert d[0].tolist() == [-math.pi / 2, math.pi / 2, 5.0, -7.0]  # the velocities are not angles
     assert d[1, :2] == pytest.approx([3.0 - math.pi, 0.1], rel=1e-12)
+
+
+# --- Velocity increments: the noise enters the velocities, not the torque --------------------------
+
+
+def _at_rest(noise_input, std, **kw):
+    config = SwingUpConfig(R=0.002, duration=0.5, noise_std=std, noise_input=noise_input,
+                           initial_state=[0.0, 0.0, 0.0, 0.0])
+    return run_batch([trial_from_config(config, ACROBOT.modules(0.002), 7)], [], plant="acrobot",
+                     duration=0.5, states=True, **kw)[0]
+
+
+def test_velocity_noise_kicks_each_velocity_by_its_increment_after_the_tick():
+    # Hanging at rest, module 1 pushes nothing: one tick on, the velocities differ from a quiet run's
+    # by tick 0's increments √dt·ξ_0 (to first order: the tick's motion adds ~1e-4), and no torque acts.
+    quiet, kicked = _at_rest("torque", 1e-12), _at_rest("velocity", 0.1)
+    increments = 0.1 * velocity_normals(7, 50, 2)[0]
+    np.testing.assert_allclose(kicked.states[1, 2:] - quiet.states[1, 2:], increments, atol=2e-3)
+    assert np.all(kicked.states[0] == quiet.states[0])  # measured before the kick
+    torque_noise = _at_rest("torque", 0.1)
+    assert not np.allclose(torque_noise.states[1, 2:], kicked.states[1, 2:], atol=1e-3)
+
+
+def test_a_single_runs_diagram_refuses_velocity_noise_naming_it():
+    with pytest.raises(InvalidParameterError) as info:
+        simulate_swingup(config=SwingUpConfig(duration=0.1, noise_input="velocity"))
+    assert info.value.parameter == "noise_input"
+    simulate_swingup(config=SwingUpConfig(duration=0.1, noise_input="velocity", noise=False))  # no noise: runs
+
+
+def test_the_velocity_reading_reaches_the_learners_and_teachers():
+    reading = Reading(noise="velocity")
+    trial = _trial((), (0.0,) * 4, 0, reading)
+    assert (trial.noise_input, trial.noise_std) == ("velocity", pytest.approx(0.1, rel=1e-15))
+    assert swingup_config(reading, SETTINGS, 0.001).noise_input == "velocity"
+    assert _trial((), (0.0,) * 4, 0, Reading()).noise_input == "torque"

@@ -155,6 +155,22 @@ def test_the_paths_agree_on_every_error_scale_and_wrap(monkeypatch, table, error
 @pytest.mark.slow
 @pytest.mark.xdist_group("compiled")
 @needs_numba
+@pytest.mark.parametrize("scheme", ["runge_kutta3", "runge_kutta2"])  # the kernel's own step; Drake's
+def test_the_paths_agree_with_velocity_noise_and_a_trial_is_the_same_alone(monkeypatch, table, scheme):
+    trials = [replace(t, noise_input=("velocity", "torque")[j % 2]) for j, t in enumerate(_trials(8, 6))]
+    kwargs = dict(duration=1.0, states=True, symbols=True, simulator=default_simulator(scheme=scheme))
+    reference = _run(monkeypatch, "numpy", trials, [table], **kwargs)
+    ours = _run(monkeypatch, "compiled", trials, [table], **kwargs)
+    alone = _run(monkeypatch, "compiled", trials[:1], [table], **kwargs)[0]
+    for a, b in zip(reference, ours):
+        assert np.abs(a.states - b.states).max() < 1e-9
+        assert (a.success, a.time_to_goal, a.symbols, a.error) == (b.success, b.time_to_goal, b.symbols, b.error)
+    assert np.array_equal(alone.states, ours[0].states)
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("compiled")
+@needs_numba
 @pytest.mark.parametrize("name", ["pendulum", "cartpole"])
 def test_the_paths_agree_on_whole_runs_of_the_other_plants(monkeypatch, name):
     spec = plant_spec(name)
