@@ -159,6 +159,19 @@ def _max0(a):
     return a.max(axis=0)
 
 
+def _exp(z):
+    """exp(z) elementwise, a new array. The compiled path (:mod:`mosaic_drake.systems.compiled`) swaps in
+    a loop for this primitive that skips the calls whose result is exact without them: exp(±0) = 1 and
+    exp(z) = 0 for z ≤ −750 (a one-hot λ's other modules), as np.exp gives them."""
+    return np.exp(z)
+
+
+def _min_allowed(E, log_prior):
+    """min over axis 0 of E where log λ̂ is finite (+inf where no module is; a NaN among them propagates;
+    compiled as :func:`_exp`, a loop without the temporaries)."""
+    return _min0(np.where(np.isfinite(log_prior), E, np.inf))
+
+
 def _add_product(total, a, b):
     """total += a·b in place, elementwise (b broadcast over total's first axis when it has one axis
     less). The compiled path (:mod:`mosaic_drake.systems.compiled`) swaps in a loop for this primitive:
@@ -280,7 +293,7 @@ def logits(E: np.ndarray, c, log_prior: Optional[np.ndarray] = None) -> np.ndarr
     """
     if log_prior is None:
         return -(E - _min0(E)) * c
-    best = _min0(np.where(np.isfinite(log_prior), E, np.inf))
+    best = _min_allowed(E, log_prior)
     z = log_prior - (E - best) * c
     z -= _max0(z)
     return z
@@ -288,7 +301,7 @@ def logits(E: np.ndarray, c, log_prior: Optional[np.ndarray] = None) -> np.ndarr
 
 def softmax(z: np.ndarray) -> np.ndarray:
     """λ_i = exp(z_i) / Σ_j exp(z_j) over axis 0 (z from :func:`logits`: its largest entry 0)."""
-    w = np.exp(z)
+    w = _exp(z)
     return w / _ordered_sum(w)
 
 

@@ -127,6 +127,39 @@ def _ordered_sum_loop(terms):
     return total
 
 
+def _exp_loop(z):
+    """exp(z) of an (n, N) array, as core.tick's: 1 for ±0 and 0 for z ≤ −750 without calling exp (the
+    values exp gives there), exp(z) else (a NaN stays NaN)."""
+    n, N = z.shape
+    out = np.empty((n, N))
+    for i in range(n):
+        for t in range(N):
+            v = z[i, t]
+            if v == 0.0:
+                out[i, t] = 1.0
+            elif v <= -750.0:
+                out[i, t] = 0.0
+            else:
+                out[i, t] = np.exp(v)
+    return out
+
+
+def _min_allowed_loop(E, log_prior):
+    """core.tick's _min_allowed without temporaries: the smallest E_i over the modules whose log λ̂ is
+    finite, +inf for none, NaN when one of theirs is NaN (np.minimum's sequential rule, as _extreme0_loop)."""
+    n, N = E.shape
+    m = np.empty(N)
+    for t in range(N):
+        v = np.inf
+        for i in range(n):
+            if np.isfinite(log_prior[i, t]):
+                w = E[i, t]
+                if not (v < w or np.isnan(v)):
+                    v = w
+        m[t] = v
+    return m
+
+
 def _add_product_loop(total, a, b):
     """total += a·b in place, as core.tick's, without the temporary."""
     n, N = total.shape
@@ -147,6 +180,8 @@ def tick_functions() -> dict:
         namespace["_min0"] = compile_source(_min0_loop, namespace)
         namespace["_max0"] = compile_source(_max0_loop, namespace)
         namespace["_add_product"] = compile_source(_add_product_loop, namespace)
+        namespace["_exp"] = compile_source(_exp_loop, namespace)
+        namespace["_min_allowed"] = compile_source(_min_allowed_loop, namespace)
         namespace["_ordered_sum"] = compile_source(_ordered_sum_loop, namespace)
         for name in ("_per_input", "residuals", "module_torques", "squared_errors", "brief_average",
                      "logits", "softmax", "mixed_torque", "clip_torque"):

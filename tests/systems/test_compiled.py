@@ -331,8 +331,8 @@ def _with_specials(rng, shape):
 @needs_numba
 @pytest.mark.parametrize("seed", range(20))
 def test_the_primitives_the_compiled_path_swaps_give_core_ticks_bits(seed):
-    """_min0, _max0, _ordered_sum and _add_product, as loops in the compiled path, against core.tick's numpy
-    forms on random (n, N) arrays with ±0, ±inf and NaN among the entries."""
+    """_min0, _max0, _ordered_sum, _add_product, _exp and _min_allowed, as loops in the compiled path,
+    against core.tick's numpy forms on random (n, N) arrays with ±0, ±inf and NaN among the entries."""
     from mosaic_drake.core import tick
 
     ours = compiled.tick_functions()
@@ -343,6 +343,15 @@ def test_the_primitives_the_compiled_path_swaps_give_core_ticks_bits(seed):
     with np.errstate(all="ignore"):
         for name in ("_min0", "_max0", "_ordered_sum"):
             assert bits(ours[name](a)) == bits(getattr(tick, name)(a)), name
+        z = np.where(rng.random((n, N)) < 0.3, -rng.uniform(700.0, 2000.0, (n, N)), a)  # around −750 too
+        z[0, 0] = -750.0
+        # The loop's shortcuts give what any exp gives there; elsewhere it is the C library's exp (numpy's
+        # own SIMD exp may round differently on some CPUs, as the module docstring says).
+        shortcut = (z == 0.0) | (z <= -750.0)
+        assert bits(tick._exp(z)[shortcut]) == bits(np.where(z[shortcut] == 0.0, 1.0, 0.0))
+        libm = np.array([[math.exp(v) if v == v else v for v in row] for row in z.clip(max=700.0)])
+        assert bits(ours["_exp"](z.clip(max=700.0))) == bits(np.where(shortcut, np.where(z == 0.0, 1.0, 0.0), libm))
+        assert bits(ours["_min_allowed"](a, b)) == bits(tick._min_allowed(a, b))
         for other in (b, b[0]):  # (n, N), and (N,) broadcast over the modules
             theirs, mine = a.copy(), a.copy()
             tick._add_product(theirs, b, other)
