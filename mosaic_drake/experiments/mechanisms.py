@@ -232,8 +232,10 @@ def _panel(fig, slot, run: MechanismRun, end: float) -> None:
         if result.success:
             ax.axvline(result.time_to_goal, color="k", ls=":", lw=0.8)
     seed = f", seed {run.seed}" if run.seed is not None else ""
-    ax_x.set_title(f"{run.figure}: {run.label}{seed}\nsymbols {result.symbols}; {plots.goal_outcome(result)}",
-                   fontsize=9)
+    outcome = f"symbols {result.symbols}; {plots.goal_outcome(result)}"
+    if len(outcome) > 75:  # a long sequence: the outcome on a line of its own, inside the panel's width
+        outcome = f"symbols {result.symbols};\n{plots.goal_outcome(result)}"
+    ax_x.set_title(f"{run.figure}: {run.label}{seed}\n{outcome}", fontsize=9)
 
 
 def figure_mechanisms(reading: Reading, settings: StudySettings, result: dict, *, runs=None) -> "Figure":

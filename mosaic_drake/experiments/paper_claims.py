@@ -6,7 +6,9 @@ imitating the R = 0.002 teacher).
 Three claims the paper states loosely are checked as its sentences say, and their earlier, looser
 readings are kept beside them as ``-loose`` variants that are reported but not scored. The functions
 the claims score with (:func:`pumps_before_swinging_up`, :func:`rate_rises`, :func:`stops_without_turning`)
-are tested on cases taken from the paper's text.
+are tested on cases taken from the paper's text. Two more, ``mechanism-kick-0.005`` and
+``mechanism-trap-0.01``, measure what the study found behind the claims that fail under the literal
+reading; they are reported, never scored.
 """
 
 from __future__ import annotations
@@ -186,6 +188,28 @@ def _pumping(test, with_trials: bool):
     return score
 
 
+def _kick(evidence: Evidence) -> dict:
+    """R = 0.005 alone: the runs whose symbols start 1-4 (module 4, upright, acting first at the bottom)."""
+    runs = evidence.results(fig8(0.005, False))
+    starts = [(r.symbols or "").startswith("1-4") for r in runs]
+    kicked = [r for r, k in zip(runs, starts) if k]
+    others = [r for r, k in zip(runs, starts) if not k]
+    share = len(kicked) / len(runs)
+    return {"holds": share > 0.5, "margin": min(1.0, share / 0.5), "share_starting_1_4": share,
+            "success_of_those": float(np.mean([r.success for r in kicked])) if kicked else None,
+            "success_of_the_others": float(np.mean([r.success for r in others])) if others else None,
+            "median_peak_torque_of_those": float(np.median([r.peak_torque for r in kicked])) if kicked else None,
+            "trials_per_cell": evidence.trials}
+
+
+def _trap(evidence: Evidence) -> dict:
+    """R = 0.01 alone: the runs that end on module 2 (link 1 hanging, link 2 inverted) without the goal."""
+    runs = evidence.results(fig8(0.01, False))
+    share = float(np.mean([(r.symbols or "").split("-")[-1] == "2" and not r.success for r in runs]))
+    return {"holds": share > 0.5, "margin": min(1.0, share / 0.5), "share_ending_on_2_without_goal": share,
+            "trials_per_cell": evidence.trials}
+
+
 # --- the declarations, in the order a reading lists them --------------------------------------------
 
 def _register(claim: Claim) -> Claim:
@@ -236,3 +260,14 @@ _register(Claim(
 _register(Claim("fig6-pumping-loose",
                 "at R = 0.0009, 0.001, 0.002, most runs have a 2 anywhere before the first 3",
                 tuple(fig6(R) for R in FIG6_R), _pumping(has_a_2_before_the_first_3, False), scored=False))
+
+# What the study measured behind the claims that do not hold: reported beside them, never scored.
+_register(Claim(
+    "mechanism-kick-0.005", "at R = 0.005 alone most runs start 1-4: module 4 (upright, θ1 = π) takes over "
+    "from the hanging start, where wrap(0 − π) = ±π puts its deviation at the jump, and kicks "
+    "(about K_4,θ1·π); that kick is how R = 0.005 escapes the trap R = 0.01 stays in",
+    (fig8(0.005, False),), _kick, scored=False))
+_register(Claim(
+    "mechanism-trap-0.01", "at R = 0.01 alone most runs end on module 2's posture (x_2 = (0, π): link 1 "
+    "hanging, link 2 inverted) without reaching the goal",
+    (fig8(0.01, False),), _trap, scored=False))

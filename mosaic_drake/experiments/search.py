@@ -27,12 +27,14 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Callable, Optional
 
+import numpy as np
+
 from ..core.errors import InvalidParameterError, MosaicError, check_int
 from ..core.modules import WRAPS
 from ..core.tick import ERROR_SCALES
-from .claims import claim_ids
+from .claims import claim_ids, claim_text
 from .paper_claims import PLANT
-from .study import LITERAL, Reading, StudySettings, run_study
+from .study import LITERAL, ONE_HOT, Reading, StudySettings, run_study
 
 #: The readings' space: each field of :class:`~.study.Reading` and the values the search draws from.
 SPACE = {
@@ -151,7 +153,7 @@ def search_report(search: dict, figures=None) -> str:
     under its reading by its file name (the report is written beside them). [] for a search of another
     plant than the acrobot, which the report says has none; None (the default): no word of them.
     """
-    ids = claim_ids(search["readings"])
+    ids, reported = claim_ids(search["readings"]), claim_ids(search["readings"], scored=False)
     if figures is not None:
         figures = [Path(f).name for f in figures]
         if figures and len(figures) != len(search["top"]):
@@ -183,6 +185,14 @@ def search_report(search: dict, figures=None) -> str:
             numbers = {k: v for k, v in c.items() if k not in ("id", "holds", "scored", "margin")}
             lines.append(f"- `{c['id']}` {'holds' if c['holds'] else 'does not hold'} (margin {c['margin']:.2f}): "
                          f"{numbers}")
+        lines += ["", "Reported, not scored:", ""]
+        for c in r["claims"]:
+            if c["id"] in reported:
+                numbers = {k: v for k, v in c.items() if k not in ("id", "holds", "scored", "margin")}
+                lines.append(f"- `{c['id']}` {'holds' if c['holds'] else 'does not hold'}: {numbers}")
+        if r.get("one_hot"):
+            lines.append(f"- λ_obs one-hot (largest entry > {ONE_HOT:g}) in this share of the observer's ticks, "
+                         f"by teacher R and observer R: {r['one_hot']}")
         lines.append("")
     lines += ["## Each claim's best anywhere in the search", ""]
     never = []
@@ -196,4 +206,12 @@ def search_report(search: dict, figures=None) -> str:
         lines.append(f"- `{i}`: holds in {holds} of {len(cells)} readings; best margin {c['margin']:.2f} "
                      f"under {name(r['params'])} (at {search['settings']['trials']} trials per cell: {numbers})")
     lines += ["", "No reading searched reproduces: " + (", ".join(f"`{i}`" for i in never) or "(none)") + "."]
+    lines += ["", "## The mechanisms, across the search", ""]
+    for i in reported:
+        cells = [c for r in search["readings"] for c in r["claims"] if c["id"] == i]
+        lines.append(f"- `{i}` ({claim_text(i)}): holds in {sum(c['holds'] for c in cells)} of {len(cells)} readings.")
+    shares = [v for r in search["readings"] for v in (r.get("one_hot") or {}).values()]
+    if shares:
+        lines.append(f"- λ_obs is one-hot (largest entry > {ONE_HOT:g}) in a median {np.median(shares):.1%} of the "
+                     f"observer's ticks over the searched readings (from {min(shares):.1%} to {max(shares):.1%}).")
     return "\n".join(lines) + "\n"

@@ -267,7 +267,18 @@ def run_reading(reading: Reading, settings: StudySettings, claims=None) -> dict:
         scored.append({"id": claim.id, "holds": holds, "scored": claim.scored, "margin": round(margin, 6), **numbers})
     return {"params": _params(reading), "claims": scored, "score": sum(c["holds"] for c in scored if c["scored"]),
             "teachers": {f"{R:g}": info for R, (_, info) in teachers.items()},
-            "cells": {cell.label(): evidence.rate(cell) for cell in cells}}
+            "cells": {cell.label(): evidence.rate(cell) for cell in cells},
+            "one_hot": {f"{teacher_R:g} by {R:g}": one_hot_share(observation.lam)
+                        for (teacher_R, R), observation in observations.items()}}
+
+
+#: λ counts as one-hot in a tick when its largest entry exceeds this.
+ONE_HOT = 0.99
+
+
+def one_hot_share(lam) -> float:
+    """The share of ticks in which λ (ticks, n) is one-hot: its largest entry above :data:`ONE_HOT`."""
+    return round(float(np.mean(np.max(np.asarray(lam), axis=1) > ONE_HOT)), 6)
 
 
 def _params(reading: Reading) -> dict:

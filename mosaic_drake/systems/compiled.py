@@ -3,9 +3,10 @@
 
 :mod:`mosaic_drake.core.tick`'s equations are not restated here: its array functions are compiled from
 their own code objects (:func:`compile_source`), each with a namespace in which the functions it calls
-are their compiled forms, except four array primitives, which are loops here that give the same bits:
-``_min0`` and ``_max0`` (a reduction over axis 0, which numba lacks), ``_ordered_sum`` and
-``_add_product`` (which numba would run with a temporary array per step). The plant's ẋ is its file's elementwise
+are their compiled forms, except six array primitives, which are loops here that give the same bits:
+``_min0`` and ``_max0`` (a reduction over axis 0, which numba lacks), ``_ordered_sum``, ``_add_product``
+and ``_min_allowed`` (which numba would run with temporary arrays), and ``_exp`` (which skips the calls
+whose result is exact without them). The plant's ẋ is its file's elementwise
 equations (e.g. :func:`~mosaic_drake.plants.acrobot.acrobot_accelerations`, which its numpy derivative
 calls too), run trial by trial by the loop the plant file declares beside its numpy derivative
 (``derivative.compiled``). What this module writes out again, as loops, is what

@@ -1,14 +1,18 @@
 """The study's claims as the paper states them: the claim functions on cases from the paper's text."""
 
+import numpy as np
 import pytest
 
-from mosaic_drake.experiments.claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES
+from mosaic_drake.experiments.batch import BatchResult
+from mosaic_drake.experiments.claims import CLAIMS, LOOSE_CLAIMS, PAPER_SENTENCES, REGISTRY, Evidence
 from mosaic_drake.experiments.paper_claims import (
+    fig8,
     has_a_2_before_the_first_3,
     pumps_before_swinging_up,
     rate_rises,
     stops_without_turning,
 )
+from mosaic_drake.experiments.study import one_hot_share
 
 # Sec. 3.2.2's transitions of lambda for R = 0.0009, 0.001 and 0.002 (Fig. 6).
 PAPER_FIG6 = ["1-2-1-2-1-3-4-1-3-4-3-4-3-4", "1-2-1-2-1-3-4-1-3-4-3-4", "1-2-1-2-1-2-1-3-4-1-3-4"]
@@ -266,3 +270,36 @@ def test_a_claim_with_imitation_is_scored_on_another_plant(only_these_claims, tm
     assert "error" not in reading, reading.get("error")
     assert [c["id"] for c in reading["claims"]] == ["pendulum-imitates"]
     assert reading["cells"][imitating.on(plant_spec("pendulum")).label()]["trials"] == 2
+
+
+def _runs(*pairs):
+    """Batch results from (symbols, success, peak torque) triples."""
+    return [BatchResult(success=ok, stays=ok, time_to_goal=1.0 if ok else None, peak_torque=peak,
+                        final_state=(0.0,) * 4, symbols=symbols) for symbols, ok, peak in pairs]
+
+
+def _evidence(cell, runs):
+    return Evidence({cell: runs}, {}, len(runs), lambda c: c)
+
+
+def test_the_kick_mechanism_counts_the_runs_that_start_1_4_and_what_became_of_them():
+    cell = fig8(0.005, False)
+    runs = _runs(("1-4-3-4", True, 790.0), ("1-4-2-4", False, 800.0), ("1-4-3-4", True, 780.0), ("1-2-1-3", False, 90.0))
+    numbers = REGISTRY["mechanism-kick-0.005"].score(_evidence(cell, runs))
+    assert numbers["holds"] and numbers["share_starting_1_4"] == 0.75
+    assert numbers["success_of_those"] == pytest.approx(2 / 3) and numbers["success_of_the_others"] == 0.0
+    assert numbers["median_peak_torque_of_those"] == 790.0
+    assert not REGISTRY["mechanism-kick-0.005"].score(_evidence(cell, runs[2:]))["holds"]  # 1 of 2: not most
+
+
+def test_the_trap_mechanism_counts_the_runs_that_end_on_module_2_without_the_goal():
+    cell = fig8(0.01, False)
+    runs = _runs(("1-2", False, 0.0), ("1-2-1-2", False, 0.0), ("1-2-3-4-3-2", True, 0.0), ("1-3", False, 0.0))
+    numbers = REGISTRY["mechanism-trap-0.01"].score(_evidence(cell, runs))
+    assert numbers["share_ending_on_2_without_goal"] == 0.5 and not numbers["holds"]  # a success does not count
+    assert not REGISTRY["mechanism-trap-0.01"].scored and not REGISTRY["mechanism-kick-0.005"].scored
+
+
+def test_the_one_hot_share_counts_the_ticks_whose_largest_responsibility_exceeds_0_99():
+    lam = np.array([[1.0, 0.0], [0.995, 0.005], [0.99, 0.01], [0.5, 0.5]])
+    assert one_hot_share(lam) == 0.5

@@ -131,7 +131,8 @@ def test_each_top_reading_gets_a_png_the_report_links_under_its_section(tmp_path
 
 def test_a_report_without_figures_is_as_before_and_a_wrong_count_is_refused():
     search = _search(SHORT, [_result(), _result()])
-    assert "![" not in search_report(search) and "mechanism" not in search_report(search)
+    report = search_report(search)
+    assert "![" not in report and "figure" not in report.lower()
     with pytest.raises(InvalidParameterError) as info:
         search_report(search, figures=["top_1.png"])
     assert info.value.parameter == "figures"

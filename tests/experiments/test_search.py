@@ -2,6 +2,7 @@
 reading twice, the best re-run at more trials."""
 
 import json
+from dataclasses import asdict
 
 import pytest
 
@@ -9,7 +10,7 @@ optuna = pytest.importorskip("optuna")
 
 from mosaic_drake.experiments import study as study_module  # noqa: E402
 from mosaic_drake.experiments.search import SPACE, objective, run_search, search_report  # noqa: E402
-from mosaic_drake.experiments.study import Reading, StudySettings  # noqa: E402
+from mosaic_drake.experiments.study import LITERAL, Reading, StudySettings  # noqa: E402
 
 from .test_study import _stand_in_reading  # noqa: E402
 
@@ -93,3 +94,23 @@ def test_the_command_line_refuses_a_bad_search_count():
 
     proc = cli("study", "--search", "0")
     assert proc.returncode != 0 and "--search" in proc.stderr, proc.stderr
+
+
+def test_the_report_lists_what_is_reported_not_scored_and_the_mechanisms_across_the_search():
+    def result(kick, one_hot):
+        claims = [{"id": "fails-alone-0.005", "holds": not kick, "scored": True, "margin": 0.5, "rate": 0.4},
+                  {"id": "mechanism-kick-0.005", "holds": kick, "scored": False, "margin": 1.0,
+                   "share_starting_1_4": 0.8 if kick else 0.1}]
+        return {"params": asdict(LITERAL), "claims": claims, "score": int(not kick), "cells": {},
+                "teachers": {}, "one_hot": {"0.001 by 0.002": one_hot}}
+
+    readings = [result(True, 0.98), result(False, 0.5), result(True, 0.9)]
+    search = {"settings": asdict(StudySettings(trials=50)), "searched": 3, "readings": readings,
+              "confirm_trials": 200, "top": readings[:1]}
+    report = search_report(search)
+    top = report.split("## Each claim's best")[0]
+    assert "Reported, not scored:" in top and "`mechanism-kick-0.005` holds: {'share_starting_1_4': 0.8}" in top
+    assert "{'0.001 by 0.002': 0.98}" in top
+    mechanisms = report.split("## The mechanisms, across the search")[1]
+    assert "`mechanism-kick-0.005`" in mechanisms and "holds in 2 of 3 readings" in mechanisms
+    assert "median 90.0%" in mechanisms and "from 50.0% to 98.0%" in mechanisms
