@@ -56,7 +56,8 @@ def test_a_study_writes_its_outputs_and_a_rerun_reuses_them(tmp_path):
     assert len(study["readings"]) == len(grid("quick"))
     for reading in study["readings"]:
         assert set(reading["params"]) == {"torque_limit", "epsilon", "sigma", "loop_break", "integrator",
-                                          "success", "teacher", "learner_start", "teacher_start", "noise"}
+                                          "success", "teacher", "learner_start", "teacher_start", "noise",
+                                          "error_scale", "wrap"}
         assert [c["id"] for c in reading["claims"] if c["scored"]] == list(CLAIMS)
         assert sorted(c["id"] for c in reading["claims"] if not c["scored"]) == sorted(LOOSE_CLAIMS)
         assert reading["score"] == sum(c["holds"] for c in reading["claims"] if c["scored"])
