@@ -230,3 +230,17 @@ def test_the_velocity_reading_reaches_the_learners_and_teachers():
     assert (trial.noise_input, trial.noise_std) == ("velocity", pytest.approx(0.1, rel=1e-15))
     assert swingup_config(reading, SETTINGS, 0.001).noise_input == "velocity"
     assert _trial((), (0.0,) * 4, 0, Reading()).noise_input == "torque"
+
+
+# --- ε in control: Eq. 7's brief average of the learner's errors -------------------------------------
+
+
+def test_epsilon_averages_the_learners_errors_from_the_first_tick():
+    # Tick 0 starts from E = 0 and both runs see the same first error e_0 (same start, no torque yet):
+    # under ε, E_0 = (1 − exp(−dt/ε))·e_0, Eq. 7 exactly discretized.
+    reading = Reading(epsilon=0.05)
+    assert _trial((), (0.0,) * 4, 0, reading).epsilon == 0.05
+    assert swingup_config(reading, SETTINGS, 0.001).epsilon == 0.05
+    plain = simulate_swingup(config=SwingUpConfig(duration=0.05, noise=False))
+    averaged = simulate_swingup(config=SwingUpConfig(duration=0.05, noise=False, epsilon=0.05))
+    np.testing.assert_allclose(averaged.errors[0], (1 - math.exp(-0.01 / 0.05)) * plain.errors[0], rtol=1e-12)
