@@ -757,10 +757,6 @@ API_CASES = [
                                                              1e-300)), "R"),
     ("build_modules-points-nan", lambda tmp: len(build_modules(AcrobotPlant(), [[np.nan, 0, 0, 0]], [np.eye(4)],
                                                                0.002)), "operating_points"),
-    ("responsibility-prior-all-zero", lambda tmp: responsibility([0.0, 1.0], 1.0, prior=[0.0, 0.0]), "prior"),
-    ("responsibility-errors-empty", lambda tmp: responsibility([], 1.0), "errors"),
-    ("responsibility-errors-nan", lambda tmp: responsibility([np.nan, 1.0], 1.0), "errors"),
-    ("responsibility-sigma-0", lambda tmp: responsibility([0.0, 1.0], 0.0), "sigma"),
     # σ outside [1e-3, 1e3] is refused, not divided by (2σ² would underflow to 0 or overflow)
     ("responsibility-sigma-1e-10", lambda tmp: responsibility([0.0, 1.0], 1e-10), "sigma"),
     ("responsibility-sigma-1e-300", lambda tmp: responsibility([0.0, 1.0], 1e-300), "sigma"),

@@ -5,7 +5,6 @@ import pytest
 from pydrake.systems.analysis import SimulatorConfig
 
 from mosaic_drake.core.errors import InvalidParameterError
-from mosaic_drake.systems.mixer import ResponsibilityMixer
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
 from ..paper_equations import paper_dynamics
@@ -65,15 +64,6 @@ def test_torque_limit_clips_the_commanded_torque():
     result = SwingUpRunner(SwingUpConfig(duration=3.0, torque_limit=20.0)).run()
     assert result.peak_torque <= 20.0 + 1e-12
     assert result.peak_torque == pytest.approx(20.0)
-
-
-def test_non_finite_input_stops_the_mixer_with_a_clear_message():
-    mixer = ResponsibilityMixer(2, 2, 1)
-    context = mixer.CreateDefaultContext()
-    # [r_1; u_1; r_2; u_2]
-    mixer.GetInputPort("module_predictions").FixValue(context, [0.0, np.nan, 1.0, 0.0, 0.0, 2.0])
-    with pytest.raises(RuntimeError, match="not finite"):
-        mixer.EvalUniquePeriodicDiscreteUpdate(context)
 
 
 @pytest.mark.parametrize(

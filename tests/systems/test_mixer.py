@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from mosaic_drake.core.errors import InvalidParameterError
+from mosaic_drake.core.errors import InvalidParameterError, SimulationFailedError
 from mosaic_drake.core.responsibility import brief_average_decay, log_responsibility, responsibility
 from mosaic_drake.systems.mixer import ResponsibilityMixer
 
@@ -53,20 +53,31 @@ def test_matches_eq_4_written_out():
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_errors_raise(bad):
-    with pytest.raises(InvalidParameterError, match="errors"):
+    with pytest.raises(InvalidParameterError, match="errors must be finite") as info:
         responsibility([0.0, bad, 1.0], 1.0)
+    assert info.value.parameter == "errors"
+
+
+def test_no_errors_at_all_raise():
+    with pytest.raises(InvalidParameterError, match="errors must hold at least one module's error") as info:
+        responsibility([], 1.0)
+    assert info.value.parameter == "errors"
 
 
 @pytest.mark.parametrize("sigma", [0.0, -1.0, np.nan])
 def test_non_positive_sigma_raises(sigma):
-    with pytest.raises(InvalidParameterError, match="sigma"):
+    with pytest.raises(InvalidParameterError, match="sigma must be finite and > 0") as info:
         responsibility([0.0, 1.0], sigma)
+    assert info.value.parameter == "sigma"
 
 
-@pytest.mark.parametrize("prior", [[0.0, 0.0], [-0.1, 1.0], [np.nan, 1.0], [1.0, 1.0, 1.0]])
-def test_bad_prior_raises(prior):
-    with pytest.raises(InvalidParameterError, match="prior"):
+@pytest.mark.parametrize("prior, says", [
+    ([0.0, 0.0], "be finite, non-negative and not all zero"), ([-0.1, 1.0], "be finite, non-negative and not all zero"),
+    ([np.nan, 1.0], "be finite, non-negative and not all zero"), ([1.0, 1.0, 1.0], r"have shape \(2,\)")])
+def test_bad_prior_raises(prior, says):
+    with pytest.raises(InvalidParameterError, match="prior must " + says) as info:
         responsibility([0.0, 1.0], 1.0, prior)
+    assert info.value.parameter == "prior"
 
 
 def test_brief_average_is_the_exact_solution_of_eq_7():
@@ -87,8 +98,18 @@ def test_brief_average_is_the_exact_solution_of_eq_7():
     ],
 )
 def test_mixer_refuses_bad_parameters(kwargs, name):
-    with pytest.raises(InvalidParameterError, match=name):
+    with pytest.raises(InvalidParameterError, match=f"{name} must be finite") as info:
         ResponsibilityMixer(4, 4, 1, **kwargs)
+    assert info.value.parameter == name
+
+
+def test_non_finite_input_stops_the_mixer_with_a_clear_message():
+    mixer = ResponsibilityMixer(2, 2, 1)
+    context = mixer.CreateDefaultContext()
+    # [r_1; u_1; r_2; u_2]
+    mixer.GetInputPort("module_predictions").FixValue(context, [0.0, np.nan, 1.0, 0.0, 0.0, 2.0])
+    with pytest.raises(SimulationFailedError, match="the prediction errors or torque are not finite"):
+        mixer.EvalUniquePeriodicDiscreteUpdate(context)
 
 
 def test_mixer_update_matches_eqs_4_and_18_with_a_prior():
