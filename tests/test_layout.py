@@ -119,19 +119,13 @@ def test_a_yaml_scenario_gives_the_same_run_as_the_same_flags(tmp_path):
     assert json.loads(over.stdout)["config"]["seed"] == 4
 
 
-def test_yaml_scenarios_load_nested_drake_configs_and_refuse_unknown_keys():
+def test_yaml_scenarios_load_nested_drake_configs():
+    # Their refusals (an unknown key, a bad value, a field changed after loading): tests/experiments/test_scenarios.py.
     config = load_config(SwingUpConfig, data="plant: pendulum\nsuccess: {angle: 0.2}\n"
                                              "simulator: {integration_scheme: runge_kutta5}\n")
     assert config.R == plant_spec("pendulum").default_R  # the plant's default, resolved once
     assert config.success.angle == 0.2 and config.success.velocity == 1.5
     assert config.simulator.integration_scheme == "runge_kutta5" and config.simulator.max_step_size == 0.01
-    with pytest.raises(InvalidParameterError, match="Rx"):
-        load_config(SwingUpConfig, data="Rx: 1\n")
-    with pytest.raises(InvalidParameterError, match="R"):
-        load_config(SwingUpConfig, data="R: -1\n")
-    config.R = -3.0  # a plain dataclass, as Drake's configs: checked when used
-    with pytest.raises(InvalidParameterError, match="R"):
-        config.check()
 
 
 def test_a_plant_is_one_file_declaring_everything():

@@ -17,13 +17,6 @@ from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 from mosaic_drake.storage.teacher import Teacher, TeacherFileError, load_teacher
 
 
-@pytest.mark.parametrize("seed", [2**32, -1, 1.5, float("nan"), "a", None, True])
-def test_seeds_drake_cannot_take_are_refused(seed):
-    with pytest.raises(InvalidParameterError) as error:
-        SwingUpConfig(seed=seed)
-    assert error.value.parameter == "seed"
-
-
 @pytest.mark.parametrize("duration", [0.7, 2.3])
 def test_every_tick_of_an_odd_duration_is_there(duration):
     runner = SwingUpRunner(SwingUpConfig(duration=duration))

@@ -5,6 +5,7 @@ stops an error-controlled run that diverges or goes non-finite, in bounded time.
 import copy
 import math
 import pickle
+import re
 import subprocess
 import sys
 import time
@@ -104,7 +105,7 @@ def test_an_unset_R_follows_the_plant_a_scenario_sets():
 
 
 @pytest.mark.parametrize("text, name", [
-    ("sigma: -1\n", "sigma"), ("dt: 0.0\n", "dt"), ("initial_state: [0, 0]\n", "initial_state"),
+    ("R: -1\n", "R"), ("sigma: -1\n", "sigma"), ("dt: 0.0\n", "dt"), ("initial_state: [0, 0]\n", "initial_state"),
     ("success: {angle: -1}\n", "success.angle"), ("plant: no_such_plant\n", "plant"),
     ("simulator: {integration_scheme: rk4}\n", "simulator.integration_scheme"),
     ("simulator: {max_step_size: 0.003}\n", "simulator.max_step_size"),
@@ -113,24 +114,47 @@ def test_a_bad_yaml_value_is_refused_by_name_before_any_work(text, name):
     # yaml_load_typed sets fields after the config is made, so it cannot refuse them ...
     config = yaml_load_typed(schema=SwingUpConfig, data=text)
     # ... but check(), load_config and every experiment on entry do.
-    with pytest.raises(InvalidParameterError, match=name) as info:
-        config.check()
-    assert info.value.parameter == name
-    with pytest.raises(InvalidParameterError, match=name):
-        load_config(SwingUpConfig, data=text)
-    with pytest.raises(InvalidParameterError, match=name):
-        MakeSwingUpDiagram(config)
+    for refuse in (config.check, lambda: load_config(SwingUpConfig, data=text), lambda: MakeSwingUpDiagram(config)):
+        with pytest.raises(InvalidParameterError, match=re.escape(name) + " must") as info:
+            refuse()
+        assert info.value.parameter == name
 
 
 def test_a_config_changed_after_it_was_made_is_checked_when_used():
     config = SwingUpConfig()
     config.duration = -1.0
-    with pytest.raises(InvalidParameterError, match="duration"):
+    with pytest.raises(InvalidParameterError, match="duration must be finite and > 0") as info:
         config.plant_spec()
+    assert info.value.parameter == "duration"
     sweep = SweepConfig()
     sweep.trials = 0
-    with pytest.raises(InvalidParameterError, match="trials"):
+    with pytest.raises(InvalidParameterError, match="trials must be an integer >= 1") as info:
         sweep.teacher()  # what run_sweep does first
+    assert info.value.parameter == "trials"
+
+
+#: (field, value, what the refusal says after the field's name) for SwingUpConfig(field=value)
+BAD_FIELDS = [
+    ("initial_state", [np.nan, 0, 0, 0], "must be finite"), ("initial_state", [0, 0], r"must have shape \(4\)"),
+    ("R", 0.0, "must be finite and > 0"), ("sigma", -1.0, "must be finite and > 0"),
+    ("dt", 0.0, "must be finite and > 0"), ("duration", -1.0, "must be finite and > 0"),
+    ("torque_limit", 0.0, "must be finite and > 0"),
+    # seeds Drake's 32-bit random generators cannot take
+    *[("seed", seed, "must be an integer >= 0 and <= 4294967295") for seed in (2**32, -1, 1.5, math.nan, "a", None, True)],
+]
+
+
+@pytest.mark.parametrize("field, value, says", BAD_FIELDS, ids=[f"{f}={v!r}" for f, v, _ in BAD_FIELDS])
+def test_a_bad_field_is_refused_by_name(field, value, says):
+    with pytest.raises(InvalidParameterError, match=f"{field} {says}") as info:
+        SwingUpConfig(**{field: value})
+    assert info.value.parameter == field
+
+
+def test_load_config_refuses_an_unknown_field_by_name():
+    with pytest.raises(InvalidParameterError, match="SwingUpConfig has no field 'Rx'") as info:
+        load_config(SwingUpConfig, data="Rx: 1\n")
+    assert info.value.parameter == "Rx"
 
 
 # --- equality, copies, pickling ----------------------------------------------------------------------
@@ -252,9 +276,10 @@ def test_the_batched_engine_refuses_error_control_and_implicit_schemes_by_name(s
     with pytest.raises(InvalidParameterError, match="batched engine, simulator") as info:
         SweepConfig(simulator=simulator)
     assert info.value.parameter == "simulator"
-    with pytest.raises(InvalidParameterError, match="batched engine"):
+    with pytest.raises(InvalidParameterError, match="batched engine, simulator") as info:
         load_config(SweepConfig, data=f"simulator: {{integration_scheme: {simulator.integration_scheme}, "
                                       f"use_error_control: {str(simulator.use_error_control).lower()}}}\n")
+    assert info.value.parameter == "simulator"
     SweepConfig(engine="per-trial", simulator=simulator)  # one diagram per trial takes any
 
 
@@ -385,10 +410,12 @@ def test_the_swingup_diagram_runs_error_controlled_within_the_guards_budget(simu
     ({"max_steps": 10, "state_bound": math.inf}, "state_bound"), ({"max_steps": 10, "state_of": 3}, "state_of"),
 ])
 def test_the_guard_refuses_bad_arguments_by_name(kwargs, name):
-    with pytest.raises(InvalidParameterError, match=name):
+    with pytest.raises(InvalidParameterError, match=f"{name} must be") as info:
         install_divergence_guard(Simulator(AcrobotPlant()), **kwargs)
-    with pytest.raises(InvalidParameterError, match="simulator"):
+    assert info.value.parameter == name
+    with pytest.raises(InvalidParameterError, match="simulator must be a pydrake Simulator") as info:
         install_divergence_guard("not a simulator", max_steps=10)
+    assert info.value.parameter == "simulator"
 
 
 def test_extract_simulator_config_aborts_on_a_fixed_step_error_estimating_integrator():

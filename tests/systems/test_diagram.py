@@ -2,9 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import SimulatorConfig
 
-from mosaic_drake.core.errors import InvalidParameterError
 from mosaic_drake.experiments.swingup import SwingUpConfig, SwingUpRunner
 
 from ..paper_equations import paper_dynamics
@@ -64,17 +62,3 @@ def test_torque_limit_clips_the_commanded_torque():
     result = SwingUpRunner(SwingUpConfig(duration=3.0, torque_limit=20.0)).run()
     assert result.peak_torque <= 20.0 + 1e-12
     assert result.peak_torque == pytest.approx(20.0)
-
-
-@pytest.mark.parametrize(
-    "field, value",
-    [("initial_state", [np.nan, 0, 0, 0]), ("initial_state", [0, 0]), ("R", 0.0), ("sigma", -1.0),
-     ("dt", 0.0), ("duration", -1.0), ("seed", -1), ("torque_limit", 0.0),
-     ("simulator", SimulatorConfig(integration_scheme="rk4", max_step_size=0.01, use_error_control=False)),
-     ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.01, accuracy=0.0)),
-     ("simulator", SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.03,
-                                   use_error_control=False))],
-)
-def test_bad_config_names_the_field(field, value):
-    with pytest.raises(InvalidParameterError, match=field):
-        SwingUpConfig(**{field: value})
