@@ -153,3 +153,12 @@ def test_the_batched_observation_refuses_a_non_finite_error_naming_the_tick(defa
     huge = [dataclasses.replace(m, K=K) if m.index == 1 else m for m in modules]
     with pytest.raises(SimulationFailedError, match=r"t = 0\.\d\d s: the prediction errors are not finite"):
         observe_batched(teacher, config=ObserveConfig(R=0.002), modules=huge)
+
+
+def test_imitating_a_failed_run_is_refused():
+    from mosaic_drake.storage.teacher import TeacherFileError
+
+    failed = SwingUpRunner(SwingUpConfig(duration=1.0, noise=False)).run()
+    assert not failed.success
+    with pytest.raises(TeacherFileError, match="never reaches the swing-up region; a teacher must be a successful run"):
+        imitate(Teacher.from_result(failed))

@@ -42,6 +42,21 @@ def flaky_trial(runner, seed):
     return run_trial(runner, seed)
 
 
+def report_duration(runner, seed):
+    """A trial that reports which diagram it ran on (module level, as flaky_trial)."""
+    return {"symbols": f"{runner.config.duration}"}
+
+
+def test_a_second_sweep_in_the_same_process_gets_its_own_diagram():
+    from mosaic_drake.experiments.sweep import _run_task
+
+    outcomes = [
+        _run_task((SweepConfig(R_values=[0.01], duration=d), 0.01, False, None, [0], report_duration))[0]
+        for d in (2.0, 3.0, 2.0)
+    ]
+    assert [o.symbols for o in outcomes] == ["2.0", "3.0", "2.0"]
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_failing_trial_is_recorded_and_the_sweep_completes(workers):
     result = run_sweep(

@@ -69,3 +69,13 @@ def test_applied_torque_is_the_command_plus_noise_of_variance_dt(default_runs):
     noise = default_runs[0].u_applied - default_runs[0].u
     assert abs(np.mean(noise)) < 0.01
     assert 0.095 < np.std(noise) < 0.105  # N(0, dt): σ = 0.1 N·m; 3000 draws put σ̂ within ±5 %
+
+
+@pytest.mark.parametrize("duration", [0.7, 2.3])
+def test_every_tick_of_an_odd_duration_is_there(duration):
+    runner = SwingUpRunner(SwingUpConfig(duration=duration))
+    result = runner.run()
+    assert len(result.t) == round(duration / 0.01)
+    plant = runner.plant.GetMyContextFromRoot(runner.simulator.get_context())
+    assert runner.simulator.get_context().get_time() == pytest.approx(duration)
+    np.testing.assert_array_equal(result.final_state, plant.get_continuous_state_vector().CopyToVector())

@@ -53,6 +53,7 @@ GOOD_X = np.zeros((5, 4))
         (dict(t=GOOD_T, x=np.where(np.eye(5, 4) > 0, np.nan, 0.0)), "NaN"),
         (dict(t=GOOD_T, x=GOOD_X, u=np.full(5, np.inf)), "NaN or inf"),
         (dict(t=GOOD_T, x=GOOD_X, lam=np.ones((4, 4))), "'lam'"),
+        (dict(t=GOOD_T, x=GOOD_X, lam=-np.ones((5, 4))), "'lam' holds negative responsibilities"),
         (dict(t=GOOD_T, x=GOOD_X, config=np.array("{not json")), "JSON"),
         (dict(t=GOOD_T[:1], x=GOOD_X[:1]), "n >= 2"),
     ],
@@ -62,6 +63,11 @@ def test_hostile_or_corrupt_files_are_refused(tmp_path, arrays, words):
     with pytest.raises(TeacherFileError) as info:
         load_teacher(path)
     assert str(path) in str(info.value) and words in str(info.value)
+
+
+def test_a_config_saved_as_bytes_is_read(tmp_path):
+    np.savez(tmp_path / "bytes.npz", t=GOOD_T, x=GOOD_X, config=np.array(b'{"R": 0.002}'))
+    assert load_teacher(tmp_path / "bytes.npz").config == {"R": 0.002}
 
 
 def test_a_file_that_is_no_archive_is_refused(tmp_path):

@@ -13,7 +13,7 @@ from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 from pydrake.symbolic import Expression
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
-from pydrake.systems.primitives import LogVectorOutput, Linearize, AffineSystem
+from pydrake.systems.primitives import LogVectorOutput, Linearize
 
 from mosaic_drake import SwingUpConfig, SwingUpRunner
 from mosaic_drake.core.modules import build_modules
@@ -269,6 +269,36 @@ def test_the_experiment_diagrams_export_the_ports_a_user_logs():
     observer = MakeObserverDiagram(teacher, ObserveConfig(), acrobot_modules(0.002)).diagram
     assert [observer.get_output_port(i).get_name() for i in range(observer.num_output_ports())] == [
         "observed_state", "responsibility", "log_responsibility", "prediction_errors"]
+
+
+def test_a_second_controller_of_the_same_name_is_refused_not_aborted():
+    from mosaic_drake.core.errors import InvalidParameterError
+    from mosaic_drake.plants.acrobot import AddAcrobot
+    from mosaic_drake.systems.controller import AddMosaicController
+
+    builder = DiagramBuilder()
+    modules = acrobot_modules(0.002)
+    plant = AddAcrobot(builder)
+    AddMosaicController(builder, plant_state=plant.get_output_port(), plant_torque=plant.get_input_port(),
+                        modules=modules)
+    other = AddAcrobot(builder, name="acrobot_2")
+    refusals = [  # (keyword arguments, the parameter named, what the message says)
+        (dict(plant_state=other.get_output_port(), plant_torque=other.get_input_port()),  # Drake would abort
+         "builder", "already has a system named 'mosaic'"),
+        (dict(plant_state=other.get_output_port(), plant_torque=other.get_input_port(), name=""),
+         "name", "name must be a non-empty system name"),
+        (dict(plant_state=plant.get_output_port(), plant_torque=plant.get_input_port()),
+         "plant_torque", r"plant_torque \(elbow_torque\) is already connected"),
+        (dict(builder=DiagramBuilder(), plant_state=plant.get_output_port(), plant_torque=other.get_input_port()),
+         "plant_state", "plant_state belongs to a system that is not in this builder"),
+        (dict(plant_state=None, plant_torque=other.get_input_port()),
+         "plant_state", "plant_state must be a Drake OutputPort"),
+    ]
+    for kwargs, parameter, says in refusals:
+        kwargs = {"builder": builder, "modules": modules, **kwargs}
+        with pytest.raises(InvalidParameterError, match=says) as info:
+            AddMosaicController(**kwargs)
+        assert info.value.parameter == parameter, kwargs
 
 
 def test_linearizing_the_sampled_loop_is_refused_not_aborted():
