@@ -1,4 +1,5 @@
-"""The command line, run as a user would: a subprocess."""
+"""The command line, run as a user would: a subprocess. Its refusals of bad input (exit status 2, one line
+naming the parameter, nothing run) are in tests/test_hostile.py's catalogue."""
 
 import json
 import subprocess
@@ -55,25 +56,6 @@ def test_modules_json():
             assert diff[j - 1, j - 1] == pytest.approx(-2 * m["Q"][j - 1][j - 1])
 
 
-@pytest.mark.parametrize(
-    "args, word",
-    [
-        (["swingup", "--R", "-1"], "R"),
-        (["swingup", "--theta1", "nan"], "theta1"),
-        (["swingup", "--duration", "0"], "duration"),
-        (["swingup", "--bogus"], "--bogus"),
-        (["modules", "--R", "0"], "R"),
-        (["frobnicate"], "frobnicate"),
-    ],
-)
-def test_bad_input_exits_nonzero_with_one_clear_line(args, word):
-    proc = cli(*args)
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert word in lines[0] and "Traceback" not in proc.stderr
-
-
 @pytest.fixture(scope="module")
 def teacher_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("teacher") / "teacher.npz"
@@ -116,22 +98,6 @@ def test_sweep_json(tmp_path):
                              "mean_time", "median_time", "stays_rate", "peak_torque_median", "failures",
                              "mean_settle_time", "median_settle_time", "settled", "implausible"}
     assert (tmp_path / "sweep.csv").exists() and (tmp_path / "sweep.png").exists()
-
-
-@pytest.mark.parametrize(
-    "args, word",
-    [
-        (["observe", "/nonexistent/teacher.npz"], "no such file"),
-        (["imitate"], "--teacher"),
-        (["sweep", "--R-values", "0.01,-2"], "R-values"),
-        (["sweep", "--trials", "0"], "trials"),
-    ],
-)
-def test_bad_observe_imitate_sweep_input(args, word):
-    proc = cli(*args)
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and word in lines[0], proc.stderr
 
 
 def test_swingup_reports_both_times_in_the_json_and_the_sentence():
