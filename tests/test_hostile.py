@@ -366,12 +366,26 @@ def hostile_file(kind: str, folder: Path, big: Path | None = None) -> Path:
 FILE_KINDS = ["random-bytes", "empty", "truncated", "zip-not-npy", "pickled-object", "huge-declared-shape",
               "declared-size-lie", "zip-bomb", "csv-10M-rows", "nan", "t-decreasing", "missing-x",
               "complex-x", "spans-1e6-s", "csv-nan", "csv-binary", "csv-spans-1e6-s", "directory"]
-#: what the refusal must also say, beyond the file's name
-FILE_WORDS = {"zip-bomb": (("uncompress", "expand", "size", "limit"),),
-              "declared-size-lie": (("uncompress", "expand", "size", "limit"),),
-              "csv-10M-rows": (("size", "limit", "rows", "bytes", "samples"),),
-              "spans-1e6-s": (("tick", "duration", "limit", "long"),),
-              "csv-spans-1e6-s": (("tick", "duration", "limit", "long"),)}
+#: what the refusal must also say, beyond the file's name: every phrase
+FILE_WORDS = {"random-bytes": ["not an .npz archive (expected a zip of .npy arrays)"],
+              "empty": ["not an .npz archive (expected a zip of .npy arrays)"],
+              "truncated": ["not an .npz archive of .npy arrays"],
+              "zip-not-npy": ["not an .npz archive of .npy arrays"],
+              "pickled-object": ["needs pickle to load, which is refused"],
+              "huge-declared-shape": ["member 'x.npy' declares shape (1000000000000, 4)"],
+              "declared-size-lie": ["bytes uncompressed; the limit is", "MOSAIC_DRAKE_MAX_TEACHER_BYTES"],
+              "zip-bomb": ["1140850960 bytes uncompressed; the limit is", "MOSAIC_DRAKE_MAX_TEACHER_BYTES"],
+              "csv-10M-rows": ["more than 2000000 samples", "MOSAIC_DRAKE_MAX_TEACHER_SAMPLES"],
+              "nan": ["array 'x' holds NaN or inf"],
+              "t-decreasing": ["'t' must strictly increase"],
+              "missing-x": ["missing array(s) ['x']"],
+              "complex-x": ["array 'x' must be numeric"],
+              "spans-1e6-s": ["spans 1e+06 s", "MOSAIC_DRAKE_MAX_TICKS"],
+              "csv-nan": ["line 3, column 'theta1' holds nan (NaN or inf)"],
+              "csv-binary": ["not UTF-8 text"],
+              "csv-spans-1e6-s": ["spans 1e+06 s", "MOSAIC_DRAKE_MAX_TICKS"],
+              "directory": ["is a folder"]}
+assert set(FILE_WORDS) == set(FILE_KINDS)
 
 
 # --- 1. the CLI: refusals ------------------------------------------------------------------------
@@ -535,7 +549,7 @@ def test_cli_refuses_hostile_teacher(work, big_files, kind, monkeypatch):
     with _without_cyclic_gc(kind):
         r = cli(["observe", path, "--json"], work)
     read = bytes_read() - start
-    assert_refused(r, path.name, *FILE_WORDS.get(kind, ()))
+    assert_refused(r, path.name, *FILE_WORDS[kind])
     assert_unchanged(before, snapshot(work))
     if kind == "csv-10M-rows":
         _refused_before_reading_it_all(path, read)
@@ -548,7 +562,7 @@ def test_cli_imitate_refuses_hostile_teacher(work, big_files, kind, monkeypatch)
     path = hostile_file(kind, work, big_files)
     meter = InflateMeter(monkeypatch, INFLATE_BUDGET)
     r = cli(["imitate", "--teacher", path, "--json"], work)
-    assert_refused(r, path.name, *FILE_WORDS.get(kind, ()))
+    assert_refused(r, path.name, *FILE_WORDS[kind])
     if kind == "zip-bomb":
         _refused_before_inflating(meter)
 
@@ -583,9 +597,9 @@ def test_api_load_teacher_refuses(work, big_files, kind, monkeypatch):
     with _without_cyclic_gc(kind):
         result = api(case, work)
     read = bytes_read() - start
-    assert_api_refused(result, (path.name,), kinds=("TeacherFileError", "InvalidParameterError"))
-    for extra in FILE_WORDS.get(kind, ()):
-        assert any(e in result["message"].lower() for e in extra), result
+    assert_api_refused(result, (str(path),), kinds=("TeacherFileError",))
+    for phrase in FILE_WORDS[kind]:
+        assert phrase in result["message"], (phrase, result)
     assert_unchanged(before, snapshot(work))
     if kind == "csv-10M-rows":
         _refused_before_reading_it_all(path, read)

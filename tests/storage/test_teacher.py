@@ -1,4 +1,6 @@
-"""Teacher files: round trip, bare trajectories, and every way a file can be hostile or corrupt."""
+"""Teacher files: round trip, bare trajectories, and the ways a file can be corrupt. The hostile files that
+tests/test_hostile.py's catalogue reads through both the CLI and load_teacher (random bytes, an object array,
+a missing x, a NaN in x, a t that goes back, bombs and size lies, ...) are refused there, not again here."""
 
 
 import numpy as np
@@ -44,13 +46,9 @@ GOOD_X = np.zeros((5, 4))
 @pytest.mark.parametrize(
     "arrays, words",
     [
-        (dict(t=np.array([0.0, 1.0], dtype=object), x=GOOD_X[:2]), "pickle"),
-        (dict(t=GOOD_T), "missing"),
         (dict(t=GOOD_T, x=np.zeros(5)), "shape"),
         (dict(t=GOOD_T, x=np.zeros((4, 4))), "shape"),
-        (dict(t=GOOD_T[::-1], x=GOOD_X), "strictly increase"),
-        (dict(t=np.array([0.0, 0.1, 0.1, 0.2, 0.3]), x=GOOD_X), "strictly increase"),
-        (dict(t=GOOD_T, x=np.where(np.eye(5, 4) > 0, np.nan, 0.0)), "NaN"),
+        (dict(t=np.array([0.0, 0.1, 0.1, 0.2, 0.3]), x=GOOD_X), "strictly increase"),  # t repeats
         (dict(t=GOOD_T, x=GOOD_X, u=np.full(5, np.inf)), "NaN or inf"),
         (dict(t=GOOD_T, x=GOOD_X, lam=np.ones((4, 4))), "'lam'"),
         (dict(t=GOOD_T, x=GOOD_X, lam=-np.ones((5, 4))), "'lam' holds negative responsibilities"),
@@ -70,12 +68,8 @@ def test_a_config_saved_as_bytes_is_read(tmp_path):
     assert load_teacher(tmp_path / "bytes.npz").config == {"R": 0.002}
 
 
-def test_a_file_that_is_no_archive_is_refused(tmp_path):
-    path = tmp_path / "notes.npz"
-    path.write_text("hello")
-    with pytest.raises(TeacherFileError, match="not an .npz archive"):
-        load_teacher(path)
-    with pytest.raises(TeacherFileError, match="no such file"):
+def test_a_missing_file_is_refused(tmp_path):
+    with pytest.raises(TeacherFileError, match="missing.npz: no such file"):
         load_teacher(tmp_path / "missing.npz")
 
 

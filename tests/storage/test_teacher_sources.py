@@ -117,7 +117,6 @@ def test_a_csv_with_columns_u_and_lam_in_any_order_reads_them(tmp_path):
      "missing column(s) ['theta2dot']"),
     (HEADER + ",theta3\n" + "\n".join(r + ",0" for r in GOOD_ROWS.splitlines()), "unknown column(s) ['theta3']"),
     (HEADER + ",theta1\n" + "\n".join(r + ",0" for r in GOOD_ROWS.splitlines()), "more than once"),
-    (HEADER + "\n" + GOOD_ROWS.replace("0.2,0,0,0", "nan,0,0,0"), "NaN or inf"),
     (HEADER + "\n" + GOOD_ROWS.replace("0.2,0,0,0", "inf,0,0,0"), "NaN or inf"),
     (HEADER + "\n" + GOOD_ROWS.replace("0.2,0,0,0", "abc,0,0,0"), "'abc' is not a number"),
     (HEADER + "\n" + GOOD_ROWS.replace("0.2,0,0,0", ",0,0,0"), "'' is not a number"),
