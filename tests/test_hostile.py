@@ -567,17 +567,15 @@ def test_cli_imitate_refuses_hostile_teacher(work, big_files, kind, monkeypatch)
         _refused_before_inflating(meter)
 
 
-def assert_api_refused(result: dict, word, kinds=("InvalidParameterError",)):
-    """Refused with one of ``kinds``; an InvalidParameterError's ``parameter`` is ``word`` (or one of a
-    tuple of them), exactly; another error's message names it."""
+def assert_api_refused(result: dict, parameter: str | None = None, *, kind="InvalidParameterError", says=()):
+    """Refused with an error of type ``kind`` exactly: an InvalidParameterError whose ``parameter`` is
+    ``parameter``, or another (a TeacherFileError) whose message holds every phrase of ``says``."""
     assert not result["ok"], f"accepted: {result}"
-    assert any(k in result["kinds"] for k in kinds), f"wanted {kinds}, got {result['type']}: {result['message']}"
-    options = word if isinstance(word, tuple) else (word,)
-    if "InvalidParameterError" in result["kinds"]:
-        assert result["parameter"] in options, f"parameter {result['parameter']!r}, wanted {options}: {result}"
-        return
-    text = result["message"].lower()
-    assert any(o.lower() in text for o in options), f"does not name {options}: {result}"
+    assert result["type"] == kind, f"wanted {kind}, got {result['type']}: {result['message']}"
+    if kind == "InvalidParameterError":
+        assert result["parameter"] == parameter, f"parameter {result['parameter']!r}, wanted {parameter!r}: {result}"
+    for phrase in [says] if isinstance(says, str) else says:
+        assert phrase in result["message"], f"does not say {phrase!r}: {result}"
 
 
 @pytest.mark.parametrize("kind", FILE_KINDS)
@@ -597,9 +595,7 @@ def test_api_load_teacher_refuses(work, big_files, kind, monkeypatch):
     with _without_cyclic_gc(kind):
         result = api(case, work)
     read = bytes_read() - start
-    assert_api_refused(result, (str(path),), kinds=("TeacherFileError",))
-    for phrase in FILE_WORDS[kind]:
-        assert phrase in result["message"], (phrase, result)
+    assert_api_refused(result, kind="TeacherFileError", says=[str(path), *FILE_WORDS[kind]])
     assert_unchanged(before, snapshot(work))
     if kind == "csv-10M-rows":
         _refused_before_reading_it_all(path, read)
@@ -630,7 +626,7 @@ def test_zip_bomb_is_refused_before_loading(work, big_files, monkeypatch):
         peak = tracemalloc.get_traced_memory()[1] - base
     finally:
         tracemalloc.stop()
-    assert_api_refused(result, ("uncompress", "expand", "size"), kinds=("TeacherFileError",))
+    assert_api_refused(result, kind="TeacherFileError", says=FILE_WORDS["zip-bomb"])
     _refused_before_inflating(meter)
     assert peak < 16 * 2**20, f"refusing the bomb allocated {peak} bytes"
 
@@ -738,8 +734,14 @@ def _onto_fifo(tmp):
     return save_teacher(str(tmp / "p.npz"), Teacher(t=np.arange(3.0), x=np.zeros((3, 4))))
 
 
-#: (id, the call given the case's folder, the parameter its refusal names). Each runs in the case's
-#: folder, so that a YAML tag that ran ``touch pwned`` would leave a file there.
+def teacher_file_error(*says):
+    """An API case's expectation: refused with a TeacherFileError whose message holds every phrase."""
+    return ("TeacherFileError", says)
+
+
+#: (id, the call given the case's folder, the parameter its InvalidParameterError names, or a
+#: teacher_file_error). Each runs in the case's folder, so that a YAML tag that ran ``touch pwned``
+#: would leave a file there.
 API_CASES = [
     ("SwingUpConfig-R-1e308", lambda tmp: SwingUpConfig(R=1e308), "R"),
     ("SwingUpConfig-R-1e-300", lambda tmp: SwingUpConfig(R=1e-300), "R"),
@@ -748,7 +750,7 @@ API_CASES = [
     ("SwingUpConfig-epsilon-1e300", lambda tmp: SwingUpConfig(epsilon=1e300), "epsilon"),
     ("SwingUpConfig-duration-1e9", lambda tmp: SwingUpConfig(duration=1e9), "duration"),
     ("SwingUpConfig-dt-1e-9", lambda tmp: SwingUpConfig(dt=1e-9, simulator=SimulatorConfig(
-        integration_scheme="runge_kutta3", max_step_size=1e-9, use_error_control=False)), ("dt", "tick")),
+        integration_scheme="runge_kutta3", max_step_size=1e-9, use_error_control=False)), "dt"),
     ("SwingUpConfig-theta1-1e20", lambda tmp: SwingUpConfig(initial_state=[1e20, 0, 0, 0]), "initial_state"),
     ("SwingUpConfig-R-string", lambda tmp: SwingUpConfig(R="0.002; rm -rf"), "R"),
     ("ObserveConfig-R-1e308", lambda tmp: ObserveConfig(R=1e308), "R"),
@@ -764,14 +766,16 @@ API_CASES = [
     ("LearnConfig-duration-1e9", lambda tmp: LearnConfig(duration=1e9), "duration"),
     ("LearnConfig-perturb-1e300", lambda tmp: LearnConfig(perturb=1e300), "perturb"),
     ("load_config-tiny-dt",
-     lambda tmp: load_config(SwingUpConfig, data="dt: 1.0e-9\nsimulator: {max_step_size: 1.0e-9}"), ("dt", "tick")),
+     lambda tmp: load_config(SwingUpConfig, data="dt: 1.0e-9\nsimulator: {max_step_size: 1.0e-9}"), "dt"),
     ("load_config-R-nan", lambda tmp: load_config(SwingUpConfig, data="R: .nan"), "R"),
     ("load_config-duration-1e9", lambda tmp: load_config(SwingUpConfig, data="duration: 1.0e+9"), "duration"),
     ("load_config-python-tag",
      lambda tmp: load_config(SwingUpConfig, data="!!python/object/apply:os.system ['touch pwned']"), "config"),
     ("load_config-malformed", lambda tmp: load_config(SwingUpConfig, data="R: ["), "config"),
-    ("observe-long-teacher", lambda tmp: observe(_long_teacher(0.5)), ("duration", "tick")),
-    ("imitate-long-teacher", lambda tmp: imitate(_long_teacher(3.14)), ("duration", "tick")),
+    ("observe-long-teacher", lambda tmp: observe(_long_teacher(0.5)),
+     teacher_file_error("spans 1e+06 s", "MOSAIC_DRAKE_MAX_TICKS")),
+    ("imitate-long-teacher", lambda tmp: imitate(_long_teacher(3.14)),
+     teacher_file_error("spans 1e+06 s", "MOSAIC_DRAKE_MAX_TICKS")),
     ("imitate-config-duration-1e9", lambda tmp: imitate(str(tmp / "t.npz"), config=learner_config(duration=1e9)),
      "duration"),
     ("run_sweep-trials-1e9", lambda tmp: run_sweep(SweepConfig(trials=10**9), progress=False), "trials"),
@@ -798,23 +802,27 @@ API_CASES = [
     ("AddTorqueNoise-std-negative", lambda tmp: _noise(-1.0), "std"),
     ("AddTorqueNoise-std-1e300", lambda tmp: _noise(1e300), "std"),
     ("run_batch-duration-1e9", lambda tmp: run_batch([_trial()], plant="acrobot", duration=1e9), "duration"),
-    ("run_batch-dt-1e-9", lambda tmp: run_batch([_trial()], dt=1e-9, plant="acrobot", duration=1.0), ("dt", "tick")),
+    ("run_batch-dt-1e-9", lambda tmp: run_batch([_trial()], dt=1e-9, plant="acrobot", duration=1.0), "dt"),
     ("run_batch-sigma-1e-300", lambda tmp: run_batch([_trial(sigma=1e-300)], plant="acrobot", duration=0.5), "sigma"),
     ("run_batch-x0-1e20", lambda tmp: run_batch([_trial(x0=(1e20, 0, 0, 0))], plant="acrobot", duration=0.5), "x0"),
     ("run_batch-no-trials", lambda tmp: run_batch([], plant="acrobot", duration=0.5), "trials"),
     ("save_teacher-empty-path", lambda tmp: save_teacher("", Teacher(t=np.arange(3.0), x=np.zeros((3, 4)))),
-     ("path", "teacher")),
+     "path"),
     # A regression that opened the FIFO to write would block: the watchdog turns that into a failure.
     ("save_teacher-onto-fifo", _onto_fifo, "path"),
     ("load_teacher-plant-bogus", lambda tmp: load_teacher(str(tmp / "t.npz"), plant="bogus"), "plant"),
 ]
 
 
-@pytest.mark.parametrize("case, word", [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES])
-def test_api_refuses(work, case, word):
+@pytest.mark.parametrize("case, expected", [c[1:] for c in API_CASES], ids=[c[0] for c in API_CASES])
+def test_api_refuses(work, case, expected):
     before = snapshot(work)
     result = api(lambda: case(work), work)
-    assert_api_refused(result, word, kinds=("InvalidParameterError", "TeacherFileError"))
+    if isinstance(expected, str):
+        assert_api_refused(result, expected)
+    else:
+        kind, says = expected
+        assert_api_refused(result, kind=kind, says=says)
     after = snapshot(work)
     after.pop("p.npz", None)  # the FIFO this case made itself
     assert_unchanged(before, after)
@@ -846,8 +854,9 @@ def test_api_gives_a_probability_at_the_extremes(work, case, expected):
 
 # --- 5. silent nonsense: results that must not be made up ---------------------------------------
 
-@pytest.mark.parametrize("lam", ["rows-sum-to-5", "rows-sum-to-0.1", "ones"])
-def test_non_probability_lam_gets_no_agreement(work, lam):
+@pytest.mark.parametrize("lam, sum_of_row_0", [("rows-sum-to-5", "5"), ("rows-sum-to-0.1", "0.1"), ("ones", "4")])
+def test_a_lam_that_is_no_probability_is_refused(work, lam, sum_of_row_0):
+    """No agreement is made up for a λ that is no probability: the teacher is refused."""
     n = 300
     arrays = _small_teacher(n)
     base = np.zeros((n, 4))
@@ -856,23 +865,17 @@ def test_non_probability_lam_gets_no_agreement(work, lam):
     np.savez(work / "bad.npz", **arrays)
     before = snapshot(work)
     r = cli(["observe", "bad.npz", "--json"], work, timeout=WORK_TIMEOUT)
-    assert "Traceback" not in r.stderr, r
-    if r.returncode == 2:
-        assert_refused(r, "lam")
-    else:
-        assert r.returncode == 0, r
-        assert json.loads(r.stdout).get("agreement") is None, f"an agreement for a λ that is no probability: {r}"
+    assert_refused(r, "bad.npz", "'lam' rows must be probability vectors (sum 1)", f"row 0 sums to {sum_of_row_0}.")
     assert_unchanged(before, snapshot(work))
 
 
-def test_teacher_of_huge_states_gives_no_nan(work):
+def test_a_teacher_of_huge_states_is_refused(work):
+    """No NaN is made up from states of 1e300: the teacher is refused."""
     path = hostile_file("x-1e300", work)
+    before = snapshot(work)
     r = cli(["observe", path, "--json"], work, timeout=WORK_TIMEOUT)
-    assert "Traceback" not in r.stderr, r
-    if r.returncode == 2:
-        assert_refused(r, path.name)
-    else:
-        assert r.returncode == 0 and "NaN" not in r.stdout and "Infinity" not in r.stdout, r
+    assert_refused(r, path.name, "'x' holds states beyond ±1e+06")
+    assert_unchanged(before, snapshot(work))
 
 
 # --- children forked from one interpreter start (sections 6 and 7) ----------------------------
@@ -1233,7 +1236,7 @@ def test_a_long_csv_line_is_refused_in_bounded_memory(work):
         peak = tracemalloc.get_traced_memory()[1] - base
     finally:
         tracemalloc.stop()
-    assert_api_refused(result, "line 2", kinds=("TeacherFileError",))
+    assert_api_refused(result, kind="TeacherFileError", says="line 2 is longer than 65536 bytes")
     assert peak < path.stat().st_size / 8, f"refusing a {path.stat().st_size}-byte line allocated {peak} bytes"
 
 
@@ -1262,6 +1265,7 @@ def test_a_255_byte_file_name_is_written(work):
 def test_messages_show_numbers_not_numpy_reprs(work):
     with pytest.raises(InvalidParameterError) as caught:
         check_positive("duration", np.float64(-2.99))
+    assert caught.value.parameter == "duration"
     assert "-2.99" in str(caught.value) and "np." not in str(caught.value)
     (work / "dec.csv").write_text("t,theta1,theta2,theta1dot,theta2dot\n0,0,0,0,0\n2.99,0,0,0,0\n1.5,0,0,0,0\n")
     r = cli(["observe", "dec.csv"], work)
