@@ -221,8 +221,9 @@ def test_a_users_own_plant_registers_by_name():
     try:
         result = SwingUpRunner(SwingUpConfig(plant="my_pendulum", duration=10.0)).run()
         assert result.success and result.config.R == plant_spec("pendulum").default_R
-        with pytest.raises(InvalidParameterError, match="already registered"):
+        with pytest.raises(InvalidParameterError, match="a plant named 'my_pendulum' is already registered") as info:
             register_plant(replace(mine))
+        assert info.value.parameter == "spec"
     finally:
         PLANTS.pop("my_pendulum")
 

@@ -220,29 +220,33 @@ def test_an_unusable_learned_model_keeps_the_last_models_and_the_run_outcome(mon
 
 
 @pytest.mark.parametrize(
-    "call, name",
-    [(lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [np.nan, 0, 0, 0]), "lam"),
-     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [10.0, 0, 0, 0]), "lam"),
-     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [1.0, 0, 0]), "lam"),
-     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0, 1.0], np.zeros(4), [1, 0, 0, 0]), "u"),
+    "call, name, says",  # says: what the message says after the parameter's name
+    [(lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [np.nan, 0, 0, 0]), "lam",
+      "must be finite"),
+     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [10.0, 0, 0, 0]), "lam",
+      r"\(the responsibilities\) must lie in \[0, 1\]"),
+     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0], np.zeros(4), [1.0, 0, 0]), "lam",
+      r"must have shape \(4\)"),
+     (lambda m: ResponsibilityWeightedRLS(m).update(m[0].x, [0.0, 1.0], np.zeros(4), [1, 0, 0, 0]), "u",
+      r"must have shape \(1\)"),
      (lambda m: ResponsibilityWeightedRLS(m).fit(np.zeros((3, 4)), np.zeros(2), np.zeros((3, 4)),
-                                                 np.full((3, 4), 0.25)), "u"),
+                                                 np.full((3, 4), 0.25)), "u", r"must have shape \(3, 1\)"),
      (lambda m: ResponsibilityWeightedRLS(m).fit_run(np.zeros((3, 4)), ["a", "b", "c"], np.full((3, 4), 0.25),
-                                                     0.01), "u_applied"),
-     (lambda m: ResponsibilityWeightedRLS(m).unpack(np.zeros(5)), "vector"),
-     (lambda m: ResponsibilityWeightedRLS(None), "modules"),
-     (lambda m: ResponsibilityWeightedRLS([1, 2]), "modules"),
-     (lambda m: ResponsibilityWeightedRLS(m, min_weight=1.5), "min_weight"),
-     (lambda m: ResponsibilityWeightedRLS(m, learn_kinematics="no"), "learn_kinematics"),
-     (lambda m: ResponsibilityWeightedRLS(m, forgetting=True), "forgetting"),
-     (lambda m: perturb_modules(m, 0.3, seed=-1), "seed"),
-     (lambda m: perturb_modules(m, 0.3, seed=None), "seed"),
-     (lambda m: perturb_modules(m, 1.5, seed=0), "perturb"),
-     (lambda m: run_learning("acrobot"), "config"),
-     (lambda m: run_learning(LearnConfig(episodes=1, duration=0.1), progress=1), "progress")],
+                                                     0.01), "u_applied", "must be numeric"),
+     (lambda m: ResponsibilityWeightedRLS(m).unpack(np.zeros(5)), "vector", r"must have shape \(244\)"),
+     (lambda m: ResponsibilityWeightedRLS(None), "modules", "must be a list of Module records"),
+     (lambda m: ResponsibilityWeightedRLS([1, 2]), "modules", "must be a non-empty list of Module records"),
+     (lambda m: ResponsibilityWeightedRLS(m, min_weight=1.5), "min_weight", "must be < 1"),
+     (lambda m: ResponsibilityWeightedRLS(m, learn_kinematics="no"), "learn_kinematics", "must be True or False"),
+     (lambda m: ResponsibilityWeightedRLS(m, forgetting=True), "forgetting", r"must lie in \(0, 1\]"),
+     (lambda m: perturb_modules(m, 0.3, seed=-1), "seed", "must be an integer >= 0"),
+     (lambda m: perturb_modules(m, 0.3, seed=None), "seed", "must be an integer >= 0"),
+     (lambda m: perturb_modules(m, 1.5, seed=0), "perturb", "must be < 1"),
+     (lambda m: run_learning("acrobot"), "config", "must be a LearnConfig"),
+     (lambda m: run_learning(LearnConfig(episodes=1, duration=0.1), progress=1), "progress", "must be callable")],
 )
-def test_learning_misuse_is_refused_by_name(call, name):
-    with pytest.raises(InvalidParameterError, match=name) as info:
+def test_learning_misuse_is_refused_by_name(call, name, says):
+    with pytest.raises(InvalidParameterError, match=f"^{name} {says}") as info:
         call(acrobot_modules(0.002))
     assert info.value.parameter == name
 
@@ -256,20 +260,26 @@ def test_the_learning_config_normalizes_for_json():
 
 @pytest.mark.parametrize("forgetting", [0.0, -0.5, 1.5, float("nan")])
 def test_forgetting_outside_0_1_is_refused(forgetting):
-    with pytest.raises(InvalidParameterError, match="forgetting"):
+    with pytest.raises(InvalidParameterError, match=r"forgetting must lie in \(0, 1\]") as info:
         ResponsibilityWeightedRLS(acrobot_modules(0.002), forgetting=forgetting)
+    assert info.value.parameter == "forgetting"
 
 
 @pytest.mark.parametrize(
-    "kwargs, name",
-    [(dict(episodes=0), "episodes"), (dict(perturb=-0.1), "perturb"), (dict(plant="unicycle"), "plant"),
-     (dict(receptive_field=[1.0]), "receptive_field"), (dict(forgetting=2.0), "forgetting"),
-     (dict(torque_field=[0.0]), "torque_field"), (dict(torque_field=[1.0, 2.0]), "torque_field"),
-     (dict(torque_limit=-1.0), "torque_limit"), (dict(perturb=1.0), "perturb")],
+    "kwargs, name, says",
+    [(dict(episodes=0), "episodes", "must be an integer >= 1"), (dict(perturb=-0.1), "perturb", "must be finite"),
+     (dict(plant="unicycle"), "plant", "must be one of acrobot"),
+     (dict(receptive_field=[1.0]), "receptive_field", r"must have shape \(4\)"),
+     (dict(forgetting=2.0), "forgetting", r"must lie in \(0, 1\]"),
+     (dict(torque_field=[0.0]), "torque_field", "widths must be > 0"),
+     (dict(torque_field=[1.0, 2.0]), "torque_field", r"must have shape \(1\)"),
+     (dict(torque_limit=-1.0), "torque_limit", "must be finite and > 0"),
+     (dict(perturb=1.0), "perturb", "must be < 1")],
 )
-def test_bad_learning_config_is_refused(kwargs, name):
-    with pytest.raises(InvalidParameterError, match=name):
+def test_bad_learning_config_is_refused(kwargs, name, says):
+    with pytest.raises(InvalidParameterError, match=f"^{name} {says}") as info:
         LearnConfig(**kwargs)
+    assert info.value.parameter == name
 
 
 def test_operating_points_need_not_be_equilibria():
@@ -321,7 +331,9 @@ def test_build_modules_refuses_a_plant_without_input(tmp_path):
 
     no_input = LinearSystem(A=[[0.0]], B=np.zeros((1, 0)), C=[[1.0]], D=np.zeros((1, 0)))
     assert no_input.num_continuous_states() == 1 and no_input.num_input_ports() == 0
-    with pytest.raises(InvalidParameterError, match="input port"):
+    with pytest.raises(InvalidParameterError, match=r"must have a vector input port \(index 0\)") as info:
         build_modules(no_input, [[0.0]], [[[1.0]]], 1.0)
-    with pytest.raises(InvalidParameterError, match="operating_points"):
+    assert info.value.parameter == "plant"
+    with pytest.raises(InvalidParameterError, match=r"operating_points must have shape \(n, 2\)") as info:
         build_modules(PendulumPlant(), [[0.0, 0.0, 0.0]], [np.eye(2)], 1.0)
+    assert info.value.parameter == "operating_points"

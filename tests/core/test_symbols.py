@@ -64,12 +64,15 @@ def test_properties(sequence, min_duration):
 
 
 @pytest.mark.parametrize(
-    "lam, dt, name",
-    [(np.zeros(4), 0.01, "lam"), (np.full((3, 2), np.nan), 0.01, "lam"), (np.ones((3, 2)), 0.0, "dt")],
+    "lam, dt, name, says",
+    [(np.zeros(4), 0.01, "lam", r"must have shape \(any, any\)"),
+     (np.full((3, 2), np.nan), 0.01, "lam", "must be finite"),
+     (np.ones((3, 2)), 0.0, "dt", "must be finite and > 0")],
 )
-def test_bad_input_raises(lam, dt, name):
-    with pytest.raises(InvalidParameterError, match=name):
+def test_bad_input_raises(lam, dt, name, says):
+    with pytest.raises(InvalidParameterError, match=f"^{name} {says}") as info:
         symbol_sequence(lam, dt)
+    assert info.value.parameter == name
 
 
 def _rule_as_written(dominant, min_ticks):

@@ -92,12 +92,15 @@ def test_wilson_interval(k, n, low, high):
     assert math.isclose(lo, low, abs_tol=1e-4) and math.isclose(hi, high, abs_tol=1e-4)
 
 
-@pytest.mark.parametrize(
-    "field, value", [("R_values", []), ("R_values", [0.001, -1.0]), ("trials", 0), ("workers", -1)]
-)
-def test_bad_sweep_config_names_the_field(field, value):
-    with pytest.raises(ValueError, match=field):
+@pytest.mark.parametrize("field, value, says", [
+    ("R_values", [], "must hold at least one R"), ("R_values", [0.001, -1.0], "must be finite and > 0"),
+    ("trials", 0, "must be an integer >= 1"), ("workers", -1, "must be an integer >= 0")])
+def test_bad_sweep_config_names_the_field(field, value, says):
+    from mosaic_drake.core.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match=f"^{field} {says}") as info:
         run_sweep(SweepConfig(**{field: value}), progress=False)
+    assert info.value.parameter == field
 
 
 def test_trials_files_keep_the_settle_time_and_read_back_old_ones(tmp_path):

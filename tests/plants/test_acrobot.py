@@ -63,5 +63,6 @@ def test_equilibria_are_equilibria():
 
 @pytest.mark.parametrize("field", ["m1", "l1", "Ic2", "gravity"])
 def test_non_positive_parameters_are_refused(field):
-    with pytest.raises(InvalidParameterError, match=field):
+    with pytest.raises(InvalidParameterError, match=f"^{field} must be finite and > 0") as info:
         AcrobotParameters(**{field: 0.0})
+    assert info.value.parameter == field

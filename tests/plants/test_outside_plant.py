@@ -114,10 +114,12 @@ def test_a_module_that_fails_to_import_is_refused_in_one_line(tmp_path, monkeypa
     (tmp_path / "broken_plant_mod.py").write_text("import no_such_dependency_xyz\n")
     (tmp_path / "raising_plant_mod.py").write_text("raise ValueError('bad parameters')\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(InvalidParameterError, match="importing broken_plant_mod failed: ModuleNotFoundError"):
+    with pytest.raises(InvalidParameterError, match="importing broken_plant_mod failed: ModuleNotFoundError") as info:
         plant_spec("broken_plant_mod:PLANT")
-    with pytest.raises(InvalidParameterError, match="importing raising_plant_mod failed: ValueError: bad"):
+    assert info.value.parameter == "plant"
+    with pytest.raises(InvalidParameterError, match="importing raising_plant_mod failed: ValueError: bad") as info:
         plant_spec("raising_plant_mod:PLANT")
+    assert info.value.parameter == "plant"
 
 
 def test_a_bad_spec_is_refused_naming_the_field():
@@ -255,11 +257,13 @@ def test_an_unnamed_plant_is_named_by_its_type():
     plant = AcrobotPlant()
     assert plant.get_name() == ""
     Qs = [acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]
-    with pytest.raises(InvalidParameterError) as info:
+    with pytest.raises(InvalidParameterError, match="must be a context of plant") as info:
         build_modules(plant, ACROBOT_EQUILIBRIA, Qs, 0.002, plant_context=PendulumPlant().CreateDefaultContext())
+    assert info.value.parameter == "plant_context"
     assert "<unnamed AcrobotPlant>" in str(info.value) and "''" not in str(info.value)
-    with pytest.raises(InvalidParameterError) as info:
+    with pytest.raises(InvalidParameterError, match=r"must have a vector input port \(index 3\)") as info:
         build_modules(plant, ACROBOT_EQUILIBRIA, Qs, 0.002, input_port_index=3)
+    assert info.value.parameter == "plant"
     assert "<unnamed AcrobotPlant>" in str(info.value)
 
 

@@ -337,8 +337,9 @@ def test_a_folder_in_use_is_refused_naming_the_holder_and_freed_when_it_dies(tmp
                 pass
         assert caught.value.parameter == "--out"
         assert f"in use by another run (PID {holder.pid}" in str(caught.value)
-        with pytest.raises(InvalidParameterError, match=f"PID {holder.pid}"):
+        with pytest.raises(InvalidParameterError, match=f"in use by another run \\(PID {holder.pid}") as caught:
             TrialsFile(tmp_path / "trials.csv", key="k", name="--out").__enter__()
+        assert caught.value.parameter == "--out"
         assert not (tmp_path / "trials.csv.partial").exists()
         holder.kill()  # however the holder ends, the lock goes with it
         holder.join(30)
@@ -359,8 +360,9 @@ def test_a_symlinked_partial_file_is_never_written_through(tmp_path, capfd):
     out = tmp_path / "out"
     out.mkdir()
     (out / "trials.csv.partial").symlink_to(victim)
-    with pytest.raises(InvalidParameterError, match="symbolic link"):
+    with pytest.raises(InvalidParameterError, match="trials.csv.partial is a symbolic link") as caught:
         TrialsFile(out / "trials.csv", key="k").__enter__()
+    assert caught.value.parameter == "path"
     status = main(["sweep", "--R-values", "0.01", "--trials", "2", "--workers", "1", "--no-progress",
                    "--out", str(out)])
     err = capfd.readouterr().err
@@ -392,8 +394,9 @@ def test_a_partial_file_resumes_its_complete_rows_only_and_of_its_own_sweep_only
             rows.write([_outcome(0)])
             raise KeyboardInterrupt
     kept = rows.partial.read_bytes()
-    with pytest.raises(InvalidParameterError, match="rows of another sweep"):
+    with pytest.raises(InvalidParameterError, match="trials.csv.partial holds the rows of another sweep") as caught:
         TrialsFile(path, key="sweep-b").__enter__()
+    assert caught.value.parameter == "path"
     assert rows.partial.read_bytes() == kept  # refused, not overwritten
     with pytest.raises(RuntimeError):
         with TrialsFile(tmp_path / "other.csv", key="c"):
@@ -403,23 +406,28 @@ def test_a_partial_file_resumes_its_complete_rows_only_and_of_its_own_sweep_only
 
 # --- 3. clusters that answer or are refused -------------------------------------------------------
 
-@pytest.mark.parametrize("address, why", [
-    ("", "empty"),
-    ("http://127.0.0.1:8786", "scheme"),
-    ("tcp://127.0.0.1", "no port"),
-    ("tcp://:8786", "no host"),
-    ("tcp://127.0.0.1:0", "port"),
-    ("tcp://127.0.0.1:65536", "port"),
-    ("tcp://127.0.0.1:8786/status", "path"),
-    ("tcp://user@127.0.0.1:8786", "user"),
-    ("tcp://bad_host!:8786", "host"),
-    ("tcp://[::1:8786", "IPv6"),
-])
-def test_a_malformed_scheduler_address_is_refused_before_connecting(address, why, tmp_path, capfd):
+SCHEDULER_ADDRESSES = [  # (address, why it is malformed, what the refusal says of it)
+    ("", "empty", "an empty address"),
+    ("http://127.0.0.1:8786", "scheme", "'http' is not a scheduler's scheme"),
+    ("tcp://127.0.0.1", "no port", "': no port"),
+    ("tcp://:8786", "no host", "': no host"),
+    ("tcp://127.0.0.1:0", "port", r"the port must be an integer in \[1, 65535\], got '0'"),
+    ("tcp://127.0.0.1:65536", "port", r"the port must be an integer in \[1, 65535\], got '65536'"),
+    ("tcp://127.0.0.1:8786/status", "path", "has no path, query, user or spaces"),
+    ("tcp://user@127.0.0.1:8786", "user", "has no path, query, user or spaces"),
+    ("tcp://bad_host!:8786", "host", "'bad_host!' is not a host name or an IP address"),
+    ("tcp://[::1:8786", "IPv6", r"a bracketed IPv6 address must read \[ADDRESS\]:PORT"),
+]
+
+
+@pytest.mark.parametrize("address, says", [(a, s) for a, _, s in SCHEDULER_ADDRESSES],
+                         ids=[f"{a}-{why}" for a, why, _ in SCHEDULER_ADDRESSES])
+def test_a_malformed_scheduler_address_is_refused_before_connecting(address, says, tmp_path, capfd):
     from mosaic_drake.cli import main
 
-    with pytest.raises(InvalidParameterError, match=why):
+    with pytest.raises(InvalidParameterError, match=says) as caught:
         pool.check_scheduler_address(address)
+    assert caught.value.parameter == "scheduler"
     status = main(["sweep", "--scheduler", address, "--no-progress", "--out", str(tmp_path / "out")])
     err = capfd.readouterr().err
     assert status == 2 and len(_lines(err)) == 1 and "--scheduler" in err, err

@@ -233,8 +233,9 @@ def test_bad_context_parameters_are_refused_by_name(values, name):
 
     controller = MakeMosaicController(acrobot_modules(0.002))
     context = controller.system.CreateDefaultContext()
-    with pytest.raises(InvalidParameterError, match=name):
+    with pytest.raises(InvalidParameterError, match=f"^{name} must be finite") as info:
         controller.SetParameters(context, **values)
+    assert info.value.parameter == name
 
 
 def test_a_monitor_that_ends_the_run_gives_arrays_of_one_length_and_says_so():
@@ -310,8 +311,9 @@ def test_linearizing_the_sampled_loop_is_refused_not_aborted():
     AddMosaicController(builder, plant_state=plant.get_output_port(0), plant_torque=plant.get_input_port(0),
                         modules=acrobot_modules(0.002), convertible=True)
     diagram = builder.Build()
-    with pytest.raises(InvalidParameterError, match="MakeUnsampledMosaicController"):
+    with pytest.raises(InvalidParameterError, match="MakeUnsampledMosaicController") as info:
         CheckedLinearize(diagram, diagram.CreateDefaultContext())
+    assert info.value.parameter == "system"
 
 
 def test_a_convertible_swingup_diagram_clones_and_the_clone_runs_the_same():

@@ -135,43 +135,40 @@ def test_relative_paths_go_where_drakes_go(meshcat):
 
 def test_bad_calls_are_refused_by_name():
     recording = HtmlRecording()
-    with pytest.raises(InvalidParameterError, match="shape"):
-        recording.SetObject("/a", HalfSpace())
-    with pytest.raises(InvalidParameterError, match="rgba"):
-        recording.SetObject("/a", Box(1, 1, 1), (1, 0, 0, 1))
-    with pytest.raises(InvalidParameterError, match="property"):
-        recording.SetProperty("/a", "visible", False, 1.0)
-    with pytest.raises(InvalidParameterError, match="time_in_recording"):
-        recording.SetTransform("/a", RigidTransform(), -1.0)
-    with pytest.raises(InvalidParameterError, match="time_in_recording"):
-        recording.SetTransform("/a", RigidTransform(), float("nan"))
-    with pytest.raises(InvalidParameterError, match="fps"):
-        HtmlRecording(fps=0.0)
-    with pytest.raises(InvalidParameterError, match="recording"):
-        SceneGraphRecorder(Meshcat())
-    with pytest.raises(InvalidParameterError, match="recording"):
-        SwingUpRunner(SwingUpConfig(duration=1.0), recording=Meshcat())
-    with pytest.raises(InvalidParameterError, match="meshcat"):
-        SwingUpRunner(SwingUpConfig(duration=1.0), meshcat=HtmlRecording(), recording=HtmlRecording())
-    for path in (None, 7, "", "/"):
-        with pytest.raises(InvalidParameterError, match="path"):
-            recording.SetObject(path, Box(1, 1, 1))
-    with pytest.raises(InvalidParameterError, match="X_ParentPath"):
-        recording.SetTransform("/a", RigidTransform([np.nan, 0, 0]), 1.0)
-    with pytest.raises(InvalidParameterError, match="value"):
-        recording.SetProperty("/a", "scale", [1.0, np.inf, 1.0], 1.0)
-    with pytest.raises(InvalidParameterError, match="value"):
-        recording.SetProperty("/a", "scale", 2.0, 1.0)
-    with pytest.raises(InvalidParameterError, match="value"):
-        recording.SetProperty("/a", "opacity", float("nan"))
-    with pytest.raises(InvalidParameterError, match="fps"):
-        HtmlRecording(fps=True)
+    refusals = [  # (the call, the parameter it names, what the message says), in this order
+        (lambda: recording.SetObject("/a", HalfSpace()), "shape", "shape must be a Box, Capsule"),
+        (lambda: recording.SetObject("/a", Box(1, 1, 1), (1, 0, 0, 1)), "rgba", "rgba must be a pydrake Rgba"),
+        (lambda: recording.SetProperty("/a", "visible", False, 1.0), "property",
+         r"property must be one of \['scale'\] to animate"),
+        (lambda: recording.SetTransform("/a", RigidTransform(), -1.0), "time_in_recording",
+         "time_in_recording must be finite and >= 0"),
+        (lambda: recording.SetTransform("/a", RigidTransform(), float("nan")), "time_in_recording",
+         "time_in_recording must be finite and >= 0"),
+        (lambda: HtmlRecording(fps=0.0), "fps", "fps must be finite and > 0"),
+        (lambda: SceneGraphRecorder(Meshcat()), "recording", "recording must be an HtmlRecording"),
+        (lambda: SwingUpRunner(SwingUpConfig(duration=1.0), recording=Meshcat()), "recording",
+         "recording must be an HtmlRecording"),
+        (lambda: SwingUpRunner(SwingUpConfig(duration=1.0), meshcat=HtmlRecording(), recording=HtmlRecording()),
+         "meshcat", "meshcat must be a pydrake Meshcat"),
+        *[(lambda path=path: recording.SetObject(path, Box(1, 1, 1)), "path", "path must be a non-empty string")
+          for path in (None, 7, "", "/")],
+        (lambda: recording.SetTransform("/a", RigidTransform([np.nan, 0, 0]), 1.0), "X_ParentPath",
+         "X_ParentPath must be finite"),
+        (lambda: recording.SetProperty("/a", "scale", [1.0, np.inf, 1.0], 1.0), "value", "value must be finite"),
+        (lambda: recording.SetProperty("/a", "scale", 2.0, 1.0), "value", r"value must have shape \(3\)"),
+        (lambda: recording.SetProperty("/a", "opacity", float("nan")), "value", "value must be finite"),
+        (lambda: HtmlRecording(fps=True), "fps", "fps must be a number of frames per second"),
+    ]
+    for call, parameter, says in refusals:
+        with pytest.raises(InvalidParameterError, match=says) as info:
+            call()
+        assert info.value.parameter == parameter, says
     recording.SetProperty("/a", "visible", np.bool_(False))
     assert by_path(our_commands(recording), "set_property")["/a"]["value"] is False
 
 
 def test_a_scene_the_recording_cannot_draw_is_refused_when_built():
-    from pydrake.geometry import FramePoseVector, GeometryInstance, HalfSpace, IllustrationProperties, SceneGraph
+    from pydrake.geometry import GeometryInstance, HalfSpace, IllustrationProperties, SceneGraph
     from pydrake.systems.framework import DiagramBuilder
 
     builder = DiagramBuilder()
@@ -180,8 +177,9 @@ def test_a_scene_the_recording_cannot_draw_is_refused_when_built():
     instance = GeometryInstance(RigidTransform(), HalfSpace(), "floor")
     instance.set_illustration_properties(IllustrationProperties())
     scene_graph.RegisterAnchoredGeometry(source, instance)
-    with pytest.raises(InvalidParameterError, match="shape.*HalfSpace"):
+    with pytest.raises(InvalidParameterError, match="shape.*HalfSpace") as info:
         SceneGraphRecorder.AddToBuilder(builder, scene_graph, HtmlRecording())
+    assert info.value.parameter == "shape"
 
 
 def test_the_ghost_offset_must_be_a_distance():
@@ -193,10 +191,11 @@ def test_the_ghost_offset_must_be_a_distance():
 
     builder = DiagramBuilder()
     state = builder.AddSystem(ConstantVectorSource(np.zeros(4))).get_output_port()
-    for offset in (np.nan, 1e9):
-        with pytest.raises(InvalidParameterError, match="offset"):
+    for offset, says in ((np.nan, "offset must be finite"), (1e9, r"offset must lie in \[-100, 100\] m")):
+        with pytest.raises(InvalidParameterError, match=says) as info:
             AddTeacherGhost(builder, plant=PLANTS["acrobot"], teacher_state=state, meshcat=HtmlRecording(),
                             offset=offset)
+        assert info.value.parameter == "offset"
 
 
 def test_a_recorded_run_shows_its_time_and_the_bars_a_scale():
