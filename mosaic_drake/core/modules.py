@@ -208,6 +208,14 @@ def _as_cost_matrix(R, num_inputs: int) -> np.ndarray:
     return R
 
 
+def _named(parameter: str, check, *args):
+    """``check(*args)``, its refusal naming ``parameter`` (its message keeps the module's label)."""
+    try:
+        return check(*args)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(parameter, str(exc)) from None
+
+
 def synthesize_controller(
     A, B, Q, R, *, num_positions: int | None = None, module: str = "module", q_name: str = "Q"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]:
@@ -225,18 +233,18 @@ def synthesize_controller(
         InvalidParameterError: a wrongly shaped, non-finite, asymmetric or indefinite matrix.
         ControllerSynthesisError: LQR failed (e.g. (A, B) not stabilizable).
     """
-    A = check_finite_array(f"A ({module})", A)
+    A = _named("A", check_finite_array, f"A ({module})", A)
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
         raise InvalidParameterError("A", f"A ({module}) must be a square matrix, got shape {A.shape}.")
     nx = A.shape[0]
-    B = check_finite_array(f"B ({module})", B)
+    B = _named("B", check_finite_array, f"B ({module})", B)
     if B.ndim == 1:
         B = B.reshape(nx, 1) if B.shape[0] == nx else B
     if B.ndim != 2 or B.shape[0] != nx or B.shape[1] == 0:
         raise InvalidParameterError("B", f"B ({module}) must have shape ({nx}, nu), got {B.shape}.")
     nu = B.shape[1]
-    Q = check_finite_array(f"{q_name} ({module})", Q, (nx, nx))
-    check_symmetric(f"{q_name} ({module})", Q)
+    Q = _named(q_name, check_finite_array, f"{q_name} ({module})", Q, (nx, nx))
+    _named(q_name, check_symmetric, f"{q_name} ({module})", Q)
     if np.max(np.abs(Q)) > COST_RANGE[1]:
         raise InvalidParameterError(
             q_name, f"{q_name} ({module}) entries must be at most {COST_RANGE[1]:g} in size, got {Q.tolist()!r}.")

@@ -1,5 +1,7 @@
 """Modules: linearization, Appendix 2's sign trick, LQR, and the checks Drake's LQR lacks."""
 
+import re
+
 import numpy as np
 import pytest
 from pydrake.examples import PendulumPlant
@@ -71,15 +73,17 @@ def test_an_indefinite_q_lqr_is_refused():
     Q = [acrobot_reward_model(x) for x in ACROBOT_EQUILIBRIA]
     Q[2] = Q[2].copy()
     Q[2][0, 1] = Q[2][1, 0] = 3.0  # |off-diagonal| too large: no diagonal flip makes it PSD
-    with pytest.raises(InvalidParameterError, match="reward_models") as info:
+    with pytest.raises(InvalidParameterError, match="stays indefinite after the sign trick") as info:
         _build(reward_models=Q)
-    assert "module 3" in str(info.value)
+    assert info.value.parameter == "reward_models[2]" and "module 3" in str(info.value)
 
 
-@pytest.mark.parametrize("R", [0.0, -1.0, np.nan, [[1.0, 0.0], [0.0, 1.0]]])
-def test_bad_R_is_refused(R):
-    with pytest.raises(InvalidParameterError, match="R"):
+@pytest.mark.parametrize("R, words", [(0.0, "positive definite"), (-1.0, "positive definite"),
+                                      (np.nan, "must be finite"), ([[1.0, 0.0], [0.0, 1.0]], "shape (1, 1)")])
+def test_bad_R_is_refused(R, words):
+    with pytest.raises(InvalidParameterError, match=re.escape(words)) as info:
         _build(R=R)
+    assert info.value.parameter == "R"
 
 
 @pytest.mark.parametrize(
@@ -93,20 +97,23 @@ def test_bad_R_is_refused(R):
     ],
 )
 def test_bad_shapes_and_nan_are_refused_without_aborting(name, value):
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises(InvalidParameterError, match=name) as info:
         _build(**{name: value})
+    assert info.value.parameter == name
 
 
 def test_synthesize_controller_checks_shapes_before_drake():
     # Drake's LQR aborts the process on these; we must raise first.
-    with pytest.raises(InvalidParameterError, match="B"):
-        synthesize_controller(np.eye(4), np.ones((3, 1)), np.eye(4), 1.0)
-    with pytest.raises(InvalidParameterError, match="Q"):
-        synthesize_controller(np.eye(4), np.ones((4, 1)), np.eye(3), 1.0)
-    with pytest.raises(InvalidParameterError, match="A"):
-        synthesize_controller(np.ones((4, 3)), np.ones((4, 1)), np.eye(4), 1.0)
-    with pytest.raises(InvalidParameterError, match="symmetric"):
-        synthesize_controller(np.eye(2), np.ones((2, 1)), [[1.0, 0.5], [0.0, 1.0]], 1.0)
+    for args, parameter, words in [
+        ((np.eye(4), np.ones((3, 1)), np.eye(4), 1.0), "B", "shape (4, nu)"),
+        ((np.eye(4), np.ones((4, 1)), np.eye(3), 1.0), "Q", "shape (4, 4)"),
+        ((np.ones((4, 3)), np.ones((4, 1)), np.eye(4), 1.0), "A", "square matrix"),
+        ((np.eye(2), np.ones((2, 1)), [[1.0, 0.5], [0.0, 1.0]], 1.0), "Q", "symmetric"),
+        ((np.eye(2), np.ones((2, 1)), [[np.nan, 0.0], [0.0, 1.0]], 1.0), "Q", "finite"),
+    ]:
+        with pytest.raises(InvalidParameterError, match=re.escape(words)) as info:
+            synthesize_controller(*args)
+        assert info.value.parameter == parameter
 
 
 def test_unstabilizable_pair_names_the_module():
@@ -117,10 +124,10 @@ def test_unstabilizable_pair_names_the_module():
 def test_a_plant_without_input_or_state_is_refused():
     from pydrake.systems.primitives import ConstantVectorSource
 
-    with pytest.raises(InvalidParameterError, match="plant"):
-        build_modules(ConstantVectorSource([0.0]), [[0.0]], [[[1.0]]], 1.0)
-    with pytest.raises(InvalidParameterError, match="plant"):
-        build_modules("not a system", [[0.0]], [[[1.0]]], 1.0)
+    for plant, words in ((ConstantVectorSource([0.0]), "continuous state"), ("not a system", "Drake System")):
+        with pytest.raises(InvalidParameterError, match=words) as info:
+            build_modules(plant, [[0.0]], [[[1.0]]], 1.0)
+        assert info.value.parameter == "plant"
 
 
 def test_build_modules_works_for_another_plant():
@@ -146,3 +153,10 @@ def test_a_hysteresis_branch_follows_its_signal_past_the_antipode_and_does_not_j
     assert abs(deviation[7]) <= np.pi and deviation[8] == pytest.approx(0.2)
     assert max(abs(d) for d in deviation) <= np.pi + HYSTERESIS
     assert np.isnan(hysteresis_branch(np.nan, 0.0))
+
+
+def test_nearly_symmetric_q_does_not_abort_drake():
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    K, *_ = synthesize_controller(A, B, [[1e6, 1e-5], [0.0, 1.0]], 1.0)
+    assert np.all(np.isfinite(K))

@@ -82,8 +82,9 @@ def test_a_non_finite_error_is_reported_unclipped():
 
 
 def test_sizes_are_checked():
-    with pytest.raises(InvalidParameterError, match="num_states"):
+    with pytest.raises(InvalidParameterError, match="integer >= 1") as info:
         tick_source(2, 0)
+    assert info.value.parameter == "num_states"
 
 
 # --- The array functions (modules on axis 0, trials last) against the scalar tick --------------------

@@ -146,8 +146,9 @@ def test_a_claim_id_is_registered_once_and_a_cell_is_checked(only_these_claims):
     from mosaic_drake.experiments.claims import Cell, Claim, register_claim, unregister_claim
 
     register_claim(Claim("once", "once", (Cell(R=0.002),), _mostly_succeeds))
-    with pytest.raises(InvalidParameterError, match="already registered"):
+    with pytest.raises(InvalidParameterError, match="already registered") as info:
         register_claim(Claim("once", "again", (Cell(R=0.002),), _mostly_succeeds))
+    assert info.value.parameter == "claim"
     with pytest.raises(InvalidParameterError) as info:
         unregister_claim("never")
     assert info.value.parameter == "claim_id"

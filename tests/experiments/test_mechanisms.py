@@ -159,8 +159,9 @@ def test_a_file_that_is_not_such_a_figure_is_never_overwritten(tmp_path, kind):
     assert not (tmp_path / "top_1.png").exists()  # refused before any figure is drawn
     if before is not None:
         assert target.read_bytes() == before
-    with pytest.raises(InvalidParameterError):
+    with pytest.raises(InvalidParameterError, match="top_2.png is a") as info:
         figure_paths(tmp_path, 2)
+    assert info.value.parameter == "out_dir"
     assert figure_paths(tmp_path, 1) == [tmp_path / "top_1.png"]
 
 

@@ -98,8 +98,9 @@ def test_a_success_region_with_its_own_inside_stays_on_numpy():
             return super().inside(x, plant) | True
 
     kwargs = dict(plant=ACROBOT, success=Wider(), dt=0.01, ticks=10)
-    with pytest.raises(InvalidParameterError, match="inside"):
+    with pytest.raises(InvalidParameterError, match=r"its own inside\(\) runs on the numpy path") as info:
         BatchedMosaic(_trials(1, 7), [], kernel="compiled", **kwargs)
+    assert info.value.parameter == "kernel"
     assert BatchedMosaic(_trials(1, 7), [], kernel="auto", **kwargs).kernel == "numpy"
 
 
