@@ -206,7 +206,9 @@ def search_report(search: dict, figures=None) -> str:
         lines.append(f"- `{i}`: holds in {holds} of {len(cells)} readings; best margin {c['margin']:.2f} "
                      f"under {name(r['params'])} (at {search['settings']['trials']} trials per cell: {numbers})")
     lines += ["", "No reading searched reproduces: " + (", ".join(f"`{i}`" for i in never) or "(none)") + "."]
-    lines += ["", "## The mechanisms, across the search", ""]
+    lines += ["", "## Reported, not scored, across the search", "",
+              "The mechanisms the study measured (`mechanism-…`), the looser variants and the other "
+              "learners, with the share of one-hot λ_obs ticks:", ""]
     for i in reported:
         cells = [c for r in search["readings"] for c in r["claims"] if c["id"] == i]
         lines.append(f"- `{i}` ({claim_text(i)}): holds in {sum(c['holds'] for c in cells)} of {len(cells)} readings.")

@@ -111,6 +111,6 @@ def test_the_report_lists_what_is_reported_not_scored_and_the_mechanisms_across_
     top = report.split("## Each claim's best")[0]
     assert "Reported, not scored:" in top and "`mechanism-kick-0.005` holds: {'share_starting_1_4': 0.8}" in top
     assert "{'0.001 by 0.002': 0.98}" in top
-    mechanisms = report.split("## The mechanisms, across the search")[1]
+    mechanisms = report.split("## Reported, not scored, across the search")[1]
     assert "`mechanism-kick-0.005`" in mechanisms and "holds in 2 of 3 readings" in mechanisms
     assert "median 90.0%" in mechanisms and "from 50.0% to 98.0%" in mechanisms
