@@ -147,10 +147,16 @@ def saturate(d, bound: float = SATURATION):
     return np.where(d > bound, bound, np.where(d < -bound, -bound, d))
 
 
+def check_wrap(wrap) -> str:
+    """``wrap``, after checking it is one of :data:`WRAPS`."""
+    if not isinstance(wrap, str) or wrap not in WRAPS:
+        raise InvalidParameterError("wrap", f"wrap must be one of {', '.join(WRAPS)}, got {wrap!r}.")
+    return wrap
+
+
 def wrapped_angles(angle_indices: Sequence[int], wrap: str) -> tuple:
     """The state entries the :data:`WRAPS` convention ``wrap`` wraps, of a plant's ``angle_indices``."""
-    if wrap not in WRAPS:
-        raise InvalidParameterError("wrap", f"wrap must be one of {', '.join(WRAPS)}, got {wrap!r}.")
+    check_wrap(wrap)
     return tuple(angle_indices[-1:]) if wrap == "last" else tuple(angle_indices)
 
 
@@ -158,7 +164,7 @@ def with_wrap(modules, wrap: str) -> tuple:
     """``modules`` (built wrapping every angle, or already under ``wrap``) under the :data:`WRAPS`
     convention ``wrap``: the same modules with only :func:`wrapped_angles` wrapped."""
     modules = check_modules(modules)
-    wrapped_angles((), wrap)  # checks the name
+    check_wrap(wrap)
     if all(m.wrap == wrap for m in modules):
         return modules
     if any(m.wrap != "all" for m in modules):

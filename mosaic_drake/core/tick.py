@@ -60,11 +60,17 @@ from .errors import InvalidParameterError, check_int
 ERROR_SCALES = ("derivative", "delta_x", "normalized")
 
 
-def error_scale(name: str, dt: float) -> tuple[float, bool]:
-    """(weight, normalized), :func:`squared_errors`' arguments, for an :data:`ERROR_SCALES` name at tick dt."""
-    if name not in ERROR_SCALES:
+def check_error_scale(name) -> str:
+    """``name``, after checking it is one of :data:`ERROR_SCALES`."""
+    if not isinstance(name, str) or name not in ERROR_SCALES:
         raise InvalidParameterError("error_scale", f"error_scale must be one of {', '.join(ERROR_SCALES)}, "
                                                    f"got {name!r}.")
+    return name
+
+
+def error_scale(name: str, dt: float) -> tuple[float, bool]:
+    """(weight, normalized), :func:`squared_errors`' arguments, for an :data:`ERROR_SCALES` name at tick dt."""
+    check_error_scale(name)
     return (float(dt) * float(dt) if name == "delta_x" else 1.0), name == "normalized"
 
 

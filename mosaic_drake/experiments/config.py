@@ -75,12 +75,12 @@ from ..core.errors import (
     check_ticks,
     limit,
 )
-from ..core.modules import WRAPS, check_cost, wrap_angles
-from ..core.tick import ERROR_SCALES
+from ..core.modules import check_cost, check_wrap, wrap_angles
+from ..core.tick import check_error_scale
 from ..plants import PlantSpec, plant_spec
 from .priors import prior_spec
 from ..storage.files import path_kind
-from ..systems.noise import NOISE_INPUTS, NOISE_SOURCES
+from ..systems.noise import NOISE_SOURCES, check_noise_input
 from .pool import max_workers
 
 #: The integration schemes a config takes: Drake's, but ``cenic`` (it needs a ``MultibodyPlant``
@@ -588,10 +588,8 @@ def check_region(success) -> SuccessRegion:
 
 def _check_reading(config) -> None:
     """A config's error scale and wrap convention: names of ERROR_SCALES and WRAPS."""
-    for name, allowed in (("error_scale", ERROR_SCALES), ("wrap", WRAPS)):
-        value = getattr(config, name)
-        if not isinstance(value, str) or value not in allowed:
-            raise InvalidParameterError(name, f"{name} must be one of {', '.join(allowed)}, got {value!r}.")
+    check_error_scale(config.error_scale)
+    check_wrap(config.wrap)
 
 
 def _region(success) -> SuccessRegion:
@@ -671,9 +669,7 @@ class SwingUpConfig(Config):
         self.initial_state = _start("initial_state", spec, self.initial_state)
         if not isinstance(self.noise, bool):
             raise InvalidParameterError("noise", f"noise must be true or false, got {self.noise!r}.")
-        if not isinstance(self.noise_input, str) or self.noise_input not in NOISE_INPUTS:
-            raise InvalidParameterError("noise_input", f"noise_input must be one of {', '.join(NOISE_INPUTS)}, "
-                                                       f"got {self.noise_input!r}.")
+        check_noise_input(self.noise_input)
         if self.noise_source not in NOISE_SOURCES:
             raise InvalidParameterError("noise_source", f"noise_source must be one of {', '.join(NOISE_SOURCES)}, "
                                                         f"got {self.noise_source!r}.")

@@ -144,6 +144,11 @@ def run_search(
             "confirm_trials": confirm_trials, "top": ranked}
 
 
+def _numbers(claim: dict) -> dict:
+    """A claim's own numbers in a reading's result: all it recorded but its id, verdict and margin."""
+    return {k: v for k, v in claim.items() if k not in ("id", "holds", "scored", "margin")}
+
+
 def search_report(search: dict, figures=None) -> str:
     """The search in words: the top readings re-run, every claim's numbers and intervals there, the best
     margin each claim reached anywhere, and the claims no reading reproduces.
@@ -182,13 +187,13 @@ def search_report(search: dict, figures=None) -> str:
         for c in r["claims"]:
             if c["id"] not in ids:
                 continue
-            numbers = {k: v for k, v in c.items() if k not in ("id", "holds", "scored", "margin")}
+            numbers = _numbers(c)
             lines.append(f"- `{c['id']}` {'holds' if c['holds'] else 'does not hold'} (margin {c['margin']:.2f}): "
                          f"{numbers}")
         lines += ["", "Reported, not scored:", ""]
         for c in r["claims"]:
             if c["id"] in reported:
-                numbers = {k: v for k, v in c.items() if k not in ("id", "holds", "scored", "margin")}
+                numbers = _numbers(c)
                 lines.append(f"- `{c['id']}` {'holds' if c['holds'] else 'does not hold'}: {numbers}")
         if r.get("one_hot"):
             lines.append(f"- λ_obs one-hot (largest entry > {ONE_HOT:g}) in this share of the observer's ticks, "
@@ -202,7 +207,7 @@ def search_report(search: dict, figures=None) -> str:
         holds = sum(c["holds"] for c, _ in cells)
         if not holds:
             never.append(i)
-        numbers = {k: v for k, v in c.items() if k not in ("id", "holds", "scored", "margin")}
+        numbers = _numbers(c)
         lines.append(f"- `{i}`: holds in {holds} of {len(cells)} readings; best margin {c['margin']:.2f} "
                      f"under {name(r['params'])} (at {search['settings']['trials']} trials per cell: {numbers})")
     lines += ["", "No reading searched reproduces: " + (", ".join(f"`{i}`" for i in never) or "(none)") + "."]

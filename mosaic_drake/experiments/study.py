@@ -37,8 +37,8 @@ import numpy as np
 
 from ..core.errors import (MAX_SEED, STATE_RANGE, IncompleteRunError, InvalidParameterError, MosaicError,
                            check_int, check_positive, check_seed, check_ticks, limit)
-from ..core.modules import WRAPS, with_wrap
-from ..core.tick import ERROR_SCALES
+from ..core.modules import check_wrap, with_wrap
+from ..core.tick import check_error_scale
 from ..storage.files import atomic_write, output_lock
 from ..storage.teacher import Teacher
 from ..plants import plant_spec
@@ -99,10 +99,8 @@ class Reading:
                                                   f"rad, got {value!r}.")
         if self.noise not in NOISES:
             raise InvalidParameterError("noise", f"noise must be one of {', '.join(NOISES)}, got {self.noise!r}.")
-        for name, allowed in (("error_scale", ERROR_SCALES), ("wrap", WRAPS)):
-            if getattr(self, name) not in allowed:
-                raise InvalidParameterError(name, f"{name} must be one of {', '.join(allowed)}, "
-                                                  f"got {getattr(self, name)!r}.")
+        check_error_scale(self.error_scale)
+        check_wrap(self.wrap)
 
     def region(self) -> SuccessRegion:
         return TIGHT if self.success == "tight" else SuccessRegion()

@@ -77,7 +77,7 @@ from ..core.tick import (
     symbolic_predict,
     symbolic_update,
 )
-from .noise import NOISE_INPUTS, standard_normals, velocity_normals
+from .noise import check_noise_input, standard_normals, velocity_normals
 
 #: How the errors measure ẋ (see :class:`BatchedMosaic`).
 LOOP_BREAKS = ("midpoint", "exact")
@@ -171,11 +171,7 @@ class BatchSpec:
                                       check_positive("torque_limit", t.torque_limit) for t in trials])
         self.noise_std = np.array([math.sqrt(dt) if t.noise_std is None else
                                    check_range("noise_std", t.noise_std, 0.0, 1e6) for t in trials])
-        for t in trials:
-            if t.noise_input not in NOISE_INPUTS:
-                raise InvalidParameterError("noise_input", f"noise_input must be one of {', '.join(NOISE_INPUTS)}, "
-                                                           f"got {t.noise_input!r}.")
-        self.velocity_noise = np.array([t.noise_input == "velocity" for t in trials])
+        self.velocity_noise = np.array([check_noise_input(t.noise_input) == "velocity" for t in trials])
         tables = [np.asarray(p, dtype=float) for p in prior_tables]
         for p in tables:
             if p.ndim != 2 or p.shape[1] != n or len(p) == 0 or np.any(np.isnan(p)) or np.any(p == np.inf):
@@ -353,7 +349,7 @@ class _Tick:
             if frozen.any():
                 x = np.where(frozen, S[:nx], x)
             x_prev, u_prev = S[:nx], S[self.UPREV]
-            branches = S[self.BRANCH:self.BRANCH + self.branch_rows].copy()  # this tick's, once computed
+            branches = S[self.BRANCH:self.BRANCH + self.branch_rows].copy() if self.hysteresis else None
             if self.exact:  # the plant's own ẋ at x_k under the torque that acted, predicted at x_k
                 xdot = self.derivative(x, S[self.UAPP])
                 d = self._differences(x, S, 1, branches)
@@ -376,7 +372,8 @@ class _Tick:
             if self.has_limit:
                 u = clip_torque(u, spec.torque_limit)
             S_new[self.FIRST:] = S[self.FIRST:]
-            S_new[self.BRANCH:self.BRANCH + self.branch_rows] = branches
+            if self.hysteresis:  # this tick's branches, once computed
+                S_new[self.BRANCH:self.BRANCH + self.branch_rows] = branches
             if frozen.any() or bad_u.any():
                 S_new[self.FTICK] = np.where(newly | bad_u, k, S[self.FTICK])
                 S_new[self.FCODE] = np.where(newly, 1, np.where(bad_u, 2, S[self.FCODE]))

@@ -36,6 +36,14 @@ NOISE_SOURCES = ("drake", "numpy")
 NOISE_INPUTS = ("torque", "velocity")
 
 
+def check_noise_input(name) -> str:
+    """``name``, after checking it is one of :data:`NOISE_INPUTS`."""
+    if not isinstance(name, str) or name not in NOISE_INPUTS:
+        raise InvalidParameterError("noise_input", f"noise_input must be one of {', '.join(NOISE_INPUTS)}, "
+                                                   f"got {name!r}.")
+    return name
+
+
 def velocity_normals(seed: int, ticks: int, velocities: int) -> np.ndarray:
     """The velocity-increment noise stream of seed ``seed``: (ticks + 1, velocities) standard normals from
     ``numpy.random.default_rng(seed)``, row k for tick k."""
